@@ -1,0 +1,125 @@
+"""The RS controller (the vehicle's attitude loop): IMPC/RMPC tracking an attitude target.
+
+It plays the autopilot's role (DESIGN.md section 1): at its own period ``T_R`` it tracks the
+latest :class:`~controller.types.AttitudeTarget` and returns the torque-producing inputs
+``[U2, U3, U4]`` (section 3.2, eq. 21).  The target is held constant over the window, as in the
+paper: the reference of the error state is ``X_hat_ref = [0; phi_r, theta_r, psi_r]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.models import augment, rotational_model
+from controller.mpc import IncrementalMpc, MpcLimits, MpcSolution
+from controller.params import QuadrotorParams
+from controller.qp import SolverName
+from controller.tuning import MpcTuning
+from controller.types import AttitudeTarget, rotational_state
+
+__all__ = ["AttitudeController", "AttitudeLimits"]
+
+
+@dataclass(frozen=True)
+class AttitudeLimits:
+    """Bounds of the RS (Case 1 lists them).
+
+    Attributes
+    ----------
+    tilt_max_rad : float
+        ``|phi|, |theta| <`` this (the paper: pi/2).
+    yaw_max_rad : float
+        ``|psi| <=`` this.
+    roll_pitch_rate_max_rad_s, yaw_rate_max_rad_s : float
+        Angular-rate bounds over the prediction horizon.
+    roll_pitch_input_max, yaw_input_max : float
+        ``|U2|, |U3| <=`` and ``|U4| <=`` (N and N m).
+    """
+
+    tilt_max_rad: float = np.pi / 2
+    yaw_max_rad: float = np.pi
+    roll_pitch_rate_max_rad_s: float = 0.76
+    yaw_rate_max_rad_s: float = 1.0
+    roll_pitch_input_max: float = 5.61
+    yaw_input_max: float = 0.16
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if not value > 0.0:
+                raise ValueError(f"attitude limit {name} must be > 0, got {value}")
+
+    def mpc_limits(self) -> MpcLimits:
+        """The RS limits as bounds on ``[U2, U3, U4]`` and on ``X_R``."""
+        u_max = np.array([self.roll_pitch_input_max, self.roll_pitch_input_max, self.yaw_input_max])
+        rp, yr = self.roll_pitch_rate_max_rad_s, self.yaw_rate_max_rad_s
+        state_max = np.array([self.tilt_max_rad, rp, self.tilt_max_rad, rp, self.yaw_max_rad, yr])
+        return MpcLimits(
+            input_min=-u_max,
+            input_max=u_max,
+            input_step_max=np.full(3, np.inf),
+            state_min=-state_max,
+            state_max=state_max,
+        )
+
+
+class AttitudeController:
+    """RS MPC tracking attitude targets.
+
+    Parameters
+    ----------
+    params : QuadrotorParams
+        Nominal model parameters.
+    tuning : MpcTuning
+        RS tuning (``period_s`` is ``T_R``).
+    limits : AttitudeLimits
+        RS bounds.
+    solver : {"osqp", "hildreth"}
+        QP backend.
+    """
+
+    def __init__(
+        self,
+        params: QuadrotorParams,
+        tuning: MpcTuning,
+        limits: AttitudeLimits,
+        solver: SolverName = "osqp",
+    ) -> None:
+        self.params = params
+        self.limits = limits
+        self.period_s = tuning.period_s
+        model = augment(rotational_model(params, tuning.period_s, None, tuning.discretization))
+        self.mpc = IncrementalMpc(model, tuning, limits.mpc_limits(), solver)
+        self._x_prev: np.ndarray | None = None
+        self._u = np.zeros(3)
+        self._ref_aug = np.zeros(model.n_states)
+
+    def step(self, state: np.ndarray, target: AttitudeTarget) -> tuple[np.ndarray, MpcSolution]:
+        """One RS tick: torques ``[U2, U3, U4]`` for the current state and target.
+
+        Parameters
+        ----------
+        state : ndarray of shape (12,)
+            The vehicle state.
+        target : AttitudeTarget
+            The latest target received.
+        """
+        x = rotational_state(state)
+        if self._x_prev is None:
+            self._x_prev = x.copy()
+        model = self.mpc.model
+        ref = self._ref_aug
+        ref[6] = target.roll_rad
+        ref[7] = target.pitch_rad
+        ref[8] = target.yaw_rad
+        error = model.state(x, self._x_prev) - ref
+        solution = self.mpc.solve(error, self._u, x, self._x_prev)
+        self._u = self.mpc.limits.clip_input(self._u + solution.du)
+        self._x_prev = x
+        return self._u.copy(), solution
+
+    @property
+    def torques(self) -> np.ndarray:
+        """The torque inputs last commanded."""
+        return self._u.copy()

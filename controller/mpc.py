@@ -1,0 +1,367 @@
+"""The incremental MPC of one subsystem: RMPC (eq. 12-17) and IMPC (eq. 22-34).
+
+Everything constant is built once in :class:`IncrementalMpc`; a tick (:meth:`IncrementalMpc.solve`)
+is a few matrix-vector products and at most one QP solve.
+
+Prediction (eq. 12-13, over the *full* augmented state, as Theorem 1 weights it)::
+
+    X_hat(k+m|k) = A_hat^m X_hat(k) + sum_j A_hat^(m-1-j) B_hat dU(k+j)      (F, Phi)
+
+Cost in the original ``dU`` variables (so constraints need no rescaling, eq. 27)::
+
+    J = sum_{m=1}^{Np} w_m X_bar(k+m)' Q X_bar(k+m) + sum_{j=0}^{Nc-1} v_j dU(k+j)' R dU(k+j)
+
+with ``X_bar = X_hat - X_hat_ref`` the error state.  RMPC: ``w_m = v_j = 1``, ``Q = Q_bar``,
+``R = R_bar``.  IMPC: ``w_m = tau^-2m``, ``v_j = tau^-2j``, ``Q = Q_sigma = sigma^2 Q_bar +
+(1 - sigma^2) S_inf``, ``R = R_sigma = sigma^2 R_bar`` with ``S_inf`` the stabilising solution of
+the DARE of ``(A_hat/beta, B_hat/beta, Q_bar, R_bar)`` (eq. 33).
+
+Constraints ``Gamma dU <= Theta`` (eq. 14): input bounds on ``u_base + cumsum(dU)``, increment
+bounds on ``dU`` and bounds on the predicted plant states over ``Np``; ``Theta`` is affine in
+``[u_base; x; x_prev]`` and all-zero rows of ``Gamma`` are dropped.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+from controller.models import AugmentedModel
+from controller.qp import QpSolver, SolverName, make_solver
+from controller.tuning import MpcTuning
+
+__all__ = ["IncrementalMpc", "MpcLimits", "MpcSolution", "dlqr", "prediction_matrices"]
+
+_ROW_EPS = 1e-13
+_FEASIBILITY_TOL = 1e-9
+
+
+@dataclass(frozen=True)
+class MpcLimits:
+    """Bounds of one subsystem (``inf`` where a quantity is free).
+
+    Attributes
+    ----------
+    input_min, input_max : ndarray of shape (n_inputs,)
+        Bounds on the input ``u``.
+    input_step_max : ndarray of shape (n_inputs,)
+        Bound on ``|dU|`` per sample.
+    state_min, state_max : ndarray of shape (n_states,)
+        Bounds on the predicted plant states over the prediction horizon.
+    """
+
+    input_min: np.ndarray
+    input_max: np.ndarray
+    input_step_max: np.ndarray
+    state_min: np.ndarray
+    state_max: np.ndarray
+
+    def __post_init__(self) -> None:
+        if np.any(self.input_min > self.input_max):
+            raise ValueError("input_min must not exceed input_max")
+        if np.any(self.state_min > self.state_max):
+            raise ValueError("state_min must not exceed state_max")
+        if np.any(self.input_step_max <= 0.0):
+            raise ValueError("input_step_max must be > 0")
+
+    @classmethod
+    def unbounded(cls, n_states: int, n_inputs: int) -> MpcLimits:
+        """No constraint at all."""
+        inf_u, inf_x = np.full(n_inputs, np.inf), np.full(n_states, np.inf)
+        return cls(-inf_u, inf_u, inf_u.copy(), -inf_x, inf_x)
+
+    def clip_input(self, u: np.ndarray) -> np.ndarray:
+        """``u`` clipped into ``[input_min, input_max]``."""
+        return np.clip(u, self.input_min, self.input_max)
+
+
+@dataclass(frozen=True)
+class MpcSolution:
+    """One tick's result.
+
+    Attributes
+    ----------
+    du : ndarray of shape (n_inputs,)
+        First move ``dU(k|k)`` (receding horizon).
+    status : str
+        ``"unconstrained"`` (the unconstrained optimum is feasible, hence optimal), the QP
+        solver's status on success, or ``"infeasible: <solver status>"`` when the QP failed and
+        ``du`` is the saturated unconstrained move.
+    solved : bool
+        False when the QP could not be solved and ``du`` is the saturated best effort.
+    iterations : int
+        QP iterations (0 on the unconstrained path).
+    active : tuple of int
+        Indices of the constraint rows active at the solution.
+    cost : float
+        ``1/2 dU' H dU + q' dU`` at the returned sequence.
+    """
+
+    du: np.ndarray
+    status: str
+    solved: bool
+    iterations: int
+    active: tuple[int, ...] = field(default=())
+    cost: float = 0.0
+
+
+def prediction_matrices(
+    A_hat: np.ndarray, B_hat: np.ndarray, horizon: int, control_horizon: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Stacked prediction ``X = F X_hat(k) + Phi dU`` over ``m = 1..Np`` (eq. 12-13, full state).
+
+    Returns
+    -------
+    F : ndarray of shape (Np*n, n)
+        ``[A_hat; A_hat^2; ...; A_hat^Np]``.
+    Phi : ndarray of shape (Np*n, Nc*m)
+        Block lower-triangular Toeplitz matrix of ``A_hat^(i-j) B_hat``.
+    """
+    n, m = B_hat.shape
+    powers = [np.eye(n)]
+    for _ in range(horizon):
+        powers.append(A_hat @ powers[-1])
+    F = np.vstack(powers[1:])
+    Phi = np.zeros((horizon * n, control_horizon * m))
+    for i in range(horizon):
+        for j in range(min(i + 1, control_horizon)):
+            Phi[i * n : (i + 1) * n, j * m : (j + 1) * m] = powers[i - j] @ B_hat
+    return F, Phi
+
+
+def dlqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Stabilising DARE solution and LQR gain, ``u = -K x``.
+
+    Raises
+    ------
+    ValueError
+        If the DARE has no stabilising solution.
+    """
+    try:
+        S = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ValueError(
+            f"the DARE has no stabilising solution ({exc}); check that the outputs are "
+            "weighted (output_weight > 0) and that beta is not so small that A_hat/beta "
+            "cannot be stabilised"
+        ) from None
+    K = np.linalg.solve(R + B.T @ S @ B, B.T @ S @ A)
+    if not np.all(np.isfinite(K)) or max(abs(np.linalg.eigvals(A - B @ K))) >= 1.0:
+        raise ValueError(
+            "the DARE has no stabilising solution for these weights; increase output_weight "
+            "or move beta closer to 1"
+        )
+    return S, K
+
+
+class IncrementalMpc:
+    """Constrained incremental MPC of one subsystem, RMPC or IMPC.
+
+    Parameters
+    ----------
+    model : AugmentedModel
+        The augmented model of eq. (10).
+    tuning : MpcTuning
+        Horizons, weights and, for IMPC, ``tau`` and ``beta``.
+    limits : MpcLimits
+        Input, input-increment and predicted-state bounds.
+    solver : {"osqp", "hildreth"}
+        QP backend for ticks where a constraint is active.
+    """
+
+    def __init__(
+        self,
+        model: AugmentedModel,
+        tuning: MpcTuning,
+        limits: MpcLimits,
+        solver: SolverName = "osqp",
+    ) -> None:
+        self.model = model
+        self.tuning = tuning
+        self.limits = limits
+        n_aug, m = model.n_states, model.n_inputs
+        n = model.plant.n_states
+        Np, Nc = tuning.prediction_horizon, tuning.control_horizon
+        p = model.plant.n_outputs
+
+        Q_hat = tuning.output_weight * np.eye(p)
+        self.Q_bar = model.C_hat.T @ Q_hat @ model.C_hat
+        self.R_bar = tuning.input_weight * np.eye(m)
+        if tuning.kind == "impc":
+            beta, tau = tuning.beta, tuning.tau
+            self.S_inf, self.K_sigma = dlqr(
+                model.A_hat / beta, model.B_hat / beta, self.Q_bar, self.R_bar
+            )
+            sigma2 = tuning.sigma**2
+            Q_stage = sigma2 * self.Q_bar + (1.0 - sigma2) * self.S_inf
+            R_stage = sigma2 * self.R_bar
+            state_w = tau ** (-2.0 * np.arange(1, Np + 1))
+            input_w = tau ** (-2.0 * np.arange(Nc))
+        else:
+            Q_stage, R_stage = self.Q_bar, self.R_bar
+            state_w, input_w = np.ones(Np), np.ones(Nc)
+        self.Q_stage, self.R_stage = Q_stage, R_stage
+
+        F, Phi = prediction_matrices(model.A_hat, model.B_hat, Np, Nc)
+        self.F, self.Phi = F, Phi
+        W = scipy.linalg.block_diag(*(w * Q_stage for w in state_w))
+        Rb = scipy.linalg.block_diag(*(v * R_stage for v in input_w))
+        H = 2.0 * (Phi.T @ W @ Phi + Rb)
+        self.H = 0.5 * (H + H.T)
+        self._G = 2.0 * Phi.T @ W @ F  # q = G X_bar
+        self._K_full = -np.linalg.solve(self.H, self._G)  # unconstrained dU* = K_full X_bar
+        self._H_inv = np.linalg.inv(self.H)
+        self.K_receding = -self._K_full[:m]  # dU(k) = -K_receding X_bar(k)
+
+        self._build_constraints(n, m, n_aug, Np, Nc, F, Phi)
+        self._solver: QpSolver | None = (
+            make_solver(solver, self.H, self.Gamma) if self.Gamma.shape[0] else None
+        )
+        # Fallback when the state constraints cannot all be met: inputs and increments only.
+        n_in = len(self.input_rows)
+        self._input_solver: QpSolver | None = (
+            make_solver(solver, self.H, self.Gamma[self.input_rows])
+            if 0 < n_in < self.Gamma.shape[0]
+            else None
+        )
+        self.solver_name = solver
+
+    # ------------------------------------------------------------------ construction
+    def _build_constraints(
+        self, n: int, m: int, n_aug: int, Np: int, Nc: int, F: np.ndarray, Phi: np.ndarray
+    ) -> None:
+        lim = self.limits
+        rows: list[np.ndarray] = []
+        theta0: list[float] = []
+        affine: list[np.ndarray] = []  # coefficient rows on v = [u_base; x; x_prev]
+        n_v = m + 2 * n
+
+        def add(row: np.ndarray, bound: float, coeff: np.ndarray) -> None:
+            if np.isfinite(bound):
+                rows.append(row)
+                theta0.append(bound)
+                affine.append(coeff)
+
+        # Input bounds: u_base + sum_{l<=j} dU_l within [u_min, u_max].
+        for j in range(Nc):
+            for i in range(m):
+                row = np.zeros(Nc * m)
+                row[i : (j + 1) * m : m] = 1.0
+                coeff = np.zeros(n_v)
+                coeff[i] = -1.0
+                add(row, lim.input_max[i], coeff)
+                add(-row, -lim.input_min[i], -coeff)
+        # Increment bounds |dU_j| <= du_max.
+        for j in range(Nc):
+            for i in range(m):
+                row = np.zeros(Nc * m)
+                row[j * m + i] = 1.0
+                add(row, lim.input_step_max[i], np.zeros(n_v))
+                add(-row, lim.input_step_max[i], np.zeros(n_v))
+        n_input_rows = len(rows)
+        # Predicted plant states x(k+m) = x + sum_{l<=m} dx(k+l), dx = first n of X_hat.
+        # X_hat(k) = J_x x + J_xp x_prev.
+        C = self.model.plant.C
+        J_x = np.vstack((np.eye(n), C))
+        J_xp = np.vstack((-np.eye(n), np.zeros_like(C)))
+        cum_F = np.zeros((n, n_aug))
+        cum_Phi = np.zeros((n, Nc * m))
+        for step in range(Np):
+            block = slice(step * n_aug, step * n_aug + n)
+            cum_F = cum_F + F[block]
+            cum_Phi = cum_Phi + Phi[block]
+            S_x = np.eye(n) + cum_F @ J_x
+            S_xp = cum_F @ J_xp
+            for s in range(n):
+                coeff = np.concatenate((np.zeros(m), -S_x[s], -S_xp[s]))
+                add(cum_Phi[s].copy(), lim.state_max[s], coeff)
+                add(-cum_Phi[s], -lim.state_min[s], -coeff)
+
+        Gamma = np.array(rows).reshape(len(rows), Nc * m)
+        keep = np.abs(Gamma).max(axis=1) > _ROW_EPS if len(rows) else np.zeros(0, bool)
+        self.Gamma = Gamma[keep]
+        self._theta0 = np.array(theta0)[keep]
+        self._theta_affine = np.array(affine).reshape(len(rows), n_v)[keep]
+        #: Rows that bound inputs and increments only (always jointly feasible).
+        self.input_rows = np.flatnonzero(keep[:n_input_rows])
+
+    # ------------------------------------------------------------------ per tick
+    def theta(self, u_base: np.ndarray, x: np.ndarray, x_prev: np.ndarray) -> np.ndarray:
+        """Right-hand side ``Theta`` of the constraints for the current tick."""
+        return self._theta0 + self._theta_affine @ np.concatenate((u_base, x, x_prev))
+
+    def solve(
+        self,
+        error_state: np.ndarray,
+        u_base: np.ndarray,
+        x: np.ndarray,
+        x_prev: np.ndarray,
+    ) -> MpcSolution:
+        """One receding-horizon step.
+
+        Parameters
+        ----------
+        error_state : ndarray of shape (n_aug,)
+            ``X_bar(k) = X_hat(k) - X_hat_ref(k)``.
+        u_base : ndarray of shape (n_inputs,)
+            The input the increments are added to (``u(k-1)``, realised).
+        x, x_prev : ndarray of shape (n_states,)
+            Plant states at ``k`` and ``k-1`` (for the state constraints).
+
+        Returns
+        -------
+        MpcSolution
+            Never raises and never contains NaN for finite arguments.
+        """
+        q = self._G @ error_state
+        dU = self._K_full @ error_state
+        m = self.model.n_inputs
+        if self._solver is None:
+            return MpcSolution(dU[:m].copy(), "unconstrained", True, 0, (), self._cost(dU, q))
+        theta = self.theta(u_base, x, x_prev)
+        slack = theta - self.Gamma @ dU
+        if np.all(slack >= -_FEASIBILITY_TOL * (1.0 + np.abs(theta))):
+            return MpcSolution(dU[:m].copy(), "unconstrained", True, 0, (), self._cost(dU, q))
+        result = self._solver.solve(q, theta)
+        if result.solved:
+            slack = theta - self.Gamma @ result.z
+            active = tuple(int(i) for i in np.flatnonzero(slack <= 1e-7 * (1.0 + np.abs(theta))))
+            return MpcSolution(
+                result.z[:m].copy(), result.status, True, result.iterations, active,
+                self._cost(result.z, q),
+            )
+        status = f"infeasible: {result.status}"
+        iterations = result.iterations
+        if self._input_solver is not None:
+            relaxed = self._input_solver.solve(q, theta[self.input_rows])
+            iterations += relaxed.iterations
+            if relaxed.solved:
+                status += "; state constraints relaxed"
+                du = self._saturate(relaxed.z[:m], u_base)
+                return MpcSolution(du, status, False, iterations, (), self._cost(relaxed.z, q))
+        du = self._saturate(dU[:m], u_base)
+        return MpcSolution(du, status + "; saturated", False, iterations)
+
+    def _saturate(self, du: np.ndarray, u_base: np.ndarray) -> np.ndarray:
+        """The move clipped to the increment and input bounds (always feasible for those)."""
+        lim = self.limits
+        lo = np.maximum(-lim.input_step_max, lim.input_min - u_base)
+        hi = np.minimum(lim.input_step_max, lim.input_max - u_base)
+        hi = np.maximum(hi, lo)
+        out = np.clip(du, lo, hi)
+        return np.where(np.isfinite(out), out, 0.0)
+
+    def _cost(self, dU: np.ndarray, q: np.ndarray) -> float:
+        return float(0.5 * dU @ self.H @ dU + q @ dU)
+
+    # ------------------------------------------------------------------ analysis
+    @property
+    def condition_number(self) -> float:
+        """2-norm condition number of the QP Hessian ``H``."""
+        return float(np.linalg.cond(self.H))
+
+    def closed_loop_matrix(self) -> np.ndarray:
+        """Unconstrained receding-horizon closed loop ``A_hat - B_hat K_receding``."""
+        return self.model.A_hat - self.model.B_hat @ self.K_receding

@@ -1,0 +1,140 @@
+"""The two tunings of DESIGN.md section 4: ``paper`` (as printed) and ``default`` (flies).
+
+``paper``: T_T = T_R = 0.05 s, Np_T = 10, Np_R = 4, Nc = 1, Q_hat = 20, R_bar = 0.01 I3,
+tau_T = 1.6, beta_T = 0.92, tau_R = 1.2, beta_R = 0.92 (section 5.1).
+
+``default``, the least change that we measured to fly Case 1 and Case 2 with IMPC *and* RMPC
+(see docs/reproduction.md for the runs behind it):
+
+- the attitude loop at 100 Hz (T_R = 0.01 s), as real autopilots run it;
+- the TS input increment limited so that the commanded tilt changes by at most the
+  0.76 rad/s rate limit per TS period (|du_x|, |du_y| <= m g 0.76 T_T);
+- R_bar_T = 30 and beta_T = 0.97: with R_bar_T = 1 (DESIGN.md's first guess) or 10 the cascade
+  enters a growing oscillation after the Case 2 impulses;
+- Np_T = 20: with Np_T = 10 and Nc = 1 the RMPC's one-move plan over 0.5 s is too aggressive for
+  the attitude loop and Case 1 diverges (IMPC flies at Np_T = 10).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from controller.smc import SlidingModeGains
+from controller.tuning import MpcKind, MpcTuning
+
+__all__ = ["TUNING_NAMES", "Tuning", "TuningName", "get_tuning"]
+
+TuningName = Literal["paper", "default"]
+TUNING_NAMES: tuple[TuningName, ...] = ("default", "paper")
+
+
+@dataclass(frozen=True)
+class Tuning:
+    """Everything a formation controller needs besides the scenario.
+
+    Attributes
+    ----------
+    name : str
+        ``"paper"`` or ``"default"``.
+    translational_period_s, attitude_period_s : float
+        ``T_T`` and ``T_R``.
+    ts_*, rs_* : MPC parameters of the TS and RS (see :class:`~controller.tuning.MpcTuning`).
+    limit_tilt_rate : bool
+        Bound the TS force increments by the roll/pitch rate limit.
+    smc : SlidingModeGains
+        Gains of the sliding-mode baseline.
+    """
+
+    name: str
+    translational_period_s: float
+    attitude_period_s: float
+    ts_horizon: int
+    ts_control_horizon: int
+    ts_output_weight: float
+    ts_input_weight: float
+    ts_tau: float
+    ts_beta: float
+    rs_horizon: int
+    rs_control_horizon: int
+    rs_output_weight: float
+    rs_input_weight: float
+    rs_tau: float
+    rs_beta: float
+    limit_tilt_rate: bool
+    smc: SlidingModeGains = field(default_factory=SlidingModeGains)
+
+    def __post_init__(self) -> None:
+        ratio = self.translational_period_s / self.attitude_period_s
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(
+                "the TS period must be a whole multiple of the attitude period, got "
+                f"T_T = {self.translational_period_s} s, T_R = {self.attitude_period_s} s"
+            )
+
+    @property
+    def attitude_steps_per_tick(self) -> int:
+        """Attitude-loop steps per TS tick, ``T_T / T_R``."""
+        return round(self.translational_period_s / self.attitude_period_s)
+
+    def translational(self, kind: MpcKind) -> MpcTuning:
+        """The TS :class:`MpcTuning` for IMPC or RMPC."""
+        return MpcTuning(
+            kind, self.translational_period_s, self.ts_horizon, self.ts_control_horizon,
+            self.ts_output_weight, self.ts_input_weight, self.ts_tau, self.ts_beta,
+        )
+
+    def rotational(self, kind: MpcKind) -> MpcTuning:
+        """The RS :class:`MpcTuning` for IMPC or RMPC."""
+        return MpcTuning(
+            kind, self.attitude_period_s, self.rs_horizon, self.rs_control_horizon,
+            self.rs_output_weight, self.rs_input_weight, self.rs_tau, self.rs_beta,
+        )
+
+
+_PAPER = Tuning(
+    name="paper",
+    translational_period_s=0.05,
+    attitude_period_s=0.05,
+    ts_horizon=10,
+    ts_control_horizon=1,
+    ts_output_weight=20.0,
+    ts_input_weight=0.01,
+    ts_tau=1.6,
+    ts_beta=0.92,
+    rs_horizon=4,
+    rs_control_horizon=1,
+    rs_output_weight=20.0,
+    rs_input_weight=0.01,
+    rs_tau=1.2,
+    rs_beta=0.92,
+    limit_tilt_rate=False,
+)
+
+_DEFAULT = Tuning(
+    name="default",
+    translational_period_s=0.05,
+    attitude_period_s=0.01,
+    ts_horizon=20,
+    ts_control_horizon=1,
+    ts_output_weight=20.0,
+    ts_input_weight=30.0,
+    ts_tau=1.6,
+    ts_beta=0.97,
+    rs_horizon=4,
+    rs_control_horizon=1,
+    rs_output_weight=20.0,
+    rs_input_weight=0.01,
+    rs_tau=1.2,
+    rs_beta=0.92,
+    limit_tilt_rate=True,
+)
+
+
+def get_tuning(name: str) -> Tuning:
+    """The tuning called ``name`` (``"paper"`` or ``"default"``)."""
+    if name == "paper":
+        return _PAPER
+    if name == "default":
+        return _DEFAULT
+    raise ValueError(f"unknown tuning {name!r}: use 'default' or 'paper'")

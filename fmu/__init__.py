@@ -1,0 +1,11 @@
+"""Quadrotor plant as an FMI 2.0 Co-Simulation FMU: build, validation and Python wrapper."""
+
+from fmu.build import FmuBuildError, build_fmu, ensure_fmu, fmu_sources_dir, source_hash
+
+__all__ = [
+    "FmuBuildError",
+    "build_fmu",
+    "ensure_fmu",
+    "fmu_sources_dir",
+    "source_hash",
+]

@@ -1,0 +1,138 @@
+"""Validation of the built Quadrotor FMU."""
+
+from __future__ import annotations
+
+import math
+import zipfile
+from pathlib import Path
+
+import fmpy
+from fmpy.model_description import read_build_description
+from fmpy.validation import validate_fmu as fmpy_validate_fmu
+
+from fmu.build import MODEL_IDENTIFIER
+from fmu.plant import INPUT_NAMES, OUTPUT_NAMES, PARAMETER_NAMES
+
+__all__ = ["validate_fmu"]
+
+_EXPECTED_CAUSALITY = (
+    [(n, "input") for n in INPUT_NAMES]
+    + [(n, "output") for n in OUTPUT_NAMES]
+    + [(n, "parameter") for n in PARAMETER_NAMES]
+)
+_CAPABILITIES = (
+    "canHandleVariableCommunicationStepSize",
+    "canGetAndSetFMUstate",
+    "canSerializeFMUstate",
+)
+
+
+def _check_archive(path: Path) -> list[str]:
+    problems: list[str] = []
+    binary = f"binaries/{fmpy.platform}/{MODEL_IDENTIFIER}{fmpy.sharedLibraryExtension}"
+    with zipfile.ZipFile(path) as zf:
+        names = set(zf.namelist())
+    for required in ("modelDescription.xml", binary, "sources/buildDescription.xml"):
+        if required not in names:
+            problems.append(f"{required} is missing from the FMU archive")
+    return problems
+
+
+def _check_description(path: Path) -> list[str]:
+    problems: list[str] = []
+    md = fmpy.read_model_description(str(path), validate=False)
+    if md.fmiVersion != "2.0":
+        problems.append(f"fmiVersion is {md.fmiVersion!r}, expected '2.0'")
+    cs = md.coSimulation
+    if cs is None:
+        return [*problems, "the FMU does not support Co-Simulation"]
+    if cs.modelIdentifier != MODEL_IDENTIFIER:
+        problems.append(f"modelIdentifier is {cs.modelIdentifier!r}, expected {MODEL_IDENTIFIER!r}")
+    for flag in _CAPABILITIES:
+        if not getattr(cs, flag, False):
+            problems.append(f"capability {flag} is not set")
+    with zipfile.ZipFile(path) as zf:
+        names = set(zf.namelist())
+    sources = [
+        f for bc in md.buildConfigurations for fs in bc.sourceFileSets for f in fs.sourceFiles
+    ]
+    if not sources:
+        problems.append("modelDescription.xml lists no source files")
+    for source in sources:
+        if f"sources/{source}" not in names:
+            problems.append(f"source file {source} listed in modelDescription.xml is missing")
+    variables = {v.name: v for v in md.modelVariables}
+    for name, causality in _EXPECTED_CAUSALITY:
+        v = variables.get(name)
+        if v is None:
+            problems.append(f"variable {name!r} is missing")
+        elif v.causality != causality:
+            problems.append(
+                f"variable {name!r} has causality {v.causality!r}, expected {causality!r}"
+            )
+    try:
+        configs = read_build_description(str(path), validate=True)
+        if not configs or configs[0].modelIdentifier != MODEL_IDENTIFIER:
+            problems.append("sources/buildDescription.xml has no configuration for Quadrotor")
+    except Exception as exc:  # report any failure as a problem
+        problems.append(f"sources/buildDescription.xml is invalid: {exc}")
+    return problems
+
+
+def _check_simulation(path: Path) -> list[str]:
+    """Load the binary and run a 1 s free fall through FMPy's own simulator."""
+    try:
+        result = fmpy.simulate_fmu(
+            str(path),
+            fmi_type="CoSimulation",
+            stop_time=1.0,
+            output_interval=0.01,
+            output=["z", "vz"],
+        )
+    except Exception as exc:  # report any failure as a problem
+        return [f"simulate_fmu failed: {exc}"]
+    z, vz = float(result["z"][-1]), float(result["vz"][-1])
+    g = 9.81
+    if not (math.isclose(z, -g / 2, abs_tol=1e-9) and math.isclose(vz, -g, abs_tol=1e-9)):
+        return [f"free fall check failed: z(1)={z!r}, vz(1)={vz!r}, expected {-g / 2}, {-g}"]
+    return []
+
+
+def validate_fmu(path: Path | str, simulate: bool = True) -> list[str]:
+    """Validate the Quadrotor FMU.
+
+    Runs FMPy's validation (schema, variable names, ModelStructure, units, start values),
+    checks the archive layout, capabilities, variable names and causalities, the
+    ``buildDescription.xml``, and (optionally) that the binary loads and a 1 s free fall
+    simulated with :func:`fmpy.simulate_fmu` matches ``-g t**2 / 2``.
+
+    Parameters
+    ----------
+    path
+        Path of the ``.fmu`` file.
+    simulate
+        Also load the binary and run the short simulation.
+
+    Returns
+    -------
+    list of str
+        The problems found; empty if the FMU is valid.
+    """
+    path = Path(path)
+    if not path.is_file():
+        return [f"FMU file not found: {path}"]
+    try:
+        with zipfile.ZipFile(path) as zf:
+            bad = zf.testzip()
+    except zipfile.BadZipFile as exc:
+        return [f"not a valid ZIP archive: {exc}"]
+    if bad is not None:
+        return [f"corrupt entry in FMU archive: {bad}"]
+    problems = list(fmpy_validate_fmu(str(path)))
+    problems += _check_archive(path)
+    if problems:
+        return problems
+    problems += _check_description(path)
+    if simulate and not problems:
+        problems += _check_simulation(path)
+    return problems

@@ -1,0 +1,218 @@
+"""The two halves of one simulated UAV, shared by the in-process and the distributed runs.
+
+- :class:`Companion` is the companion computer: the TS controller (IMPC, RMPC or the SMC outer
+  loop) plus the consensus term, turning states into an :class:`AttitudeTarget` each TS tick.
+- :class:`Vehicle` is the autopilot plus airframe: the attitude loop (the RS of the chosen
+  controller) at its own rate driving one plant FMU.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from controller.attitude import AttitudeController
+from controller.mpc import MpcSolution
+from controller.qp import SolverName
+from controller.scenario import Scenario
+from controller.smc import SlidingModeAttitude, SlidingModePosition
+from controller.translational import TranslationalController, TranslationalLimits
+from controller.tunings import Tuning
+from controller.types import POSITION, AttitudeTarget
+from fmu.plant import QuadrotorPlant
+
+__all__ = ["CONTROLLER_KINDS", "Companion", "ControllerKind", "TickDiagnostics", "Vehicle"]
+
+ControllerKind = Literal["impc", "rmpc", "smc"]
+CONTROLLER_KINDS: tuple[ControllerKind, ...] = ("impc", "rmpc", "smc")
+
+CONTROL_INPUTS = ("thrust", "torque_roll", "torque_pitch", "torque_yaw")
+DISTURBANCE_INPUTS = ("dist_roll", "dist_pitch", "dist_yaw", "dist_x", "dist_y", "dist_z")
+
+
+@dataclass(frozen=True)
+class TickDiagnostics:
+    """What one controller reports about one tick (empty QP fields for the SMC)."""
+
+    status: str
+    solved: bool
+    iterations: int
+    active_constraints: int
+    cost: float
+
+    @classmethod
+    def of(cls, solution: MpcSolution | None) -> TickDiagnostics:
+        """From an MPC solution (``None``: a controller without a QP)."""
+        if solution is None:
+            return cls("no qp", True, 0, 0, 0.0)
+        return cls(
+            solution.status, solution.solved, solution.iterations, len(solution.active),
+            solution.cost,
+        )
+
+
+def _translational_limits(scenario: Scenario, tuning: Tuning) -> TranslationalLimits:
+    step = np.inf
+    if tuning.limit_tilt_rate:
+        step = (
+            scenario.nominal.hover_thrust_n
+            * scenario.limits.roll_pitch_rate_max_rad_s
+            * tuning.translational_period_s
+        )
+    return TranslationalLimits(
+        velocity_max_m_s=scenario.limits.velocity_max_m_s,
+        max_tilt_rad=scenario.limits.command_tilt_max_rad,
+        force_step_max_n=(step, step, np.inf),
+    )
+
+
+class Companion:
+    """TS controller of UAV ``index`` (0-based) in a formation of ``n_uavs``.
+
+    Parameters
+    ----------
+    index : int
+        The UAV (0 is the leader, UAV 1).
+    n_uavs : int
+        Formation size.
+    scenario : Scenario
+    tuning : Tuning
+    kind : {"impc", "rmpc", "smc"}
+    solver : {"osqp", "hildreth"}
+    """
+
+    def __init__(
+        self,
+        index: int,
+        n_uavs: int,
+        scenario: Scenario,
+        tuning: Tuning,
+        kind: ControllerKind,
+        solver: SolverName = "osqp",
+    ) -> None:
+        if kind not in CONTROLLER_KINDS:
+            raise ValueError(f"unknown controller {kind!r}: use impc, rmpc or smc")
+        self.index, self.scenario, self.tuning, self.kind = index, scenario, tuning, kind
+        self.graph = scenario.formation(n_uavs)
+        self.offset_m = self.graph.reference_offset(index)
+        self.neighbours = self.graph.neighbours(index)
+        limits = _translational_limits(scenario, tuning)
+        self._mpc: TranslationalController | None = None
+        self._smc: SlidingModePosition | None = None
+        if kind == "smc":
+            self._smc = SlidingModePosition(
+                scenario.nominal, tuning.smc, tuning.translational_period_s, limits.max_tilt_rad
+            )
+        else:
+            self._mpc = TranslationalController(
+                scenario.nominal, tuning.translational(kind), limits, solver
+            )
+
+    def reference(self, t: float) -> np.ndarray:
+        """This UAV's reference position at ``t``."""
+        return self.scenario.trajectory.sample(t, self.offset_m).position_m
+
+    def tick(
+        self, k: int, own_state: np.ndarray, positions_m: np.ndarray
+    ) -> tuple[AttitudeTarget, TickDiagnostics]:
+        """One TS tick ``k``.
+
+        Parameters
+        ----------
+        k : int
+            Tick number (``t = k T_T``).
+        own_state : ndarray of shape (12,)
+            This UAV's state.
+        positions_m : ndarray of shape (n, 3)
+            Positions of all UAVs at tick ``k`` (only the neighbours' rows are read).
+        """
+        t = k * self.tuning.translational_period_s
+        reference = self.scenario.trajectory.sample(t, self.offset_m)
+        positions = positions_m.copy()
+        positions[self.index] = own_state[POSITION]
+        u_c = self.graph.consensus_force(self.index, positions)
+        if self._smc is not None:
+            return self._smc.step(own_state, reference, u_c), TickDiagnostics.of(None)
+        assert self._mpc is not None
+        target, solution = self._mpc.step(own_state, reference, u_c)
+        return target, TickDiagnostics.of(solution)
+
+
+class Vehicle:
+    """The autopilot and airframe of one UAV: attitude loop plus plant FMU.
+
+    Parameters
+    ----------
+    index : int
+        The UAV (0-based).
+    plant : QuadrotorPlant
+        Its plant instance (started at the scenario's initial position).
+    scenario, tuning, kind, solver
+        As for :class:`Companion`.
+    """
+
+    def __init__(
+        self,
+        index: int,
+        plant: QuadrotorPlant,
+        scenario: Scenario,
+        tuning: Tuning,
+        kind: ControllerKind,
+        solver: SolverName = "osqp",
+    ) -> None:
+        self.index, self.plant, self.scenario, self.tuning = index, plant, scenario, tuning
+        limits = scenario.limits.attitude_limits()
+        self._mpc: AttitudeController | None = None
+        self._smc: SlidingModeAttitude | None = None
+        if kind == "smc":
+            self._smc = SlidingModeAttitude(
+                scenario.nominal, tuning.smc, limits.mpc_limits().input_max
+            )
+        else:
+            self._mpc = AttitudeController(scenario.nominal, tuning.rotational(kind), limits, solver)
+        self._controls = plant.bind_inputs(CONTROL_INPUTS)
+        self._disturbances = plant.bind_inputs(DISTURBANCE_INPUTS)
+        self._state = plant.read_outputs()
+        self._inputs = np.zeros(4)
+        self._last_disturbance: np.ndarray | None = None
+        self.attitude_failures = 0
+
+    @property
+    def state(self) -> np.ndarray:
+        """The latest plant state (12 values)."""
+        return self._state
+
+    @property
+    def inputs(self) -> np.ndarray:
+        """The last applied ``[U1, U2, U3, U4]``."""
+        return self._inputs
+
+    def fly(self, target: AttitudeTarget, t0: float) -> np.ndarray:
+        """Track ``target`` for one TS period starting at ``t0``.
+
+        Returns the peak ``|U|`` per input over the period.
+        """
+        dt = self.tuning.attitude_period_s
+        peak = np.zeros(4)
+        for j in range(self.tuning.attitude_steps_per_tick):
+            t = t0 + j * dt
+            disturbance = self.scenario.disturbance_at(t + 0.5 * dt)
+            if self._last_disturbance is None or not np.array_equal(
+                disturbance, self._last_disturbance
+            ):
+                self._disturbances.set(disturbance)
+                self._last_disturbance = disturbance
+            if self._smc is not None:
+                torques = self._smc.step(self._state, target)
+            else:
+                assert self._mpc is not None
+                torques, solution = self._mpc.step(self._state, target)
+                self.attitude_failures += not solution.solved
+            self._inputs = np.array([target.thrust_n, *torques])
+            self._controls.set(self._inputs)
+            self.plant.step(dt)
+            self._state = self.plant.read_outputs()
+            np.maximum(peak, np.abs(self._inputs), out=peak)
+        return peak
