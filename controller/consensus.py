@@ -110,7 +110,9 @@ class FormationGraph:
         E, P = np.asarray(self.adjacency, float), np.asarray(self.offsets_m, float)
         n = P.shape[0]
         if P.shape != (n, 3) or E.shape != (n, n):
-            raise ValueError(f"offsets must be (n, 3) and adjacency (n, n); got {P.shape}, {E.shape}")
+            raise ValueError(
+                f"offsets must be (n, 3) and adjacency (n, n); got {P.shape}, {E.shape}"
+            )
         if not np.allclose(E, E.T) or np.any(E < 0) or np.any(np.diag(E) != 0):
             raise ValueError("adjacency must be symmetric, non-negative, with a zero diagonal")
         if np.any(np.asarray(self.gains_n_per_m) <= 0):
@@ -154,9 +156,9 @@ class FormationGraph:
             nbrs = self.neighbours(i)
             if not nbrs:
                 continue
+            star = self.offsets_m
             err = [
-                np.linalg.norm(positions_m[i] - positions_m[j] - self.offsets_m[i] + self.offsets_m[j])
-                for j in nbrs
+                np.linalg.norm(positions_m[i] - positions_m[j] - star[i] + star[j]) for j in nbrs
             ]
             out[i] = math.sqrt(float(np.mean(np.square(err))))
         return out

@@ -131,7 +131,9 @@ def prediction_matrices(
     return F, Phi
 
 
-def dlqr(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def dlqr(
+    A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Stabilising DARE solution and LQR gain, ``u = -K x``.
 
     Raises

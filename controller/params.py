@@ -50,7 +50,8 @@ class QuadrotorParams:
                 raise ValueError(f"quadrotor parameter {f.name} must be finite, got {value}")
         for name in ("mass_kg", "arm_length_m", "ixx", "iyy", "izz", "max_thrust_n"):
             if getattr(self, name) <= 0.0:
-                raise ValueError(f"quadrotor parameter {name} must be > 0, got {getattr(self, name)}")
+                value = getattr(self, name)
+                raise ValueError(f"quadrotor parameter {name} must be > 0, got {value}")
         if self.jr < 0.0 or self.g < 0.0:
             raise ValueError("quadrotor parameters jr and g must be >= 0")
         if self.max_thrust_n <= self.hover_thrust_n:

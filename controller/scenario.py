@@ -270,7 +270,9 @@ class _Table:
     def choice(self, name: str, options: tuple[str, ...]) -> str:
         value = self.string(name)
         if value not in options:
-            raise ScenarioError(f"{self.key(name)}: must be one of {', '.join(options)}, got {value!r}")
+            raise ScenarioError(
+                f"{self.key(name)}: must be one of {', '.join(options)}, got {value!r}"
+            )
         return value
 
     def number(
@@ -292,7 +294,9 @@ class _Table:
         if isinstance(value, np.ndarray):
             return value
         if not isinstance(value, list) or len(value) != length:
-            raise ScenarioError(f"{self.key(name)}: must be a list of {length} numbers, got {value!r}")
+            raise ScenarioError(
+                f"{self.key(name)}: must be a list of {length} numbers, got {value!r}"
+            )
         return np.array(
             [_check_number(f"{self.key(name)}[{i}]", v, low, math.inf, low_open, False)
              for i, v in enumerate(value)]

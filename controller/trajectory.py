@@ -8,6 +8,7 @@ segment starts, ``R(t) = value + slope (t - start_s)``.  Eq. (35), for example, 
 from __future__ import annotations
 
 import bisect
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -30,7 +31,7 @@ class PiecewiseLinear:
         starts = [s[0] for s in self.segments]
         if starts[0] != 0.0:
             raise ValueError(f"the first segment must start at t = 0 s, got {starts[0]}")
-        if any(b <= a for a, b in zip(starts, starts[1:], strict=False)):
+        if any(b <= a for a, b in itertools.pairwise(starts)):
             raise ValueError(f"segment start times must increase strictly, got {starts}")
         if not np.all(np.isfinite(np.array(self.segments, dtype=float))):
             raise ValueError("trajectory segments must be finite numbers")

@@ -75,9 +75,13 @@ class MpcTuning:
             )
         if self.kind == "impc":
             if not (math.isfinite(self.tau) and self.tau > 1.0):
-                raise ValueError(f"IMPC needs tau > 1 (exponential weighting), got tau = {self.tau}")
+                raise ValueError(
+                    f"IMPC needs tau > 1 (exponential weighting), got tau = {self.tau}"
+                )
             if not (0.0 < self.beta < 1.0):
-                raise ValueError(f"IMPC needs 0 < beta < 1 (stability factor), got beta = {self.beta}")
+                raise ValueError(
+                    f"IMPC needs 0 < beta < 1 (stability factor), got beta = {self.beta}"
+                )
 
     @property
     def sigma(self) -> float:

@@ -98,7 +98,7 @@ class AttitudeTarget:
         return self.thrust_n / self.max_thrust_n
 
     def rotational_reference(self) -> np.ndarray:
-        """Reference state of the RS, ``[phi_r, phi_dot_r, theta_r, theta_dot_r, psi_r, psi_dot_r]``."""
+        """RS reference ``[phi_r, phi_dot_r, theta_r, theta_dot_r, psi_r, psi_dot_r]``."""
         return np.array(
             [
                 self.roll_rad,

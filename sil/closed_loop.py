@@ -138,7 +138,7 @@ def fly_in_process(
         raise ValueError(f"a formation needs at least one UAV, got {n_uavs}")
     duration = scenario.duration_s if duration_s is None else duration_s
     period = tuning.translational_period_s
-    n_ticks = int(math.floor(duration / period + 1e-9))
+    n_ticks = math.floor(duration / period + 1e-9)
     initial = scenario.initial_positions(n_uavs)
     parameters = []
     for i in range(n_uavs):

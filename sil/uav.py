@@ -171,7 +171,9 @@ class Vehicle:
                 scenario.nominal, tuning.smc, limits.mpc_limits().input_max
             )
         else:
-            self._mpc = AttitudeController(scenario.nominal, tuning.rotational(kind), limits, solver)
+            self._mpc = AttitudeController(
+                scenario.nominal, tuning.rotational(kind), limits, solver
+            )
         self._controls = plant.bind_inputs(CONTROL_INPUTS)
         self._disturbances = plant.bind_inputs(DISTURBANCE_INPUTS)
         self._state = plant.read_outputs()

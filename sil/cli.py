@@ -1,0 +1,223 @@
+"""The ``sil`` command line.
+
+Every failure a user can cause (bad option, bad scenario, unwritable path, ...) ends with one
+line on stderr and exit status 2; nothing prints a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NoReturn
+
+__all__ = ["main"]
+
+EXIT_USAGE = 2
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0.0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``sil`` and its sub-commands."""
+    parser = _Parser(
+        prog="sil",
+        description="Software-in-the-loop formation flight of quadrotors (IMPC + consensus).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    fmu = sub.add_parser("fmu", help="build, validate and describe the plant FMU")
+    fmu_sub = fmu.add_subparsers(dest="fmu_command", required=True, parser_class=_Parser)
+    build = fmu_sub.add_parser(
+        "build", help="compile the FMU (cached by source hash); prints its path last"
+    )
+    build.add_argument("--force", action="store_true", help="rebuild even if cached")
+    validate = fmu_sub.add_parser(
+        "validate", help="validate an FMU with FMPy (non-zero on problems)"
+    )
+    validate.add_argument("path", nargs="?", type=Path, help="FMU file (default: the built one)")
+    info = fmu_sub.add_parser("info", help="list the FMU's variables, units and defaults")
+    info.add_argument("path", nargs="?", type=Path, help="FMU file (default: the built one)")
+
+    analyze = sub.add_parser(
+        "analyze", help="Table 1 and Figure 10: condition numbers and closed-loop poles"
+    )
+    analyze.add_argument("--tuning", choices=("default", "paper"), default="default",
+                         help="which tuning to analyse (default: %(default)s)")
+    analyze.add_argument("--json", action="store_true", help="print one JSON object instead")
+    analyze.add_argument("--plot", type=Path, default=None,
+                         help="PNG of the poles (default: logs/poles-<tuning>.png)")
+
+    run = sub.add_parser("run", help="fly a formation scenario")
+    which = run.add_mutually_exclusive_group()
+    which.add_argument("--case", type=int, default=2, help="the paper's case 1 or 2 (default 2)")
+    which.add_argument("--scenario", type=Path, help="a scenario TOML file instead of --case")
+    run.add_argument("--uavs", type=_positive_int, default=3, help="formation size (default 3)")
+    run.add_argument("--controller", choices=("impc", "rmpc", "smc"), default="impc",
+                     help="formation controller (default: %(default)s)")
+    run.add_argument("--tuning", choices=("default", "paper"), default="default",
+                     help="controller tuning (default: %(default)s)")
+    run.add_argument("--solver", choices=("osqp", "hildreth"), default="osqp",
+                     help="QP solver (default: %(default)s)")
+    run.add_argument("--duration", type=_positive_float, default=None,
+                     help="override the scenario's duration [s]")
+    run.add_argument("--inprocess", action="store_true",
+                     help="fly every UAV in this one process (the lockstep reference)")
+    run.add_argument("--json", action="store_true", help="print the summary metrics as JSON")
+
+    bench = sub.add_parser("bench", help="benchmarks that print figures and check targets")
+    bench.add_argument("what", choices=("fmu", "controller"), help="what to measure")
+    return parser
+
+
+def _cmd_fmu(args: argparse.Namespace) -> int:
+    from fmu.build import build_fmu, ensure_fmu
+
+    if args.fmu_command == "build":
+        path = build_fmu(force=args.force)
+        print(path)
+        return 0
+    path = args.path if args.path is not None else ensure_fmu()
+    if not Path(path).is_file():
+        raise CliError(f"no such FMU file: {path}")
+    if args.fmu_command == "validate":
+        from fmu.validation import validate_fmu
+
+        problems = validate_fmu(path)
+        for problem in problems:
+            print(problem)
+        print(f"{path}: {'valid' if not problems else f'{len(problems)} problem(s)'}")
+        return 0 if not problems else 1
+    from rich.console import Console
+    from rich.table import Table
+
+    from fmu.info import describe_fmu
+
+    table = Table(title=str(path))
+    for column in ("name", "causality", "variability", "unit", "start", "description"):
+        table.add_column(column)
+    for row in describe_fmu(path):
+        table.add_row(*(str(row.get(c, "") if row.get(c) is not None else "") for c in (
+            "name", "causality", "variability", "unit", "start", "description")))
+    Console().print(table)
+    return 0
+
+
+def _cmd_analyze(args: argparse.Namespace) -> int:
+    from controller.analysis import analyze
+    from controller.tunings import get_tuning
+    from sil.plots import plot_poles
+
+    report = analyze(get_tuning(args.tuning))
+    plot = args.plot if args.plot is not None else Path("logs") / f"poles-{args.tuning}.png"
+    try:
+        plot_poles(report, plot)
+    except OSError as exc:
+        raise CliError(f"cannot write {plot}: {exc.strerror or exc}") from None
+    if args.json:
+        print(json.dumps(report, default=_json_default))
+        return 0
+    from sil.report import print_analysis
+
+    print_analysis(report)
+    print(f"poles plot: {plot}")
+    return 0
+
+
+def _json_default(value: object) -> object:
+    if isinstance(value, complex):
+        return [value.real, value.imag]
+    if hasattr(value, "tolist"):
+        return value.tolist()  # type: ignore[union-attr]
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from controller.tunings import get_tuning
+    from sil.closed_loop import fly_in_process
+    from sil.report import flight_metrics, print_flight_summary
+    from sil.scenarios import load_case, load_scenario_file
+
+    scenario = load_scenario_file(args.scenario) if args.scenario else load_case(args.case)
+    if not args.inprocess:
+        print(
+            "note: the distributed run (a controller process per UAV over Zenoh) is not built "
+            "yet; flying in one process",
+            file=sys.stderr,
+        )
+    result = fly_in_process(
+        scenario, get_tuning(args.tuning), args.uavs, args.controller, args.solver,
+        duration_s=args.duration,
+    )
+    if args.json:
+        print(json.dumps({
+            "completed": result.completed,
+            "stop_reason": result.stop_reason,
+            "uavs": flight_metrics(result),
+        }))
+    else:
+        print_flight_summary(result)
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    if args.what == "fmu":
+        from benchmarks import bench_fmu
+
+        return bench_fmu.main([])
+    from benchmarks import bench_controller
+
+    return bench_controller.main()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``sil``; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    from controller.scenario import ScenarioError
+    from fmu.build import FmuBuildError
+    from fmu.plant import PlantError
+
+    handlers = {"fmu": _cmd_fmu, "analyze": _cmd_analyze, "run": _cmd_run, "bench": _cmd_bench}
+    try:
+        return handlers[args.command](args)
+    except (CliError, ScenarioError, FmuBuildError, PlantError) as exc:
+        print(f"sil {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print(f"sil {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

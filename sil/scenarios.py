@@ -1,0 +1,43 @@
+"""Loading scenario files: the packaged cases (``--case 1``, ``--case 2``) or a user's TOML."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+from controller.scenario import Scenario, ScenarioError
+
+__all__ = ["SCENARIO_DIR", "load_case", "load_scenario_file"]
+
+SCENARIO_DIR = Path(__file__).parent / "scenarios"
+
+
+def load_scenario_file(path: str | Path) -> Scenario:
+    """Read and validate a scenario TOML file.
+
+    Raises
+    ------
+    ScenarioError
+        When the file cannot be read or parsed, or its content is invalid (naming the key).
+    """
+    path = Path(path)
+    try:
+        with path.open("rb") as handle:
+            data = tomllib.load(handle)
+    except OSError as exc:
+        raise ScenarioError(f"cannot read scenario {path}: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"scenario {path} is not valid TOML: {exc}") from None
+    try:
+        return Scenario.from_mapping(data)
+    except ScenarioError as exc:
+        raise ScenarioError(f"scenario {path}: {exc}") from None
+
+
+def load_case(case: int) -> Scenario:
+    """The paper's Case 1 or Case 2."""
+    path = SCENARIO_DIR / f"case{case}.toml"
+    if not path.is_file():
+        available = sorted(p.stem.removeprefix("case") for p in SCENARIO_DIR.glob("case*.toml"))
+        raise ScenarioError(f"no case {case}: available cases are {', '.join(available)}")
+    return load_scenario_file(path)
