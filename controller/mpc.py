@@ -270,7 +270,7 @@ class IncrementalMpc:
         J_xp = np.vstack((-np.eye(n), np.zeros_like(C)))
         cum_F = np.zeros((n, n_aug))
         cum_Phi = np.zeros((n, Nc * m))
-        for step in range(Np):
+        for step in range(self.tuning.state_constraint_steps):
             block = slice(step * n_aug, step * n_aug + n)
             cum_F = cum_F + F[block]
             cum_Phi = cum_Phi + Phi[block]
@@ -321,11 +321,11 @@ class IncrementalMpc:
         dU = self._K_full @ error_state
         m = self.model.n_inputs
         if self._solver is None:
-            return MpcSolution(dU[:m].copy(), "unconstrained", True, 0, (), self._cost(dU, q))
+            return MpcSolution(dU[:m], "unconstrained", True, 0, (), 0.5 * float(q @ dU))
         theta = self.theta(u_base, x, x_prev)
-        slack = theta - self.Gamma @ dU
-        if np.all(slack >= -_FEASIBILITY_TOL * (1.0 + np.abs(theta))):
-            return MpcSolution(dU[:m].copy(), "unconstrained", True, 0, (), self._cost(dU, q))
+        # The unconstrained optimum is the QP's optimum when it is feasible (convexity).
+        if float(np.max(self.Gamma @ dU - theta)) <= _FEASIBILITY_TOL:
+            return MpcSolution(dU[:m], "unconstrained", True, 0, (), 0.5 * float(q @ dU))
         result = self._solver.solve(q, theta)
         if result.solved:
             slack = theta - self.Gamma @ result.z

@@ -4,12 +4,18 @@ Two backends behind one :class:`QpSolver` protocol, both following OSQP's life c
 constant data (``H``, ``Gamma``) is given once, each solve passes the vectors ``q`` and
 ``Theta``.
 
-- :class:`OsqpSolver` (default): OSQP, factorised once, warm-started, polished.
+- :class:`OsqpSolver` (default): OSQP, factorised once, warm-started.
 - :class:`HildrethSolver`: Hildreth's dual coordinate-ascent procedure, the method the paper uses
   (eq. 17, after Wang, *Model Predictive Control System Design and Implementation Using MATLAB*).
 
-Both return a :class:`QpResult` and never raise inside a control loop: a problem they cannot solve
-is reported in ``status`` with ``solved = False``.
+Both finish with the same exact step (:func:`polish`): the active set their iterate points to
+is solved as an equality-constrained QP (the KKT system) and accepted only if it satisfies every
+KKT condition.  The result is then the QP's optimum to rounding, whichever backend found the active
+set, so the two agree to ~1e-12 rather than to an iterative tolerance, and a run does not depend
+on how many iterations a solver happened to take.
+
+Neither raises inside a control loop: a problem it cannot solve is reported in ``status`` with
+``solved = False``.
 """
 
 from __future__ import annotations
@@ -21,9 +27,20 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-__all__ = ["HildrethSolver", "OsqpSolver", "QpResult", "QpSolver", "SolverName", "make_solver"]
+__all__ = [
+    "HildrethSolver",
+    "OsqpSolver",
+    "QpResult",
+    "QpSolver",
+    "SolverName",
+    "make_solver",
+    "polish",
+    "polish_from",
+]
 
 SolverName = Literal["osqp", "hildreth"]
+
+_KKT_TOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -58,6 +75,67 @@ class QpSolver(Protocol):
         ...
 
 
+def polish(
+    H: np.ndarray,
+    q: np.ndarray,
+    Gamma: np.ndarray,
+    theta: np.ndarray,
+    active: np.ndarray,
+) -> np.ndarray | None:
+    """The exact optimum for a guessed active set, or ``None`` if the guess is wrong.
+
+    Solves ``[H A'; A 0] [z; lam] = [-q; theta_A]`` for the rows ``A`` of ``Gamma`` in ``active``
+    and accepts ``z`` only when ``lam >= 0`` and ``Gamma z <= theta`` (the KKT conditions).
+    """
+    n = H.shape[0]
+    A = Gamma[active]
+    k = A.shape[0]
+    if k > n:
+        return None
+    kkt = np.zeros((n + k, n + k))
+    kkt[:n, :n] = H
+    kkt[:n, n:] = A.T
+    kkt[n:, :n] = A
+    rhs = np.concatenate((-q, theta[active]))
+    try:
+        solution = np.linalg.solve(kkt, rhs)
+    except np.linalg.LinAlgError:
+        return None
+    z, lam = solution[:n], solution[n:]
+    scale = 1.0 + float(np.max(np.abs(theta))) if theta.size else 1.0
+    if k and float(lam.min()) < -_KKT_TOL * (1.0 + float(np.max(np.abs(lam)))):
+        return None
+    if theta.size and float(np.max(Gamma @ z - theta)) > _KKT_TOL * scale:
+        return None
+    return z if np.all(np.isfinite(z)) else None
+
+
+def polish_from(
+    H: np.ndarray,
+    q: np.ndarray,
+    Gamma: np.ndarray,
+    theta: np.ndarray,
+    z: np.ndarray,
+    multipliers: np.ndarray,
+) -> np.ndarray | None:
+    """:func:`polish` with the active sets an approximate primal-dual pair ``(z, lam)`` suggests.
+
+    Tried in turn: the rows with a clearly positive multiplier, then the rows with (almost) no
+    slack at ``z``.
+    """
+    scale = 1.0 + np.abs(theta)
+    top = float(np.max(multipliers)) if multipliers.size else 0.0
+    candidates = (
+        np.flatnonzero(multipliers > 1e-9 * max(top, 1e-12)),
+        np.flatnonzero(theta - Gamma @ z <= 1e-7 * scale),
+    )
+    for active in candidates:
+        exact = polish(H, q, Gamma, theta, active)
+        if exact is not None:
+            return exact
+    return None
+
+
 class OsqpSolver:
     """OSQP behind :class:`QpSolver`: set up once, update ``q`` and the upper bounds each solve.
 
@@ -68,30 +146,28 @@ class OsqpSolver:
     Gamma : ndarray of shape (m, n)
         Constraint matrix; its sparsity pattern is fixed at setup, so it is stored dense.
     tolerance : float
-        OSQP's ``eps_abs`` and ``eps_rel``; the result is polished onto the active set.
+        OSQP's ``eps_abs`` and ``eps_rel``: enough to identify the active set, which
+        :func:`polish` then solves exactly.
     """
 
     name = "osqp"
 
-    def __init__(self, H: np.ndarray, Gamma: np.ndarray, tolerance: float = 1e-10) -> None:
+    def __init__(self, H: np.ndarray, Gamma: np.ndarray, tolerance: float = 1e-6) -> None:
         n = H.shape[0]
-        self._n, self._m = n, Gamma.shape[0]
-        # Keep every entry in the pattern: scipy would drop explicit zeros.
-        P = _dense_pattern(np.triu(H), upper=True)
-        A = _dense_pattern(Gamma)
-        self._lower = np.full(self._m, -np.inf)
+        self._H, self._Gamma = H, Gamma
+        self._m = Gamma.shape[0]
         self._solver = osqp.OSQP()
         self._solver.setup(
-            P,
+            _dense_pattern(np.triu(H), upper=True),
             np.zeros(n),
-            A,
-            self._lower,
+            _dense_pattern(Gamma),
+            np.full(self._m, -np.inf),
             np.zeros(self._m),
             verbose=False,
-            polishing=False,
+            polishing=False,  # polishing prints on every solve; ours is silent and exact
             eps_abs=tolerance,
             eps_rel=tolerance,
-            max_iter=20000,
+            max_iter=4000,
             warm_starting=True,
         )
 
@@ -99,15 +175,20 @@ class OsqpSolver:
         """Solve for new ``q`` and ``theta`` (warm-started from the previous solution)."""
         self._solver.update(q=q, u=theta)
         result = self._solver.solve(raise_error=False)
-        status = str(result.info.status)
-        solved = result.info.status_val in (
+        iterations = int(result.info.iter)
+        if result.info.status_val not in (
             osqp.SolverStatus.OSQP_SOLVED,
             osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
-        )
+        ):
+            return QpResult(np.zeros(self._H.shape[0]), False, str(result.info.status), iterations)
         z = np.asarray(result.x, dtype=float)
-        if solved and not np.all(np.isfinite(z)):
-            solved, status = False, "non-finite solution"
-        return QpResult(z, solved, status, int(result.info.iter))
+        y = np.asarray(result.y, dtype=float)
+        exact = polish_from(self._H, q, self._Gamma, theta, z, y)
+        if exact is not None:
+            return QpResult(exact, True, "solved", iterations)
+        if not np.all(np.isfinite(z)):
+            return QpResult(z, False, "non-finite solution", iterations)
+        return QpResult(z, True, "solved inaccurate", iterations)
 
 
 def _dense_pattern(M: np.ndarray, upper: bool = False) -> sp.csc_matrix:
@@ -123,6 +204,8 @@ class HildrethSolver:
     The dual of the QP, ``min 1/2 lam' P lam + d' lam, lam >= 0`` with
     ``P = Gamma H^-1 Gamma'`` and ``d = Theta + Gamma H^-1 q``, is solved by cyclic coordinate
     ascent; then ``z = -H^-1 (q + Gamma' lam)``.  ``P`` and ``H^-1`` are constant and computed once.
+    Every ``check_every`` sweeps the active set ``{lam_i > 0}`` is tried with :func:`polish`, which
+    ends the iteration as soon as it is right.
 
     Parameters
     ----------
@@ -131,7 +214,10 @@ class HildrethSolver:
     tolerance : float
         Convergence threshold on the change of ``lam`` in one sweep (relative to its size).
     max_iterations : int
-        Number of sweeps after which the problem is declared not solved.
+        Sweeps after which the problem is declared not solved (an infeasible QP has an unbounded
+        dual and always ends here).
+    check_every : int
+        Sweeps between two attempts to finish exactly.
     """
 
     name = "hildreth"
@@ -140,9 +226,11 @@ class HildrethSolver:
         self,
         H: np.ndarray,
         Gamma: np.ndarray,
-        tolerance: float = 1e-13,
-        max_iterations: int = 5000,
+        tolerance: float = 1e-12,
+        max_iterations: int = 400,
+        check_every: int = 2,
     ) -> None:
+        self._H = H
         self._H_inv = np.linalg.inv(H)
         self._Gamma = Gamma
         self._H_inv_Gamma_t = self._H_inv @ Gamma.T
@@ -151,7 +239,9 @@ class HildrethSolver:
         self._P_diag = np.diag(P).copy()
         self._tolerance = tolerance
         self._max_iterations = max_iterations
+        self._check_every = check_every
         self._m = Gamma.shape[0]
+        self._gamma_norm = float(np.linalg.norm(Gamma))
 
     def solve(self, q: np.ndarray, theta: np.ndarray) -> QpResult:
         """Solve by Hildreth's procedure, starting from ``lam = 0``."""
@@ -160,6 +250,7 @@ class HildrethSolver:
         if np.all(d >= 0.0):
             return QpResult(z_unconstrained, True, "solved", 0)
         lam = np.zeros(self._m)
+        lam_checked = lam.copy()
         P_rows, P_diag = self._P_rows, self._P_diag
         for sweep in range(1, self._max_iterations + 1):
             change = 0.0
@@ -169,14 +260,40 @@ class HildrethSolver:
                 new = w if w > 0.0 else 0.0
                 change += (new - lam[i]) ** 2
                 lam[i] = new
-            scale = float(lam @ lam)
-            if scale > 1e24:  # the dual is unbounded: no z satisfies Gamma z <= theta
-                return QpResult(z_unconstrained, False, "primal infeasible", sweep)
-            if change <= self._tolerance**2 * max(scale, 1e-30):
+            converged = change <= self._tolerance**2 * max(float(lam @ lam), 1e-30)
+            if converged or sweep % self._check_every == 0:
                 z = z_unconstrained - self._H_inv_Gamma_t @ lam
-                return QpResult(z, bool(np.all(np.isfinite(z))), "solved", sweep)
+                exact = polish_from(self._H, q, self._Gamma, theta, z, lam)
+                if exact is not None:
+                    return QpResult(exact, True, "solved", sweep)
+                if self._is_farkas_ray(lam - lam_checked, theta):
+                    return QpResult(z, False, "primal infeasible", sweep)
+                lam_checked = lam.copy()
+            if converged:
+                z = z_unconstrained - self._H_inv_Gamma_t @ lam
+                feasible = float(np.max(self._Gamma @ z - theta)) <= 1e-7 * (
+                    1.0 + float(np.max(np.abs(theta)))
+                )
+                status = "solved inaccurate" if feasible else "primal infeasible"
+                return QpResult(z, feasible and bool(np.all(np.isfinite(z))), status, sweep)
         z = z_unconstrained - self._H_inv_Gamma_t @ lam
         return QpResult(z, False, "max iterations", self._max_iterations)
+
+
+    def _is_farkas_ray(self, ray: np.ndarray, theta: np.ndarray) -> bool:
+        """Whether the dual's growth ``ray`` certifies infeasibility (Farkas' lemma).
+
+        ``Gamma z <= theta`` has no solution iff some ``r >= 0`` has ``Gamma' r = 0`` and
+        ``theta' r < 0``; an unbounded dual grows along such an ``r``.
+        """
+        size = float(np.linalg.norm(ray))
+        if size == 0.0 or float(ray.min()) < -1e-12 * size:
+            return False
+        r = ray / size
+        residual = float(np.linalg.norm(self._Gamma.T @ r))
+        return residual <= 1e-6 * self._gamma_norm and float(theta @ r) < -1e-9 * (
+            1.0 + float(np.max(np.abs(theta)))
+        )
 
 
 def make_solver(name: SolverName, H: np.ndarray, Gamma: np.ndarray) -> QpSolver:

@@ -38,6 +38,9 @@ class MpcTuning:
         Stability factor ``0 < beta < 1``: IMPC's closed-loop poles lie inside ``|z| < beta``.
     discretization : {"euler", "zoh"}
         How the continuous model is sampled; the paper prints Euler matrices.
+    constraint_horizon : int, optional
+        Predicted-state constraints are imposed over the first ``Ncon`` steps only
+        (``1 <= Ncon <= Np``); ``None`` imposes them over the whole prediction horizon.
     """
 
     kind: MpcKind
@@ -49,6 +52,7 @@ class MpcTuning:
     tau: float = 1.0
     beta: float = 1.0
     discretization: Discretization = "euler"
+    constraint_horizon: int | None = None
 
     def __post_init__(self) -> None:
         if self.kind not in ("impc", "rmpc"):
@@ -61,6 +65,13 @@ class MpcTuning:
             raise ValueError(
                 f"prediction horizon Np = {self.prediction_horizon} is shorter than the control "
                 f"horizon Nc = {self.control_horizon}: choose Np >= Nc"
+            )
+        if self.constraint_horizon is not None and not (
+            1 <= self.constraint_horizon <= self.prediction_horizon
+        ):
+            raise ValueError(
+                f"constraint_horizon must be between 1 and Np = {self.prediction_horizon}, "
+                f"got {self.constraint_horizon}"
             )
         for name in ("output_weight", "input_weight"):
             value = getattr(self, name)
@@ -82,6 +93,13 @@ class MpcTuning:
                 raise ValueError(
                     f"IMPC needs 0 < beta < 1 (stability factor), got beta = {self.beta}"
                 )
+
+    @property
+    def state_constraint_steps(self) -> int:
+        """Steps of the prediction over which state constraints are imposed."""
+        if self.constraint_horizon is None:
+            return self.prediction_horizon
+        return self.constraint_horizon
 
     @property
     def sigma(self) -> float:

@@ -1,19 +1,19 @@
 """The closed loop in one process: N plant FMUs, N companions, lockstep (`sil run --inprocess`).
 
 Each TS tick ``k`` (``t = k T_T``): every companion computes its attitude target from the states at
-``k`` (its own and its neighbours'), then every vehicle tracks its target for one TS period with
-its attitude loop at ``T_R``.
+``k`` (its own and its neighbours'), encodes it as a MAVLink SET_ATTITUDE_TARGET, and every
+vehicle decodes it and tracks it for one TS period with its attitude loop at ``T_R``.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from bridge.attitude_target import AttitudeTargetCodec
 from controller.qp import SolverName
 from controller.scenario import Scenario
 from controller.tunings import Tuning
@@ -110,7 +110,6 @@ def fly_in_process(
     solver: SolverName = "osqp",
     fmu_path: Path | None = None,
     duration_s: float | None = None,
-    transport: Callable[[int, AttitudeTarget], AttitudeTarget] | None = None,
 ) -> FlightResult:
     """Fly a scenario with N plant FMUs and N controllers in this process.
 
@@ -126,8 +125,6 @@ def fly_in_process(
         Plant FMU (built on first use when omitted).
     duration_s : float, optional
         Override the scenario's duration.
-    transport : callable, optional
-        ``(uav, target) -> target`` applied between companion and vehicle (the wire encoding).
 
     Returns
     -------
@@ -154,6 +151,9 @@ def fly_in_process(
         vehicles = [
             Vehicle(i, plants[i], scenario, tuning, controller, solver) for i in range(n_uavs)
         ]
+        # Companion -> vehicle through the same MAVLink bytes as the distributed run.
+        senders = [AttitudeTargetCodec(i + 1, scenario.nominal.max_thrust_n) for i in range(n_uavs)]
+        receivers = [AttitudeTargetCodec(i + 1, scenario.plant.max_thrust_n) for i in range(n_uavs)]
         states = np.zeros((n_ticks, n_uavs, 12))
         refs = np.zeros((n_ticks, n_uavs, 3))
         targets = np.zeros((n_ticks, n_uavs, len(TARGET_FIELDS)))
@@ -175,8 +175,8 @@ def fly_in_process(
             row: list[TickDiagnostics] = []
             for i, companion in enumerate(companions):
                 target, diag = companion.tick(k, now[i], positions)
-                if transport is not None:
-                    target = transport(i, target)
+                wire = senders[i].encode(target, i + 1, round(t * 1000.0))
+                target = receivers[i].decode(wire).target
                 states[k, i] = now[i]
                 refs[k, i] = companion.reference(t)
                 targets[k, i] = _target_row(target)

@@ -53,7 +53,8 @@ class TickDiagnostics:
         )
 
 
-def _translational_limits(scenario: Scenario, tuning: Tuning) -> TranslationalLimits:
+def translational_limits(scenario: Scenario, tuning: Tuning) -> TranslationalLimits:
+    """The TS bounds of a scenario under a tuning (rate-limited force increments if asked)."""
     step = np.inf
     if tuning.limit_tilt_rate:
         step = (
@@ -98,7 +99,7 @@ class Companion:
         self.graph = scenario.formation(n_uavs)
         self.offset_m = self.graph.reference_offset(index)
         self.neighbours = self.graph.neighbours(index)
-        limits = _translational_limits(scenario, tuning)
+        limits = translational_limits(scenario, tuning)
         self._mpc: TranslationalController | None = None
         self._smc: SlidingModePosition | None = None
         if kind == "smc":

@@ -1,0 +1,135 @@
+"""MAVLink 2 SET_ATTITUDE_TARGET: the wire form of :class:`controller.types.AttitudeTarget`.
+
+The message is the one an ArduPilot or PX4 autopilot accepts from a companion computer:
+
+- ``target_system`` = the UAV's system id, ``target_component`` = 1 (the autopilot);
+- ``type_mask`` = 0: attitude, body rates and thrust are all used;
+- ``q`` = ``(w, x, y, z)``, the attitude of body FRD in local NED (``bridge.frames``);
+- body rates in FRD [rad/s], from the target's Euler-angle rates (eq. 20);
+- ``thrust`` = ``U1 / U1_max`` in ``[0, 1]``.
+
+Every field is float32 on the wire: the vehicle sees the quantised target, and so must any
+in-process reference run (it encodes and decodes the same bytes).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from bridge.frames import (
+    body_rates_to_euler_rates,
+    euler_rates_to_body_rates,
+    euler_to_quaternion_ned_frd,
+    flu_to_frd,
+    frd_to_flu,
+    quaternion_ned_frd_to_euler,
+)
+from controller.types import AttitudeTarget
+
+__all__ = [
+    "AUTOPILOT_COMPONENT",
+    "TYPE_MASK_ATTITUDE_RATES_THRUST",
+    "AttitudeTargetCodec",
+    "CodecError",
+    "DecodedAttitudeTarget",
+]
+
+TYPE_MASK_ATTITUDE_RATES_THRUST = 0
+AUTOPILOT_COMPONENT = 1
+
+
+class CodecError(ValueError):
+    """Bytes that are not one valid SET_ATTITUDE_TARGET."""
+
+
+@dataclass(frozen=True)
+class DecodedAttitudeTarget:
+    """A received SET_ATTITUDE_TARGET."""
+
+    source_system: int
+    source_component: int
+    target_system: int
+    target_component: int
+    time_boot_ms: int
+    type_mask: int
+    target: AttitudeTarget
+
+
+class AttitudeTargetCodec:
+    """Encode and decode SET_ATTITUDE_TARGET with pymavlink's generated MAVLink 2 classes.
+
+    Parameters
+    ----------
+    source_system : int
+        System id of the sender (the companion computer shares its UAV's id).
+    max_thrust_n : float
+        The thrust that the normalised value 1 stands for.
+    source_component : int
+        MAVLink component of the sender (default: onboard computer, 191).
+    """
+
+    def __init__(
+        self,
+        source_system: int,
+        max_thrust_n: float,
+        source_component: int = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER,
+    ) -> None:
+        if not 1 <= source_system <= 255:
+            raise ValueError(f"MAVLink system ids are 1..255, got {source_system}")
+        self.max_thrust_n = max_thrust_n
+        self._mav = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
+        self._parser = mavlink2.MAVLink(None)
+        self._parser.robust_parsing = False
+
+    def encode(self, target: AttitudeTarget, target_system: int, time_boot_ms: int) -> bytes:
+        """The MAVLink 2 frame for ``target`` addressed to ``target_system``."""
+        q = euler_to_quaternion_ned_frd(target.roll_rad, target.pitch_rad, target.yaw_rad)
+        rates_flu = euler_rates_to_body_rates(
+            target.roll_rad,
+            target.pitch_rad,
+            np.array([target.roll_rate_rad_s, target.pitch_rate_rad_s, target.yaw_rate_rad_s]),
+        )
+        p, q_rate, r = flu_to_frd(rates_flu)
+        thrust = min(max(target.thrust_n / self.max_thrust_n, 0.0), 1.0)
+        message = mavlink2.MAVLink_set_attitude_target_message(
+            int(time_boot_ms) & 0xFFFFFFFF,
+            target_system,
+            AUTOPILOT_COMPONENT,
+            TYPE_MASK_ATTITUDE_RATES_THRUST,
+            [float(v) for v in q],
+            float(p),
+            float(q_rate),
+            float(r),
+            float(thrust),
+        )
+        return bytes(message.pack(self._mav))
+
+    def decode(self, data: bytes) -> DecodedAttitudeTarget:
+        """Parse one frame; raises :class:`CodecError` on anything else."""
+        try:
+            message = self._parser.decode(bytearray(data))
+        except Exception as exc:  # pymavlink raises MAVError and struct errors
+            raise CodecError(f"not a valid MAVLink frame: {exc}") from None
+        if message.get_type() != "SET_ATTITUDE_TARGET":
+            raise CodecError(f"expected SET_ATTITUDE_TARGET, got {message.get_type()}")
+        q = np.array(message.q, dtype=float)
+        norm = float(np.linalg.norm(q))
+        if not np.all(np.isfinite(q)) or abs(norm - 1.0) > 1e-3:
+            raise CodecError(f"attitude quaternion is not unit length (|q| = {norm:.6f})")
+        rates = np.array([message.body_roll_rate, message.body_pitch_rate, message.body_yaw_rate])
+        if not np.all(np.isfinite(rates)) or not np.isfinite(message.thrust):
+            raise CodecError("non-finite body rate or thrust")
+        roll, pitch, yaw = quaternion_ned_frd_to_euler(q)
+        euler_rates = body_rates_to_euler_rates(roll, pitch, frd_to_flu(rates))
+        target = AttitudeTarget(
+            roll, pitch, yaw, float(euler_rates[0]), float(euler_rates[1]),
+            float(euler_rates[2]), float(message.thrust) * self.max_thrust_n, self.max_thrust_n,
+        )
+        header = message.get_header()
+        return DecodedAttitudeTarget(
+            header.srcSystem, header.srcComponent, message.target_system,
+            message.target_component, message.time_boot_ms, message.type_mask, target,
+        )
