@@ -80,7 +80,7 @@ class AttitudeTargetCodec:
         if not 1 <= source_system <= 255:
             raise ValueError(f"MAVLink system ids are 1..255, got {source_system}")
         self.max_thrust_n = max_thrust_n
-        self._mav = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
+        self.mav = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         self._parser = mavlink2.MAVLink(None)
         self._parser.robust_parsing = False
 
@@ -105,7 +105,7 @@ class AttitudeTargetCodec:
             float(r),
             float(thrust),
         )
-        return bytes(message.pack(self._mav))
+        return bytes(message.pack(self.mav))
 
     def decode(self, data: bytes) -> DecodedAttitudeTarget:
         """Parse one frame; raises :class:`CodecError` on anything else."""

@@ -29,7 +29,7 @@ import numpy as np
 import scipy.linalg
 
 from controller.models import AugmentedModel
-from controller.qp import QpSolver, SolverName, make_solver
+from controller.qp import QpResult, QpSolver, SolverName, make_solver, polish
 from controller.tuning import MpcTuning
 
 __all__ = ["IncrementalMpc", "MpcLimits", "MpcSolution", "dlqr", "prediction_matrices"]
@@ -229,6 +229,8 @@ class IncrementalMpc:
             else None
         )
         self.solver_name = solver
+        self._warm_active = np.zeros(0, dtype=int)
+        self._warm_relaxed = np.zeros(0, dtype=int)
 
     # ------------------------------------------------------------------ construction
     def _build_constraints(
@@ -326,18 +328,46 @@ class IncrementalMpc:
         # The unconstrained optimum is the QP's optimum when it is feasible (convexity).
         if float(np.max(self.Gamma @ dU - theta)) <= _FEASIBILITY_TOL:
             return MpcSolution(dU[:m], "unconstrained", True, 0, (), 0.5 * float(q @ dU))
+        # Warm active set: last tick's active constraints, solved exactly; accepted only if it
+        # satisfies the KKT conditions, so it is then the (unique) optimum.
+        warm = (
+            polish(self.H, q, self.Gamma, theta, self._warm_active)
+            if self._warm_active.size
+            else None
+        )
+        if warm is not None:
+            return MpcSolution(
+                warm[:m], "solved", True, 0, tuple(int(i) for i in self._warm_active),
+                self._cost(warm, q),
+            )
         result = self._solver.solve(q, theta)
         if result.solved:
             slack = theta - self.Gamma @ result.z
-            active = tuple(int(i) for i in np.flatnonzero(slack <= 1e-7 * (1.0 + np.abs(theta))))
+            active = np.flatnonzero(slack <= 1e-7 * (1.0 + np.abs(theta)))
+            self._warm_active = active
             return MpcSolution(
-                result.z[:m].copy(), result.status, True, result.iterations, active,
-                self._cost(result.z, q),
+                result.z[:m].copy(), result.status, True, result.iterations,
+                tuple(int(i) for i in active), self._cost(result.z, q),
             )
         status = f"infeasible: {result.status}"
         iterations = result.iterations
         if self._input_solver is not None:
-            relaxed = self._input_solver.solve(q, theta[self.input_rows])
+            rows = self.input_rows
+            relaxed_theta = theta[rows]
+            z = (
+                polish(self.H, q, self.Gamma[rows], relaxed_theta, self._warm_relaxed)
+                if self._warm_relaxed.size
+                else None
+            )
+            if z is not None:
+                relaxed = QpResult(z, True, "solved", 0)
+            else:
+                relaxed = self._input_solver.solve(q, relaxed_theta)
+                if relaxed.solved:
+                    slack = relaxed_theta - self.Gamma[rows] @ relaxed.z
+                    self._warm_relaxed = np.flatnonzero(
+                        slack <= 1e-7 * (1.0 + np.abs(relaxed_theta))
+                    )
             iterations += relaxed.iterations
             if relaxed.solved:
                 status += "; state constraints relaxed"

@@ -2,34 +2,35 @@
 
 Each TS tick ``k`` (``t = k T_T``): every companion computes its attitude target from the states at
 ``k`` (its own and its neighbours'), encodes it as a MAVLink SET_ATTITUDE_TARGET, and every
-vehicle decodes it and tracks it for one TS period with its attitude loop at ``T_R``.
+vehicle decodes it and tracks it for one TS period with its attitude loop at ``T_R``.  The two
+sides are the same :class:`~sil.lockstep.WorldCore` and :class:`~sil.lockstep.ControllerCore` as
+in the distributed run, wired by function calls, so both runs produce the same bytes.
 """
 
 from __future__ import annotations
 
-import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from bridge.attitude_target import AttitudeTargetCodec
 from controller.qp import SolverName
 from controller.scenario import Scenario
 from controller.tunings import Tuning
-from controller.types import ANGLES, POSITION, AttitudeTarget
-from fmu.plant import PlantError, open_fleet
-from sil.uav import Companion, ControllerKind, TickDiagnostics, Vehicle
+from controller.types import POSITION, AttitudeTarget
+from sil.lockstep import ControllerCore, Publication, WorldCore
+from sil.uav import ControllerKind, TickDiagnostics
 
-__all__ = ["FlightResult", "fly_in_process", "state_out_of_bounds"]
+__all__ = ["FlightResult", "LogSink", "fly_in_process"]
+
+#: Receives ``(tick, publications)`` of each tick, in the order the distributed run logs them.
+LogSink = Callable[[int, list[Publication]], None]
 
 TARGET_FIELDS = (
     "roll_rad", "pitch_rad", "yaw_rad", "roll_rate_rad_s", "pitch_rate_rad_s", "yaw_rate_rad_s",
     "thrust_n",
 )
-#: Tilt beyond which a run is stopped: the model's Euler angles are singular at pi/2.
-TILT_ENVELOPE_RAD = 0.5 * math.pi * 0.98
-POSITION_ENVELOPE_M = 1000.0
 
 
 @dataclass
@@ -86,18 +87,6 @@ class FlightResult:
         )
 
 
-def state_out_of_bounds(state: np.ndarray) -> str:
-    """A reason when a state has left the envelope the model is valid in, else ``""``."""
-    if not np.all(np.isfinite(state)):
-        return "non-finite state"
-    tilt = np.max(np.abs(state[ANGLES][:2]))
-    if tilt > TILT_ENVELOPE_RAD:
-        return f"tilt {tilt:.2f} rad beyond {TILT_ENVELOPE_RAD:.2f} rad"
-    if np.max(np.abs(state[POSITION])) > POSITION_ENVELOPE_M:
-        return f"position beyond {POSITION_ENVELOPE_M:.0f} m"
-    return ""
-
-
 def _target_row(target: AttitudeTarget) -> list[float]:
     return [getattr(target, name) for name in TARGET_FIELDS]
 
@@ -110,6 +99,8 @@ def fly_in_process(
     solver: SolverName = "osqp",
     fmu_path: Path | None = None,
     duration_s: float | None = None,
+    sink: LogSink | None = None,
+    command_timeout_s: float = 3.0,
 ) -> FlightResult:
     """Fly a scenario with N plant FMUs and N controllers in this process.
 
@@ -125,77 +116,63 @@ def fly_in_process(
         Plant FMU (built on first use when omitted).
     duration_s : float, optional
         Override the scenario's duration.
+    sink : callable, optional
+        Receives every tick's publications (to log the run as the distributed one does).
+    command_timeout_s : float
+        As for :class:`~sil.lockstep.WorldCore`.
 
     Returns
     -------
     FlightResult
         ``completed`` is False (with ``stop_reason``) when a state left its envelope.
     """
-    if n_uavs < 1:
-        raise ValueError(f"a formation needs at least one UAV, got {n_uavs}")
-    duration = scenario.duration_s if duration_s is None else duration_s
-    period = tuning.translational_period_s
-    n_ticks = math.floor(duration / period + 1e-9)
-    initial = scenario.initial_positions(n_uavs)
-    parameters = []
-    for i in range(n_uavs):
-        p = scenario.plant.fmu_parameters()
-        p.update(x0=initial[i, 0], y0=initial[i, 1], z0=initial[i, 2])
-        p["h_internal"] = min(1e-3, tuning.attitude_period_s)
-        parameters.append(p)
-    plants = open_fleet(n_uavs, fmu_path, parameters)
+    world = WorldCore(
+        scenario, tuning, n_uavs, controller, solver, fmu_path, command_timeout_s, duration_s
+    )
     try:
-        companions = [
-            Companion(i, n_uavs, scenario, tuning, controller, solver) for i in range(n_uavs)
+        controllers = [
+            ControllerCore(i + 1, n_uavs, scenario, tuning, controller, solver)
+            for i in range(n_uavs)
         ]
-        vehicles = [
-            Vehicle(i, plants[i], scenario, tuning, controller, solver) for i in range(n_uavs)
-        ]
-        # Companion -> vehicle through the same MAVLink bytes as the distributed run.
-        senders = [AttitudeTargetCodec(i + 1, scenario.nominal.max_thrust_n) for i in range(n_uavs)]
-        receivers = [AttitudeTargetCodec(i + 1, scenario.plant.max_thrust_n) for i in range(n_uavs)]
+        n_ticks = world.n_ticks
         states = np.zeros((n_ticks, n_uavs, 12))
         refs = np.zeros((n_ticks, n_uavs, 3))
         targets = np.zeros((n_ticks, n_uavs, len(TARGET_FIELDS)))
         peaks = np.zeros((n_ticks, n_uavs, 4))
         diagnostics: list[list[TickDiagnostics]] = []
         reason = ""
-        k_done = 0
-        for k in range(n_ticks):
-            t = k * period
-            now = np.array([v.state for v in vehicles])
-            reason = next(
-                (f"UAV {i + 1}: {r}" for i, s in enumerate(now) if (r := state_out_of_bounds(s))),
-                "",
-            )
-            if reason:
-                reason = f"{reason} at t = {t:.2f} s"
-                break
-            positions = now[:, POSITION]
+        while not world.finished:
+            k = world.tick
+            publications = world.publish_tick()
+            now = world.states()
+            states[k] = now
+            by_uav = {i + 1: now[i] for i in range(n_uavs)}
+            commands: dict[int, bytes] = {}
             row: list[TickDiagnostics] = []
-            for i, companion in enumerate(companions):
-                target, diag = companion.tick(k, now[i], positions)
-                wire = senders[i].encode(target, i + 1, round(t * 1000.0))
-                target = receivers[i].decode(wire).target
-                states[k, i] = now[i]
-                refs[k, i] = companion.reference(t)
-                targets[k, i] = _target_row(target)
-                row.append(diag)
-                try:
-                    peaks[k, i] = vehicles[i].fly(target, t)
-                except PlantError as exc:
-                    reason = f"UAV {i + 1}: plant error at t = {t:.2f} s: {exc}"
-                    break
+            for core in controllers:
+                out = core.on_tick(k, {j: by_uav[j] for j in core.sources})
+                publications.extend(out)
+                commands[core.uav] = out[-1].payload
+                assert core.last_output is not None
+                refs[k, core.uav - 1] = core.last_output.reference_m
+                row.append(core.last_output.diagnostics)
             diagnostics.append(row)
-            k_done = k + 1
-            if reason:
+            step = world.step(commands)
+            publications.extend(step.publications)
+            for i in range(n_uavs):
+                targets[k, i] = _target_row(world.applied_target(i + 1))
+                peaks[k, i] = world.last_peaks(i + 1)
+            if sink is not None:
+                sink(k, publications)
+            if step.stop_reason:
+                reason = step.stop_reason
                 break
+        k_done = len(diagnostics)
         return FlightResult(
             scenario, tuning, controller,
-            np.arange(k_done) * period, states[:k_done], refs[:k_done], targets[:k_done],
-            peaks[:k_done], diagnostics, completed=not reason, stop_reason=reason,
-            attitude_qp_failures=sum(v.attitude_failures for v in vehicles),
+            np.arange(k_done) * tuning.translational_period_s, states[:k_done], refs[:k_done],
+            targets[:k_done], peaks[:k_done], diagnostics, completed=not reason,
+            stop_reason=reason, attitude_qp_failures=world.attitude_qp_failures(),
         )
     finally:
-        for plant in plants:
-            plant.close()
+        world.close()

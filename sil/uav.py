@@ -23,13 +23,31 @@ from controller.tunings import Tuning
 from controller.types import POSITION, AttitudeTarget
 from fmu.plant import QuadrotorPlant
 
-__all__ = ["CONTROLLER_KINDS", "Companion", "ControllerKind", "TickDiagnostics", "Vehicle"]
+__all__ = [
+    "CONTROLLER_KINDS",
+    "Companion",
+    "CompanionOutput",
+    "ControllerKind",
+    "TickDiagnostics",
+    "Vehicle",
+    "translational_limits",
+]
 
 ControllerKind = Literal["impc", "rmpc", "smc"]
 CONTROLLER_KINDS: tuple[ControllerKind, ...] = ("impc", "rmpc", "smc")
 
 CONTROL_INPUTS = ("thrust", "torque_roll", "torque_pitch", "torque_yaw")
 DISTURBANCE_INPUTS = ("dist_roll", "dist_pitch", "dist_yaw", "dist_x", "dist_y", "dist_z")
+
+
+@dataclass(frozen=True)
+class CompanionOutput:
+    """What a companion produces at one tick."""
+
+    target: AttitudeTarget
+    diagnostics: TickDiagnostics
+    reference_m: np.ndarray
+    consensus_n: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -115,9 +133,7 @@ class Companion:
         """This UAV's reference position at ``t``."""
         return self.scenario.trajectory.sample(t, self.offset_m).position_m
 
-    def tick(
-        self, k: int, own_state: np.ndarray, positions_m: np.ndarray
-    ) -> tuple[AttitudeTarget, TickDiagnostics]:
+    def tick(self, k: int, own_state: np.ndarray, positions_m: np.ndarray) -> CompanionOutput:
         """One TS tick ``k``.
 
         Parameters
@@ -135,10 +151,13 @@ class Companion:
         positions[self.index] = own_state[POSITION]
         u_c = self.graph.consensus_force(self.index, positions)
         if self._smc is not None:
-            return self._smc.step(own_state, reference, u_c), TickDiagnostics.of(None)
-        assert self._mpc is not None
-        target, solution = self._mpc.step(own_state, reference, u_c)
-        return target, TickDiagnostics.of(solution)
+            target = self._smc.step(own_state, reference, u_c)
+            diagnostics = TickDiagnostics.of(None)
+        else:
+            assert self._mpc is not None
+            target, solution = self._mpc.step(own_state, reference, u_c)
+            diagnostics = TickDiagnostics.of(solution)
+        return CompanionOutput(target, diagnostics, reference.position_m, u_c)
 
 
 class Vehicle:

@@ -1,0 +1,314 @@
+"""The two sides of a lockstep run, independent of how they talk.
+
+:class:`WorldCore` owns the simulation clock, the N vehicles (attitude loop + plant FMU) and the
+rules for commands (wrong system id, missing or late commands, failsafe).  :class:`ControllerCore`
+is one UAV's companion computer.  They exchange only payload bytes (``sil.protocol``): the
+in-process run wires them with function calls, the distributed run with Zenoh — so both produce the
+same bytes, tick for tick.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from bridge.attitude_target import AttitudeTargetCodec, CodecError
+from controller.qp import SolverName
+from controller.scenario import Scenario
+from controller.tunings import Tuning
+from controller.types import POSITION, AttitudeTarget
+from fmu.plant import PlantError, QuadrotorPlant, open_fleet
+from sil.envelope import state_out_of_bounds
+from sil.protocol import (
+    CompanionLink,
+    clock_payload,
+    decode_attitude_target,
+    diagnostics_payload,
+    event_payload,
+    inputs_payload,
+    state_payload,
+    timing_payload,
+)
+from sil.uav import Companion, CompanionOutput, ControllerKind, Vehicle
+
+__all__ = ["ControllerCore", "Publication", "WorldCore"]
+
+
+@dataclass(frozen=True)
+class Publication:
+    """One message to publish: ``topic`` relative to ``sil/<run>/``."""
+
+    topic: str
+    payload: bytes
+
+
+def uav_topic(uav: int, leaf: str) -> str:
+    """``uav/<uav>/<leaf>``."""
+    return f"uav/{uav}/{leaf}"
+
+
+class ControllerCore:
+    """UAV ``uav``'s companion computer (1-based id) as a function of state payloads.
+
+    Parameters
+    ----------
+    uav : int
+        1-based UAV id (also its MAVLink system id).
+    n_uavs, scenario, tuning, kind, solver
+        The run's configuration.
+    """
+
+    def __init__(
+        self,
+        uav: int,
+        n_uavs: int,
+        scenario: Scenario,
+        tuning: Tuning,
+        kind: ControllerKind,
+        solver: SolverName = "osqp",
+    ) -> None:
+        self.uav = uav
+        self.companion = Companion(uav - 1, n_uavs, scenario, tuning, kind, solver)
+        self.link = CompanionLink(uav, scenario.nominal.max_thrust_n, tuning.translational_period_s)
+        self.period_s = tuning.translational_period_s
+        self.n_uavs = n_uavs
+        #: The UAVs whose states this controller needs (itself and its neighbours), 1-based.
+        self.sources = tuple(sorted({uav, *(j + 1 for j in self.companion.neighbours)}))
+        self.last_output: CompanionOutput | None = None
+
+    def on_tick(self, tick: int, states: Mapping[int, np.ndarray]) -> list[Publication]:
+        """Publications for ``tick`` given the states of :attr:`sources` (1-based keys).
+
+        The attitude target comes last: when the world holds it, the rest of the tick is out.
+        """
+        started = time.perf_counter_ns()
+        positions = np.zeros((self.n_uavs, 3))
+        for j, state in states.items():
+            positions[j - 1] = state[POSITION]
+        output = self.companion.tick(tick, states[self.uav], positions)
+        self.last_output = output
+        t = tick * self.period_s
+        target = self.link.attitude_target(tick, t, output.target)
+        elapsed_us = (time.perf_counter_ns() - started) / 1e3
+        out = [
+            Publication(uav_topic(self.uav, "diag"), diagnostics_payload(tick, self.uav, output)),
+            Publication(uav_topic(self.uav, "timing"), timing_payload(tick, self.uav, elapsed_us)),
+        ]
+        heartbeat = self.link.heartbeat(tick)
+        if heartbeat is not None:
+            out.append(Publication(uav_topic(self.uav, "heartbeat"), heartbeat))
+        out.append(Publication(uav_topic(self.uav, "attitude_target"), target))
+        return out
+
+
+@dataclass
+class _VehicleSlot:
+    vehicle: Vehicle
+    codec: AttitudeTargetCodec
+    target: AttitudeTarget
+    last_command_s: float = 0.0
+    failsafe: bool = False
+    lost: bool = False
+    peaks: np.ndarray = field(default_factory=lambda: np.zeros(4))
+
+
+@dataclass
+class WorldStep:
+    """What one :meth:`WorldCore.step` produced."""
+
+    publications: list[Publication] = field(default_factory=list)
+    stop_reason: str = ""
+
+
+class WorldCore:
+    """The simulated world: clock, N vehicles, command rules.
+
+    Parameters
+    ----------
+    scenario, tuning, n_uavs, kind, solver
+        The run's configuration (the attitude loop follows ``kind``).
+    fmu_path : Path, optional
+        The plant FMU (built on first use when omitted).
+    command_timeout_s : float
+        Simulated seconds without a valid command after which a vehicle enters failsafe
+        (level attitude, hover thrust), as ArduPilot's GUID_TIMEOUT.
+    duration_s : float, optional
+        Override of the scenario's duration.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        tuning: Tuning,
+        n_uavs: int,
+        kind: ControllerKind,
+        solver: SolverName = "osqp",
+        fmu_path: Path | None = None,
+        command_timeout_s: float = 3.0,
+        duration_s: float | None = None,
+    ) -> None:
+        if n_uavs < 1:
+            raise ValueError(f"a formation needs at least one UAV, got {n_uavs}")
+        self.scenario, self.tuning, self.n_uavs = scenario, tuning, n_uavs
+        self.period_s = tuning.translational_period_s
+        duration = scenario.duration_s if duration_s is None else duration_s
+        self.n_ticks = math.floor(duration / self.period_s + 1e-9)
+        self.command_timeout_s = command_timeout_s
+        initial = scenario.initial_positions(n_uavs)
+        parameters = []
+        for i in range(n_uavs):
+            p = scenario.plant.fmu_parameters()
+            p.update(x0=initial[i, 0], y0=initial[i, 1], z0=initial[i, 2])
+            p["h_internal"] = min(1e-3, tuning.attitude_period_s)
+            parameters.append(p)
+        self._plants: list[QuadrotorPlant] = open_fleet(n_uavs, fmu_path, parameters)
+        hover = scenario.nominal.hover_thrust_n
+        self._failsafe_target = AttitudeTarget.level(hover, scenario.nominal.max_thrust_n)
+        try:
+            self._slots = [
+                _VehicleSlot(
+                    Vehicle(i, self._plants[i], scenario, tuning, kind, solver),
+                    AttitudeTargetCodec(i + 1, scenario.plant.max_thrust_n),
+                    self._failsafe_target,
+                )
+                for i in range(n_uavs)
+            ]
+        except BaseException:
+            self.close()
+            raise
+        self.tick = 0
+
+    @property
+    def time_s(self) -> float:
+        """Simulation time of the current tick."""
+        return self.tick * self.period_s
+
+    @property
+    def finished(self) -> bool:
+        """All ticks flown."""
+        return self.tick >= self.n_ticks
+
+    def states(self) -> np.ndarray:
+        """Current states, shape (N, 12)."""
+        return np.array([slot.vehicle.state for slot in self._slots])
+
+    def publish_tick(self) -> list[Publication]:
+        """The clock and every UAV's state at the current tick."""
+        t = self.time_s
+        out = [Publication("clock", clock_payload(self.tick, t))]
+        for i, slot in enumerate(self._slots):
+            out.append(
+                Publication(
+                    uav_topic(i + 1, "state"),
+                    state_payload(self.tick, t, i + 1, slot.vehicle.state, slot.failsafe),
+                )
+            )
+        return out
+
+    def event(self, kind: str, text: str, uav: int = 0) -> Publication:
+        """A run event at the current time."""
+        return Publication("event", event_payload(self.time_s, kind, text, uav))
+
+    def mark_lost(self, uav: int, reason: str) -> Publication | None:
+        """UAV ``uav``'s controller is gone: failsafe from now on. ``None`` if already known."""
+        slot = self._slots[uav - 1]
+        if slot.lost:
+            return None
+        slot.lost = True
+        slot.failsafe = True
+        slot.target = self._failsafe_target
+        return self.event("controller_lost", reason, uav)
+
+    def is_lost(self, uav: int) -> bool:
+        """Whether UAV ``uav``'s controller has been declared lost."""
+        return self._slots[uav - 1].lost
+
+    def step(self, commands: Mapping[int, bytes]) -> WorldStep:
+        """Apply this tick's commands (1-based UAV -> attitude-target payload) and fly one period.
+
+        A UAV without a (valid) command keeps its last target; past ``command_timeout_s`` it
+        flies the failsafe target.  The step ends with the actuator report of every UAV.
+        """
+        result = WorldStep()
+        t = self.time_s
+        for i, slot in enumerate(self._slots):
+            uav = i + 1
+            payload = commands.get(uav)
+            if payload is not None and not slot.lost:
+                accepted = self._accept(uav, slot, payload, result)
+                if accepted is not None:
+                    if slot.failsafe:
+                        result.publications.append(
+                            self.event("failsafe_exit", "commands resumed", uav)
+                        )
+                    slot.target, slot.last_command_s, slot.failsafe = accepted, t, False
+            if not slot.failsafe and t - slot.last_command_s >= self.command_timeout_s:
+                slot.failsafe, slot.target = True, self._failsafe_target
+                result.publications.append(
+                    self.event(
+                        "failsafe",
+                        f"no command for {t - slot.last_command_s:.2f} s: level, hover thrust",
+                        uav,
+                    )
+                )
+        for i, slot in enumerate(self._slots):
+            try:
+                slot.peaks = peaks = slot.vehicle.fly(slot.target, t)
+            except PlantError as exc:
+                result.stop_reason = f"UAV {i + 1}: plant error at t = {t:.2f} s: {exc}"
+                return result
+            result.publications.append(
+                Publication(
+                    uav_topic(i + 1, "inputs"),
+                    inputs_payload(
+                        self.tick, i + 1, peaks, slot.vehicle.attitude_failures, slot.failsafe
+                    ),
+                )
+            )
+        self.tick += 1
+        for i, slot in enumerate(self._slots):
+            reason = state_out_of_bounds(slot.vehicle.state)
+            if reason:
+                result.stop_reason = f"UAV {i + 1}: {reason} at t = {self.time_s:.2f} s"
+                break
+        return result
+
+    def _accept(
+        self, uav: int, slot: _VehicleSlot, payload: bytes, result: WorldStep
+    ) -> AttitudeTarget | None:
+        try:
+            tick, sender, decoded = decode_attitude_target(payload, slot.codec)
+        except (CodecError, ValueError) as exc:
+            result.publications.append(self.event("command_rejected", str(exc), uav))
+            return None
+        problem = ""
+        if decoded.target_system != uav or sender != uav:  # type: ignore[attr-defined]
+            problem = f"addressed to system {decoded.target_system}"  # type: ignore[attr-defined]
+        elif tick > self.tick:
+            problem = f"command for future tick {tick}"
+        if problem:
+            result.publications.append(self.event("command_rejected", problem, uav))
+            return None
+        return decoded.target  # type: ignore[attr-defined]
+
+    def applied_target(self, uav: int) -> AttitudeTarget:
+        """The target UAV ``uav`` flew in the last step (as decoded from the wire)."""
+        return self._slots[uav - 1].target
+
+    def last_peaks(self, uav: int) -> np.ndarray:
+        """Peak ``|U1..U4|`` of UAV ``uav`` over the last step."""
+        return self._slots[uav - 1].peaks
+
+    def attitude_qp_failures(self) -> int:
+        """Attitude-loop QPs that could not be solved, over all vehicles."""
+        return sum(slot.vehicle.attitude_failures for slot in self._slots)
+
+    def close(self) -> None:
+        """Free the plant instances."""
+        for plant in self._plants:
+            plant.close()

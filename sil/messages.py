@@ -1,0 +1,135 @@
+"""The messages that cross Zenoh (and land in the MCAP log), as protobuf types.
+
+Defined here in code (no ``protoc`` step): one ``sil/messages.proto`` file descriptor built with
+``descriptor_pb2``, so the log can embed its schema and Foxglove decodes every channel.
+
+Key expressions, under ``sil/<run>/``:
+
+===========================  ====================  =============================================
+key                          type                  sent by
+===========================  ====================  =============================================
+``uav/<i>/state``            VehicleState          world, each tick (``i`` = 1..N)
+``uav/<i>/attitude_target``  MavlinkFrame          controller i: SET_ATTITUDE_TARGET bytes
+``uav/<i>/diag``             ControllerDiagnostics controller i, each tick
+``uav/<i>/heartbeat``        Heartbeat             controller i, 1 Hz: MAVLink HEARTBEAT bytes
+``uav/<i>/inputs``           VehicleInputs         world, each tick: actuator peaks, failsafe
+``uav/<i>/timing``           Timing                controller i (wall clock: not deterministic)
+``clock``                    Clock                 world, each tick
+``event``                    RunEvent              anyone: faults, failsafe, refusals
+===========================  ====================  =============================================
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+__all__ = [
+    "STATE_FIELDS",
+    "Clock",
+    "ControllerDiagnostics",
+    "Heartbeat",
+    "MavlinkFrame",
+    "RunEvent",
+    "Timing",
+    "VehicleInputs",
+    "VehicleState",
+    "message_class",
+]
+
+STATE_FIELDS = (
+    "x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "phi_dot", "theta_dot", "psi_dot",
+)
+
+_T = descriptor_pb2.FieldDescriptorProto
+_MESSAGES: dict[str, list[tuple[str, int, int]]] = {
+    "VehicleState": [
+        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
+        ("time_s", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
+        *((name, _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL) for name in STATE_FIELDS),
+        ("failsafe", _T.TYPE_BOOL, _T.LABEL_OPTIONAL),
+    ],
+    "MavlinkFrame": [
+        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
+        ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
+        ("frame", _T.TYPE_BYTES, _T.LABEL_OPTIONAL),
+    ],
+    "ControllerDiagnostics": [
+        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
+        ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
+        ("status", _T.TYPE_STRING, _T.LABEL_OPTIONAL),
+        ("solved", _T.TYPE_BOOL, _T.LABEL_OPTIONAL),
+        ("iterations", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
+        ("active_constraints", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
+        ("cost", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("ref_x", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("ref_y", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("ref_z", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("consensus_x", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("consensus_y", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("consensus_z", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+    ],
+    "VehicleInputs": [
+        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
+        ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
+        ("peak_thrust_n", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("peak_u2", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("peak_u3", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("peak_u4", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("attitude_qp_failures", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
+        ("failsafe", _T.TYPE_BOOL, _T.LABEL_OPTIONAL),
+    ],
+    "Heartbeat": [
+        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
+        ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
+        ("frame", _T.TYPE_BYTES, _T.LABEL_OPTIONAL),
+    ],
+    "Timing": [
+        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
+        ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
+        ("solve_time_us", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+    ],
+    "Clock": [
+        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
+        ("time_s", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+    ],
+    "RunEvent": [
+        ("time_s", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("kind", _T.TYPE_STRING, _T.LABEL_OPTIONAL),
+        ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
+        ("text", _T.TYPE_STRING, _T.LABEL_OPTIONAL),
+    ],
+}
+
+
+def _build_pool() -> descriptor_pool.DescriptorPool:
+    file_proto = descriptor_pb2.FileDescriptorProto(
+        name="sil/messages.proto", package="sil", syntax="proto3"
+    )
+    for name, fields in _MESSAGES.items():
+        message = file_proto.message_type.add(name=name)
+        for number, (field_name, field_type, label) in enumerate(fields, start=1):
+            message.field.add(name=field_name, number=number, type=field_type, label=label)
+    pool = descriptor_pool.DescriptorPool()
+    pool.Add(file_proto)
+    return pool
+
+
+_POOL = _build_pool()
+
+
+def message_class(name: str) -> Any:
+    """The generated protobuf class ``sil.<name>``."""
+    return message_factory.GetMessageClass(_POOL.FindMessageTypeByName(f"sil.{name}"))
+
+
+VehicleState = message_class("VehicleState")
+MavlinkFrame = message_class("MavlinkFrame")
+ControllerDiagnostics = message_class("ControllerDiagnostics")
+Timing = message_class("Timing")
+Clock = message_class("Clock")
+RunEvent = message_class("RunEvent")
+VehicleInputs = message_class("VehicleInputs")
+Heartbeat = message_class("Heartbeat")
