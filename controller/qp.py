@@ -25,6 +25,7 @@ from typing import Literal, Protocol
 
 import numpy as np
 import osqp
+import scipy.linalg
 import scipy.sparse as sp
 
 __all__ = [
@@ -88,10 +89,9 @@ def polish(
     and accepts ``z`` only when ``lam >= 0`` and ``Gamma z <= theta`` (the KKT conditions).
     """
     n = H.shape[0]
+    active = _independent_rows(Gamma, np.asarray(active, dtype=int))
     A = Gamma[active]
     k = A.shape[0]
-    if k > n:
-        return None
     kkt = np.zeros((n + k, n + k))
     kkt[:n, :n] = H
     kkt[:n, n:] = A.T
@@ -108,6 +108,19 @@ def polish(
     if theta.size and float(np.max(Gamma @ z - theta)) > _KKT_TOL * scale:
         return None
     return z if np.all(np.isfinite(z)) else None
+
+
+def _independent_rows(Gamma: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """A linearly independent subset of the rows ``active`` (degenerate active sets)."""
+    if active.size <= 1:
+        return active
+    A = Gamma[active]
+    _, R, pivots = scipy.linalg.qr(A.T, mode="economic", pivoting=True)
+    diag = np.abs(np.diag(R))
+    rank = int(np.sum(diag > 1e-10 * max(float(diag[0]), 1e-300)))
+    if rank == active.size:
+        return active
+    return np.sort(active[pivots[:rank]])
 
 
 def polish_from(
@@ -227,7 +240,7 @@ class HildrethSolver:
         H: np.ndarray,
         Gamma: np.ndarray,
         tolerance: float = 1e-12,
-        max_iterations: int = 400,
+        max_iterations: int = 20000,
         check_every: int = 2,
     ) -> None:
         self._H = H
@@ -277,6 +290,9 @@ class HildrethSolver:
                 status = "solved inaccurate" if feasible else "primal infeasible"
                 return QpResult(z, feasible and bool(np.all(np.isfinite(z))), status, sweep)
         z = z_unconstrained - self._H_inv_Gamma_t @ lam
+        exact = polish_from(self._H, q, self._Gamma, theta, z, lam)
+        if exact is not None:
+            return QpResult(exact, True, "solved", self._max_iterations)
         return QpResult(z, False, "max iterations", self._max_iterations)
 
 

@@ -79,22 +79,46 @@ def build_parser() -> argparse.ArgumentParser:
     analyze.add_argument("--plot", type=Path, default=None,
                          help="PNG of the poles (default: logs/poles-<tuning>.png)")
 
-    run = sub.add_parser("run", help="fly a formation scenario")
-    which = run.add_mutually_exclusive_group()
-    which.add_argument("--case", type=int, default=2, help="the paper's case 1 or 2 (default 2)")
-    which.add_argument("--scenario", type=Path, help="a scenario TOML file instead of --case")
-    run.add_argument("--uavs", type=_positive_int, default=3, help="formation size (default 3)")
-    run.add_argument("--controller", choices=("impc", "rmpc", "smc"), default="impc",
-                     help="formation controller (default: %(default)s)")
-    run.add_argument("--tuning", choices=("default", "paper"), default="default",
-                     help="controller tuning (default: %(default)s)")
-    run.add_argument("--solver", choices=("osqp", "hildreth"), default="osqp",
-                     help="QP solver (default: %(default)s)")
-    run.add_argument("--duration", type=_positive_float, default=None,
-                     help="override the scenario's duration [s]")
+    from sil.run_command import add_run_arguments
+
+    run = sub.add_parser(
+        "run",
+        help="fly a formation: world, a controller process per UAV and the recorder over Zenoh",
+    )
+    add_run_arguments(run, _positive_int, _positive_float)
     run.add_argument("--inprocess", action="store_true",
                      help="fly every UAV in this one process (the lockstep reference)")
-    run.add_argument("--json", action="store_true", help="print the summary metrics as JSON")
+    run.add_argument("--log", type=Path, default=None,
+                     help="MCAP log to write (default: logs/<run id>.mcap)")
+    run.add_argument("--run-id", default=None, help="run id (default: scenario, controller, time)")
+    run.add_argument("--listen", default=None,
+                     help="the world's Zenoh endpoint (default: a free tcp/127.0.0.1 port)")
+    run.add_argument("--json", action="store_true", help="print the summary as JSON")
+    run.set_defaults(argv=None)
+
+    world = sub.add_parser("world", help="serve a run: the vehicles, the clock, the Zenoh hub")
+    add_run_arguments(world, _positive_int, _positive_float)
+    world.add_argument("--listen", default="tcp/127.0.0.1:7447",
+                       help="Zenoh endpoint to listen on (default: %(default)s; "
+                            "tcp/0.0.0.0:PORT to accept other machines)")
+    world.add_argument("--run-id", default=None, help="run id (default: generated)")
+    world.add_argument("--startup-timeout", type=_positive_float, default=120.0,
+                       help="seconds to wait for every controller (and the recorder)")
+    world.add_argument("--no-recorder", action="store_true",
+                       help="start without waiting for a recorder")
+
+    ctl = sub.add_parser("controller", help="fly one UAV of a run from this process")
+    ctl.add_argument("--uav", type=_positive_int, required=True, help="the UAV (1-based)")
+    ctl.add_argument("--connect", required=True, help="the world's endpoint, tcp/HOST:PORT")
+    ctl.add_argument("--run", default=None, help="run id (default: the only run reachable)")
+    ctl.add_argument("--zenoh-config", type=Path, default=None, help="Zenoh JSON5 config")
+
+    rec = sub.add_parser("record", help="record a run to an MCAP log")
+    rec.add_argument("--connect", required=True, help="the world's endpoint, tcp/HOST:PORT")
+    rec.add_argument("--run", required=True, help="run id")
+    rec.add_argument("--log", type=Path, required=True, help="MCAP file to write")
+    rec.add_argument("--command-line", default=None, help="command line to store in the log")
+    rec.add_argument("--zenoh-config", type=Path, default=None, help="Zenoh JSON5 config")
 
     bench = sub.add_parser("bench", help="benchmarks that print figures and check targets")
     bench.add_argument("what", choices=("fmu", "controller"), help="what to measure")
@@ -163,34 +187,6 @@ def _json_default(value: object) -> object:
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
-    from controller.tunings import get_tuning
-    from sil.closed_loop import fly_in_process
-    from sil.report import flight_metrics, print_flight_summary
-    from sil.scenarios import load_case, load_scenario_file
-
-    scenario = load_scenario_file(args.scenario) if args.scenario else load_case(args.case)
-    if not args.inprocess:
-        print(
-            "note: the distributed run (a controller process per UAV over Zenoh) is not built "
-            "yet; flying in one process",
-            file=sys.stderr,
-        )
-    result = fly_in_process(
-        scenario, get_tuning(args.tuning), args.uavs, args.controller, args.solver,
-        duration_s=args.duration,
-    )
-    if args.json:
-        print(json.dumps({
-            "completed": result.completed,
-            "stop_reason": result.stop_reason,
-            "uavs": flight_metrics(result),
-        }))
-    else:
-        print_flight_summary(result)
-    return 0
-
-
 def _cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "fmu":
         from benchmarks import bench_fmu
@@ -207,11 +203,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     from controller.scenario import ScenarioError
     from fmu.build import FmuBuildError
     from fmu.plant import PlantError
+    from sil.run_command import UsageError, cmd_controller, cmd_record, cmd_run, cmd_world
 
-    handlers = {"fmu": _cmd_fmu, "analyze": _cmd_analyze, "run": _cmd_run, "bench": _cmd_bench}
+    handlers = {
+        "fmu": _cmd_fmu, "analyze": _cmd_analyze, "run": cmd_run, "bench": _cmd_bench,
+        "world": cmd_world, "controller": cmd_controller, "record": cmd_record,
+    }
     try:
         return handlers[args.command](args)
-    except (CliError, ScenarioError, FmuBuildError, PlantError) as exc:
+    except (CliError, UsageError, ScenarioError, FmuBuildError, PlantError) as exc:
         print(f"sil {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:

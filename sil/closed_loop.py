@@ -162,11 +162,15 @@ def fly_in_process(
             for i in range(n_uavs):
                 targets[k, i] = _target_row(world.applied_target(i + 1))
                 peaks[k, i] = world.last_peaks(i + 1)
-            if sink is not None:
-                sink(k, publications)
             if step.stop_reason:
                 reason = step.stop_reason
+                publications.append(world.event("stopped", reason))
+            if sink is not None:
+                sink(k, publications)
+            if reason:
                 break
+        if sink is not None:  # as the distributed world ends a run
+            sink(world.tick, [world.event("end", "stopped" if reason else "completed")])
         k_done = len(diagnostics)
         return FlightResult(
             scenario, tuning, controller,

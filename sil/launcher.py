@@ -1,0 +1,139 @@
+"""``sil run``: the world, one controller process per UAV and the recorder, started together.
+
+Every child runs ``python -m sil.cli <world|controller|record>`` in a session of its own and is
+told to terminate if this process dies (``PR_SET_PDEATHSIG``).  Ctrl-C or SIGTERM here stops the
+world first (which ends the run and lets the recorder finalise the log), then whatever is left.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+__all__ = ["ChildProcess", "LaunchError", "Launcher"]
+
+_PR_SET_PDEATHSIG = 1
+
+
+class LaunchError(RuntimeError):
+    """A process of the run could not start (its own one-line message is included)."""
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child
+    with contextlib.suppress(OSError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+
+
+@dataclass
+class ChildProcess:
+    """One started process and what it printed on stderr."""
+
+    name: str
+    process: subprocess.Popen[str]
+    stderr_lines: list[str]
+
+    @property
+    def alive(self) -> bool:
+        """Whether it is still running."""
+        return self.process.poll() is None
+
+    def last_error(self) -> str:
+        """Its last non-empty stderr line."""
+        lines = [line for line in self.stderr_lines if line.strip()]
+        return lines[-1] if lines else f"exited with status {self.process.returncode}"
+
+
+class Launcher:
+    """Start, watch and stop the processes of one run.
+
+    Parameters
+    ----------
+    say : callable
+        Where the children's stderr lines are relayed (default: this process's stderr).
+    """
+
+    def __init__(self, say: Callable[[str], None] | None = None) -> None:
+        self.children: list[ChildProcess] = []
+        self._say = say or (lambda text: print(text, file=sys.stderr, flush=True))
+
+    def start(self, name: str, args: Sequence[str], capture_stdout: bool = False) -> ChildProcess:
+        """Start ``python -m sil.cli ARGS`` as child ``name``."""
+        env = dict(os.environ)
+        env["PYTHONUNBUFFERED"] = "1"
+        process = subprocess.Popen(
+            [sys.executable, "-m", "sil.cli", *args],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE if capture_stdout else subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+            preexec_fn=_die_with_parent,
+            env=env,
+        )
+        child = ChildProcess(name, process, [])
+        threading.Thread(target=self._relay, args=(child,), daemon=True).start()
+        self.children.append(child)
+        return child
+
+    def _relay(self, child: ChildProcess) -> None:
+        assert child.process.stderr is not None
+        for line in child.process.stderr:
+            line = line.rstrip("\n")
+            child.stderr_lines.append(line)
+            if line.strip():
+                self._say(line)
+
+    def wait_for_line(self, child: ChildProcess, prefix: str, timeout_s: float) -> str:
+        """The first stdout line of ``child`` starting with ``prefix``."""
+        assert child.process.stdout is not None
+        box: list[str] = []
+
+        def read() -> None:
+            assert child.process.stdout is not None
+            for line in child.process.stdout:
+                if line.startswith(prefix):
+                    box.append(line.strip())
+                    return
+
+        reader = threading.Thread(target=read, daemon=True)
+        reader.start()
+        reader.join(timeout_s)
+        if box:
+            return box[0]
+        if not child.alive:
+            child.process.wait()
+            time.sleep(0.05)
+            raise LaunchError(child.last_error())
+        raise LaunchError(f"{child.name} did not start within {timeout_s:g} s")
+
+    def wait(self, child: ChildProcess, timeout_s: float | None = None) -> int | None:
+        """Exit status of ``child`` (``None`` if it is still running after ``timeout_s``)."""
+        try:
+            return child.process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            return None
+
+    def signal_all(self, signum: int, names: Sequence[str] | None = None) -> None:
+        """Send ``signum`` to the live children (or to those named)."""
+        for child in self.children:
+            if child.alive and (names is None or child.name in names):
+                with contextlib.suppress(ProcessLookupError):
+                    child.process.send_signal(signum)
+
+    def stop_all(self, grace_s: float = 10.0) -> None:
+        """SIGTERM every live child, then SIGKILL what is left after ``grace_s``."""
+        self.signal_all(signal.SIGTERM)
+        deadline = time.monotonic() + grace_s
+        for child in self.children:
+            remaining = max(0.0, deadline - time.monotonic())
+            if self.wait(child, remaining) is None:
+                child.process.kill()
+                child.process.wait()

@@ -1,0 +1,95 @@
+"""A flight's time series read back from its log (the summary of ``sil run`` comes from here)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from sil.closed_loop import TARGET_FIELDS, FlightResult
+from sil.logread import decode, read_log
+from sil.messages import RunEvent
+from sil.protocol import decode_state
+from sil.recording import METADATA_NAME
+from sil.runspec import RunSpec
+from sil.uav import TickDiagnostics
+
+__all__ = ["flight_from_log"]
+
+
+def flight_from_log(path: Path) -> tuple[FlightResult, list[str]]:
+    """Rebuild a :class:`FlightResult` from a flight log; also return its events as text.
+
+    Raises
+    ------
+    sil.logread.LogError
+        When the file is not a readable flight log.
+    """
+    log = read_log(path)
+    spec = RunSpec.from_json(log.metadata["spec"]["json"])
+    scenario, tuning = spec.scenario(), spec.tuning_object()
+    n = int(log.metadata[METADATA_NAME]["n_uavs"])
+    states: dict[int, np.ndarray] = {}
+    refs: dict[int, np.ndarray] = {}
+    peaks: dict[int, np.ndarray] = {}
+    targets: dict[int, np.ndarray] = {}
+    diags: dict[int, list[TickDiagnostics | None]] = {}
+    events: list[str] = []
+    stop_reason = ""
+    completed = False
+    topics = [f"uav/{i}/{leaf}" for i in range(1, n + 1) for leaf in ("state", "diag", "inputs")]
+    topics += [f"uav{i}/attitude_target/decoded" for i in range(1, n + 1)]
+    for message in log.messages([*topics, "event"]):
+        parts = message.topic.strip("/").split("/")
+        if parts[0] == "event":
+            event = RunEvent.FromString(message.data)
+            who = f"UAV {event.uav}: " if event.uav else ""
+            events.append(f"t = {event.time_s:.2f} s  {event.kind}  {who}{event.text}")
+            if event.kind == "stopped":
+                stop_reason = event.text
+            if event.kind == "end":
+                completed = event.text == "completed"
+            continue
+        if parts[0] == "uav":
+            uav, leaf = int(parts[1]) - 1, "/".join(parts[2:])
+        else:  # uav<i>/attitude_target/decoded
+            uav, leaf = int(parts[0].removeprefix("uav")) - 1, "/".join(parts[1:])
+        if leaf == "state":
+            tick, _, _, state, _ = decode_state(message.data)
+            states.setdefault(tick, np.zeros((n, 12)))[uav] = state
+            continue
+        value = decode(message)
+        tick = int(value["tick"] if isinstance(value, dict) else value.tick)
+        if leaf == "diag":
+            refs.setdefault(tick, np.zeros((n, 3)))[uav] = (value.ref_x, value.ref_y, value.ref_z)
+            diags.setdefault(tick, [None] * n)[uav] = TickDiagnostics(
+                value.status, value.solved, value.iterations, value.active_constraints, value.cost
+            )
+        elif leaf == "inputs":
+            peaks.setdefault(tick, np.zeros((n, 4)))[uav] = (
+                value.peak_thrust_n, value.peak_u2, value.peak_u3, value.peak_u4
+            )
+        elif leaf == "attitude_target/decoded" and value.get("valid"):
+            row = targets.setdefault(tick, np.zeros((n, len(TARGET_FIELDS))))
+            row[uav] = [
+                np.radians(value["roll_deg"]), np.radians(value["pitch_deg"]),
+                np.radians(value["yaw_deg"]), np.radians(value["roll_rate_deg_s"]),
+                np.radians(value["pitch_rate_deg_s"]), np.radians(value["yaw_rate_deg_s"]),
+                value["thrust_n"],
+            ]
+    ticks = sorted(t for t in states if t in peaks)
+    empty = TickDiagnostics("no command", False, 0, 0, 0.0)
+    result = FlightResult(
+        scenario, tuning, spec.controller,
+        np.array(ticks, dtype=float) * tuning.translational_period_s,
+        np.array([states[t] for t in ticks]).reshape(len(ticks), n, 12),
+        np.array([refs.get(t, np.full((n, 3), np.nan)) for t in ticks]).reshape(len(ticks), n, 3),
+        np.array([targets.get(t, np.zeros((n, len(TARGET_FIELDS)))) for t in ticks]).reshape(
+            len(ticks), n, len(TARGET_FIELDS)
+        ),
+        np.array([peaks[t] for t in ticks]).reshape(len(ticks), n, 4),
+        [[d or empty for d in diags.get(t, [None] * n)] for t in ticks],
+        completed=completed,
+        stop_reason=stop_reason or ("" if completed else "the log ends before the run's end"),
+    )
+    return result, events
