@@ -14,17 +14,15 @@ in-process reference run (it encodes and decodes the same bytes).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.frames import (
     body_rates_to_euler_rates,
     euler_rates_to_body_rates,
     euler_to_quaternion_ned_frd,
-    flu_to_frd,
-    frd_to_flu,
     quaternion_ned_frd_to_euler,
 )
 from controller.types import AttitudeTarget
@@ -87,12 +85,12 @@ class AttitudeTargetCodec:
     def encode(self, target: AttitudeTarget, target_system: int, time_boot_ms: int) -> bytes:
         """The MAVLink 2 frame for ``target`` addressed to ``target_system``."""
         q = euler_to_quaternion_ned_frd(target.roll_rad, target.pitch_rad, target.yaw_rad)
-        rates_flu = euler_rates_to_body_rates(
+        p, q_flu, r_flu = euler_rates_to_body_rates(
             target.roll_rad,
             target.pitch_rad,
-            np.array([target.roll_rate_rad_s, target.pitch_rate_rad_s, target.yaw_rate_rad_s]),
+            (target.roll_rate_rad_s, target.pitch_rate_rad_s, target.yaw_rate_rad_s),
         )
-        p, q_rate, r = flu_to_frd(rates_flu)
+        q_rate, r = -q_flu, -r_flu  # FLU -> FRD (bridge.frames.flu_to_frd)
         thrust = min(max(target.thrust_n / self.max_thrust_n, 0.0), 1.0)
         message = mavlink2.MAVLink_set_attitude_target_message(
             int(time_boot_ms) & 0xFFFFFFFF,
@@ -115,15 +113,16 @@ class AttitudeTargetCodec:
             raise CodecError(f"not a valid MAVLink frame: {exc}") from None
         if message.get_type() != "SET_ATTITUDE_TARGET":
             raise CodecError(f"expected SET_ATTITUDE_TARGET, got {message.get_type()}")
-        q = np.array(message.q, dtype=float)
-        norm = float(np.linalg.norm(q))
-        if not np.all(np.isfinite(q)) or abs(norm - 1.0) > 1e-3:
+        q = message.q
+        norm = math.sqrt(sum(v * v for v in q))
+        if not math.isfinite(norm) or abs(norm - 1.0) > 1e-3:
             raise CodecError(f"attitude quaternion is not unit length (|q| = {norm:.6f})")
-        rates = np.array([message.body_roll_rate, message.body_pitch_rate, message.body_yaw_rate])
-        if not np.all(np.isfinite(rates)) or not np.isfinite(message.thrust):
+        p, q_rate, r = message.body_roll_rate, message.body_pitch_rate, message.body_yaw_rate
+        if not all(math.isfinite(v) for v in (p, q_rate, r, message.thrust)):
             raise CodecError("non-finite body rate or thrust")
         roll, pitch, yaw = quaternion_ned_frd_to_euler(q)
-        euler_rates = body_rates_to_euler_rates(roll, pitch, frd_to_flu(rates))
+        # FRD -> FLU (bridge.frames.frd_to_flu), then body rates -> Euler-angle rates.
+        euler_rates = body_rates_to_euler_rates(roll, pitch, (p, -q_rate, -r))
         target = AttitudeTarget(
             roll, pitch, yaw, float(euler_rates[0]), float(euler_rates[1]),
             float(euler_rates[2]), float(message.thrust) * self.max_thrust_n, self.max_thrust_n,

@@ -10,6 +10,7 @@ quaternions ``q = (w, x, y, z)`` of the body FRD frame in NED, body angular rate
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -56,82 +57,102 @@ def frd_to_flu(v: np.ndarray) -> np.ndarray:
 
 def rotation_from_euler(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """``R = Rz(yaw) Ry(pitch) Rx(roll)`` (body to world, ZYX)."""
+    return np.array(_rotation_from_euler(roll, pitch, yaw))
+
+
+def _rotation_from_euler(roll: float, pitch: float, yaw: float) -> tuple[tuple[float, ...], ...]:
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
+    return (
+        (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+        (sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
+        (-sp, cp * sr, cp * cr),
     )
 
 
 def euler_from_rotation(R: np.ndarray) -> tuple[float, float, float]:
     """ZYX Euler angles ``(roll, pitch, yaw)`` of a body-to-world rotation matrix."""
-    pitch = -math.asin(max(-1.0, min(1.0, float(R[2, 0]))))
-    roll = math.atan2(float(R[2, 1]), float(R[2, 2]))
-    yaw = math.atan2(float(R[1, 0]), float(R[0, 0]))
+    pitch = -math.asin(max(-1.0, min(1.0, float(R[2][0]))))
+    roll = math.atan2(float(R[2][1]), float(R[2][2]))
+    yaw = math.atan2(float(R[1][0]), float(R[0][0]))
     return roll, pitch, yaw
 
 
 def quaternion_from_rotation(R: np.ndarray) -> np.ndarray:
     """Unit quaternion ``(w, x, y, z)`` with ``w >= 0`` of a rotation matrix (Shepperd)."""
-    trace = R[0, 0] + R[1, 1] + R[2, 2]
+    return np.array(_quaternion_from_rotation(R))
+
+
+def _quaternion_from_rotation(R: Sequence[Sequence[float]]) -> tuple[float, float, float, float]:
+    r00, r01, r02 = R[0]
+    r10, r11, r12 = R[1]
+    r20, r21, r22 = R[2]
+    trace = r00 + r11 + r22
     if trace > 0.0:
         s = 2.0 * math.sqrt(1.0 + trace)
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
-    elif R[1, 1] > R[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
-        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
+        q = (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
+    elif r00 > r11 and r00 > r22:
+        s = 2.0 * math.sqrt(1.0 + r00 - r11 - r22)
+        q = ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
+    elif r11 > r22:
+        s = 2.0 * math.sqrt(1.0 + r11 - r00 - r22)
+        q = ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
     else:
-        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
-        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
-    out = np.array(q, dtype=float)
-    out /= np.linalg.norm(out)
-    return -out if out[0] < 0.0 else out
+        s = 2.0 * math.sqrt(1.0 + r22 - r00 - r11)
+        q = ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
+    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    sign = -1.0 if q[0] < 0.0 else 1.0
+    return (sign * q[0] / norm, sign * q[1] / norm, sign * q[2] / norm, sign * q[3] / norm)
 
 
-def rotation_from_quaternion(q: np.ndarray) -> np.ndarray:
+def rotation_from_quaternion(q: Sequence[float]) -> np.ndarray:
     """Rotation matrix of a quaternion ``(w, x, y, z)`` (normalised first)."""
-    w, x, y, z = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
+    return np.array(_rotation_from_quaternion(q))
+
+
+def _rotation_from_quaternion(q: Sequence[float]) -> tuple[tuple[float, ...], ...]:
+    w, x, y, z = (float(v) for v in q)
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
     )
+
+
+def _swap_frames(R: Sequence[Sequence[float]]) -> tuple[tuple[float, ...], ...]:
+    """``T_NED_ENU R T_FRD_FLU``; the same map takes ENU/FLU to NED/FRD and back."""
+    (a, b, c), (d, e, f), (g, h, i) = R
+    # T_NED_ENU swaps rows 0 and 1 and negates row 2; T_FRD_FLU negates columns 1 and 2.
+    return ((d, -e, -f), (a, -b, -c), (-g, h, i))
 
 
 def euler_to_quaternion_ned_frd(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """MAVLink attitude quaternion (FRD body in NED) of simulator Euler angles (FLU in ENU)."""
-    R_enu_flu = rotation_from_euler(roll, pitch, yaw)
-    return quaternion_from_rotation(T_NED_ENU @ R_enu_flu @ T_FRD_FLU)
+    return np.array(_quaternion_from_rotation(_swap_frames(_rotation_from_euler(roll, pitch, yaw))))
 
 
-def quaternion_ned_frd_to_euler(q: np.ndarray) -> tuple[float, float, float]:
+def quaternion_ned_frd_to_euler(q: Sequence[float]) -> tuple[float, float, float]:
     """Simulator Euler angles (FLU in ENU) of a MAVLink attitude quaternion (FRD in NED)."""
-    R_ned_frd = rotation_from_quaternion(q)
-    return euler_from_rotation(T_NED_ENU @ R_ned_frd @ T_FRD_FLU)
+    return euler_from_rotation(_swap_frames(_rotation_from_quaternion(q)))
 
 
-def _euler_rate_matrix(roll: float, pitch: float) -> np.ndarray:
-    """``W`` with ``omega_body = W(roll, pitch) [roll_dot, pitch_dot, yaw_dot]`` (ZYX)."""
+def euler_rates_to_body_rates(roll: float, pitch: float, rates: Sequence[float]) -> np.ndarray:
+    """Body angular rates (in the frame the Euler angles are of) from Euler-angle rates (ZYX)."""
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
-    return np.array([[1.0, 0.0, -sp], [0.0, cr, sr * cp], [0.0, -sr, cr * cp]])
+    droll, dpitch, dyaw = (float(v) for v in rates)
+    return np.array(
+        [droll - sp * dyaw, cr * dpitch + sr * cp * dyaw, -sr * dpitch + cr * cp * dyaw]
+    )
 
 
-def euler_rates_to_body_rates(roll: float, pitch: float, rates: np.ndarray) -> np.ndarray:
-    """Body angular rates (in the frame the Euler angles are of) from Euler-angle rates."""
-    return _euler_rate_matrix(roll, pitch) @ np.asarray(rates, dtype=float)
-
-
-def body_rates_to_euler_rates(roll: float, pitch: float, omega: np.ndarray) -> np.ndarray:
+def body_rates_to_euler_rates(roll: float, pitch: float, omega: Sequence[float]) -> np.ndarray:
     """Euler-angle rates from body angular rates (singular at ``|pitch| = pi/2``)."""
-    return np.linalg.solve(_euler_rate_matrix(roll, pitch), np.asarray(omega, dtype=float))
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, tp = math.cos(pitch), math.tan(pitch)
+    p, q, r = (float(v) for v in omega)
+    lateral = q * sr + r * cr
+    return np.array([p + lateral * tp, q * cr - r * sr, lateral / cp])

@@ -29,7 +29,7 @@ import numpy as np
 import scipy.linalg
 
 from controller.models import AugmentedModel
-from controller.qp import QpResult, QpSolver, SolverName, make_solver, polish
+from controller.qp import ActiveSetKkt, QpResult, QpSolver, SolverName, make_solver
 from controller.tuning import MpcTuning
 
 __all__ = ["IncrementalMpc", "MpcLimits", "MpcSolution", "dlqr", "prediction_matrices"]
@@ -229,8 +229,10 @@ class IncrementalMpc:
             else None
         )
         self.solver_name = solver
-        self._warm_active = np.zeros(0, dtype=int)
-        self._warm_relaxed = np.zeros(0, dtype=int)
+        self._warm_active = np.zeros(0, dtype=np.intp)
+        self._warm_relaxed = np.zeros(0, dtype=np.intp)
+        self._kkt = ActiveSetKkt(self.H, self.Gamma)
+        self._kkt_relaxed = ActiveSetKkt(self.H, self.Gamma[self.input_rows])
 
     # ------------------------------------------------------------------ construction
     def _build_constraints(
@@ -331,7 +333,7 @@ class IncrementalMpc:
         # Warm active set: last tick's active constraints, solved exactly; accepted only if it
         # satisfies the KKT conditions, so it is then the (unique) optimum.
         warm = (
-            polish(self.H, q, self.Gamma, theta, self._warm_active)
+            self._kkt.solve(q, theta, self._warm_active)
             if self._warm_active.size
             else None
         )
@@ -355,7 +357,7 @@ class IncrementalMpc:
             rows = self.input_rows
             relaxed_theta = theta[rows]
             z = (
-                polish(self.H, q, self.Gamma[rows], relaxed_theta, self._warm_relaxed)
+                self._kkt_relaxed.solve(q, relaxed_theta, self._warm_relaxed)
                 if self._warm_relaxed.size
                 else None
             )

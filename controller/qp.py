@@ -29,6 +29,7 @@ import scipy.linalg
 import scipy.sparse as sp
 
 __all__ = [
+    "ActiveSetKkt",
     "HildrethSolver",
     "OsqpSolver",
     "QpResult",
@@ -76,6 +77,66 @@ class QpSolver(Protocol):
         ...
 
 
+class ActiveSetKkt:
+    """Exact QP solutions for guessed active sets (the KKT system), inverses cached.
+
+    For an active set ``A`` (rows of ``Gamma``) it solves
+    ``[H A'; A 0] [z; lam] = [-q; theta_A]`` and accepts ``z`` only when ``lam >= 0`` and
+    ``Gamma z <= theta`` — the KKT conditions, which for a convex QP make ``z`` *the* optimum.
+    ``H`` and ``Gamma`` are constant, so the inverse KKT matrix of each active set met is kept:
+    in a closed loop the same few sets recur tick after tick.
+
+    Parameters
+    ----------
+    H, Gamma : ndarray
+        The QP's constant data.
+    cache_size : int
+        Active sets remembered (the cache is emptied when full).
+    """
+
+    def __init__(self, H: np.ndarray, Gamma: np.ndarray, cache_size: int = 1024) -> None:
+        self.H, self.Gamma = H, Gamma
+        self._n = H.shape[0]
+        self._cache: dict[bytes, tuple[np.ndarray, np.ndarray | None]] = {}
+        self._cache_size = cache_size
+
+    def _factor(self, active: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        rows = _independent_rows(self.Gamma, active)
+        n, k = self._n, rows.size
+        kkt = np.zeros((n + k, n + k))
+        kkt[:n, :n] = self.H
+        kkt[:n, n:] = self.Gamma[rows].T
+        kkt[n:, :n] = self.Gamma[rows]
+        try:
+            inverse = np.linalg.inv(kkt)
+        except np.linalg.LinAlgError:
+            return rows, None
+        return rows, inverse if np.all(np.isfinite(inverse)) else None
+
+    def solve(self, q: np.ndarray, theta: np.ndarray, active: np.ndarray) -> np.ndarray | None:
+        """The optimum if ``active`` is (a superset of a basis of) the optimal active set."""
+        active = np.asarray(active, dtype=np.intp)
+        key = active.tobytes()
+        entry = self._cache.get(key)
+        if entry is None:
+            if len(self._cache) >= self._cache_size:
+                self._cache.clear()
+            entry = self._cache[key] = self._factor(active)
+        rows, inverse = entry
+        if inverse is None:
+            return None
+        n = self._n
+        solution = inverse @ np.concatenate((-q, theta[rows]))
+        z, lam = solution[:n], solution[n:]
+        if lam.size and float(lam.min()) < -_KKT_TOL * (1.0 + float(np.max(np.abs(lam)))):
+            return None
+        if theta.size:
+            scale = 1.0 + float(np.max(np.abs(theta)))
+            if float(np.max(self.Gamma @ z - theta)) > _KKT_TOL * scale:
+                return None
+        return z if np.all(np.isfinite(z)) else None
+
+
 def polish(
     H: np.ndarray,
     q: np.ndarray,
@@ -85,29 +146,9 @@ def polish(
 ) -> np.ndarray | None:
     """The exact optimum for a guessed active set, or ``None`` if the guess is wrong.
 
-    Solves ``[H A'; A 0] [z; lam] = [-q; theta_A]`` for the rows ``A`` of ``Gamma`` in ``active``
-    and accepts ``z`` only when ``lam >= 0`` and ``Gamma z <= theta`` (the KKT conditions).
+    One-off form of :class:`ActiveSetKkt` (no cache).
     """
-    n = H.shape[0]
-    active = _independent_rows(Gamma, np.asarray(active, dtype=int))
-    A = Gamma[active]
-    k = A.shape[0]
-    kkt = np.zeros((n + k, n + k))
-    kkt[:n, :n] = H
-    kkt[:n, n:] = A.T
-    kkt[n:, :n] = A
-    rhs = np.concatenate((-q, theta[active]))
-    try:
-        solution = np.linalg.solve(kkt, rhs)
-    except np.linalg.LinAlgError:
-        return None
-    z, lam = solution[:n], solution[n:]
-    scale = 1.0 + float(np.max(np.abs(theta))) if theta.size else 1.0
-    if k and float(lam.min()) < -_KKT_TOL * (1.0 + float(np.max(np.abs(lam)))):
-        return None
-    if theta.size and float(np.max(Gamma @ z - theta)) > _KKT_TOL * scale:
-        return None
-    return z if np.all(np.isfinite(z)) else None
+    return ActiveSetKkt(H, Gamma, cache_size=1).solve(q, theta, active)
 
 
 def _independent_rows(Gamma: np.ndarray, active: np.ndarray) -> np.ndarray:
@@ -124,9 +165,8 @@ def _independent_rows(Gamma: np.ndarray, active: np.ndarray) -> np.ndarray:
 
 
 def polish_from(
-    H: np.ndarray,
+    kkt: ActiveSetKkt,
     q: np.ndarray,
-    Gamma: np.ndarray,
     theta: np.ndarray,
     z: np.ndarray,
     multipliers: np.ndarray,
@@ -140,10 +180,10 @@ def polish_from(
     top = float(np.max(multipliers)) if multipliers.size else 0.0
     candidates = (
         np.flatnonzero(multipliers > 1e-9 * max(top, 1e-12)),
-        np.flatnonzero(theta - Gamma @ z <= 1e-7 * scale),
+        np.flatnonzero(theta - kkt.Gamma @ z <= 1e-7 * scale),
     )
     for active in candidates:
-        exact = polish(H, q, Gamma, theta, active)
+        exact = kkt.solve(q, theta, active)
         if exact is not None:
             return exact
     return None
@@ -169,6 +209,7 @@ class OsqpSolver:
         n = H.shape[0]
         self._H, self._Gamma = H, Gamma
         self._m = Gamma.shape[0]
+        self._kkt = ActiveSetKkt(H, Gamma)
         self._solver = osqp.OSQP()
         self._solver.setup(
             _dense_pattern(np.triu(H), upper=True),
@@ -196,7 +237,7 @@ class OsqpSolver:
             return QpResult(np.zeros(self._H.shape[0]), False, str(result.info.status), iterations)
         z = np.asarray(result.x, dtype=float)
         y = np.asarray(result.y, dtype=float)
-        exact = polish_from(self._H, q, self._Gamma, theta, z, y)
+        exact = polish_from(self._kkt, q, theta, z, y)
         if exact is not None:
             return QpResult(exact, True, "solved", iterations)
         if not np.all(np.isfinite(z)):
@@ -244,6 +285,7 @@ class HildrethSolver:
         check_every: int = 2,
     ) -> None:
         self._H = H
+        self._kkt = ActiveSetKkt(H, Gamma)
         self._H_inv = np.linalg.inv(H)
         self._Gamma = Gamma
         self._H_inv_Gamma_t = self._H_inv @ Gamma.T
@@ -276,7 +318,7 @@ class HildrethSolver:
             converged = change <= self._tolerance**2 * max(float(lam @ lam), 1e-30)
             if converged or sweep % self._check_every == 0:
                 z = z_unconstrained - self._H_inv_Gamma_t @ lam
-                exact = polish_from(self._H, q, self._Gamma, theta, z, lam)
+                exact = polish_from(self._kkt, q, theta, z, lam)
                 if exact is not None:
                     return QpResult(exact, True, "solved", sweep)
                 if self._is_farkas_ray(lam - lam_checked, theta):
@@ -290,7 +332,7 @@ class HildrethSolver:
                 status = "solved inaccurate" if feasible else "primal infeasible"
                 return QpResult(z, feasible and bool(np.all(np.isfinite(z))), status, sweep)
         z = z_unconstrained - self._H_inv_Gamma_t @ lam
-        exact = polish_from(self._H, q, self._Gamma, theta, z, lam)
+        exact = polish_from(self._kkt, q, theta, z, lam)
         if exact is not None:
             return QpResult(exact, True, "solved", self._max_iterations)
         return QpResult(z, False, "max iterations", self._max_iterations)

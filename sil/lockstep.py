@@ -167,6 +167,8 @@ class WorldCore:
             p["h_internal"] = min(1e-3, tuning.attitude_period_s)
             parameters.append(p)
         self._plants: list[QuadrotorPlant] = open_fleet(n_uavs, fmu_path, parameters)
+        graph = scenario.formation(n_uavs)
+        self._offsets = [graph.reference_offset(i) for i in range(n_uavs)]
         hover = scenario.nominal.hover_thrust_n
         self._failsafe_target = AttitudeTarget.level(hover, scenario.nominal.max_thrust_n)
         try:
@@ -272,7 +274,8 @@ class WorldCore:
             )
         self.tick += 1
         for i, slot in enumerate(self._slots):
-            reason = state_out_of_bounds(slot.vehicle.state)
+            reference = self.scenario.trajectory.sample(self.time_s, self._offsets[i]).position_m
+            reason = state_out_of_bounds(slot.vehicle.state, reference)
             if reason:
                 result.stop_reason = f"UAV {i + 1}: {reason} at t = {self.time_s:.2f} s"
                 break
