@@ -232,6 +232,13 @@ class IncrementalMpc:
         self._warm_active = np.zeros(0, dtype=np.intp)
         self._warm_relaxed = np.zeros(0, dtype=np.intp)
         self._kkt = ActiveSetKkt(self.H, self.Gamma)
+        # [q; dU*; Gamma dU* - Theta_affine v] = fused [X_bar; u_base; x; x_prev].
+        self._n_z = self.H.shape[0]
+        n_e = self._G.shape[1]
+        top = np.hstack((self._G, np.zeros((self._n_z, self._theta_affine.shape[1]))))
+        mid = np.hstack((self._K_full, np.zeros((self._n_z, self._theta_affine.shape[1]))))
+        low = np.hstack((self.Gamma @ self._K_full, -self._theta_affine))
+        self._fused = np.vstack((top, mid, low)).reshape(-1, n_e + self._theta_affine.shape[1])
         self._kkt_relaxed = ActiveSetKkt(self.H, self.Gamma[self.input_rows])
 
     # ------------------------------------------------------------------ construction
@@ -321,15 +328,17 @@ class IncrementalMpc:
         MpcSolution
             Never raises and never contains NaN for finite arguments.
         """
-        q = self._G @ error_state
-        dU = self._K_full @ error_state
+        # One product gives q, the unconstrained optimum dU* and Gamma dU* - (Theta - theta0).
+        r = self._fused @ np.concatenate((error_state, u_base, x, x_prev))
+        nz = self._n_z
+        q, dU = r[:nz], r[nz : 2 * nz]
         m = self.model.n_inputs
         if self._solver is None:
             return MpcSolution(dU[:m], "unconstrained", True, 0, (), 0.5 * float(q @ dU))
-        theta = self.theta(u_base, x, x_prev)
         # The unconstrained optimum is the QP's optimum when it is feasible (convexity).
-        if float(np.max(self.Gamma @ dU - theta)) <= _FEASIBILITY_TOL:
+        if float(np.max(r[2 * nz :] - self._theta0)) <= _FEASIBILITY_TOL:
             return MpcSolution(dU[:m], "unconstrained", True, 0, (), 0.5 * float(q @ dU))
+        theta = self.theta(u_base, x, x_prev)
         # Warm active set: last tick's active constraints, solved exactly; accepted only if it
         # satisfies the KKT conditions, so it is then the (unique) optimum.
         warm = (

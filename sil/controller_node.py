@@ -128,6 +128,8 @@ class ControllerNode:
         token = session.liveliness().declare_token(keys.alive(f"controller/{self.uav}"))
         pending: dict[int, dict[int, object]] = {}
         next_tick = 0
+        period = core.period_s
+        last_tick = int((spec.duration_s or spec.scenario().duration_s) / period + 1e-9)
         try:
             while True:
                 try:
@@ -137,6 +139,8 @@ class ControllerNode:
                 if kind == "stop":
                     return 130
                 if kind == "world_lost":
+                    if next_tick >= last_tick:  # the run was over: its end event raced this
+                        return 0
                     self._say(f"sil controller {self.uav}: the world is gone; exiting")
                     return 3
                 if kind == "event":

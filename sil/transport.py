@@ -78,8 +78,14 @@ def open_session(
         return zenoh.open(config)
     except Exception as exc:
         text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        text = re.sub(r"\s+at /\S+", "", text).strip()  # drop Rust source locations
         where = listen or connect or []
-        raise TransportError(f"cannot open a Zenoh {mode} session on {where}: {text}") from None
+        hint = ""
+        if connect and not listen:
+            hint = " (unreachable, or its credentials or certificate were refused)"
+        raise TransportError(
+            f"cannot open a Zenoh {mode} session on {where}: {text}{hint}"
+        ) from None
 
 
 def pack_tick(tick: int, claim: bytes = b"") -> bytes:

@@ -1,0 +1,218 @@
+"""Benchmark of the main job: ``sil run`` distributed and in one process, and its scaling.
+
+Measured in one run, on this machine:
+
+- wall time of ``sil run --uavs 3 --case 2`` (lockstep, 60 s of flight), split into start-up
+  (launch until the world's first tick) and flight (first to last tick), seen by a Zenoh
+  subscriber of the run's clock;
+- the same flight in one process (``fly_in_process`` with the same log writing);
+- the real-time factor (simulated / wall flight time), and the distributed/in-process ratio;
+- a scaling table for N = 3, 6, 12, 24 UAVs: time per tick and resident memory per controller
+  process.
+
+Targets (2-core machine): Case 2 with 3 UAVs at >= 50x real time excluding start-up, distributed
+within 3x of in-process, start-up <= 3 s, 24 UAVs at >= 5x real time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+TARGET_REALTIME_FACTOR = 50.0
+TARGET_DISTRIBUTED_RATIO = 3.0
+TARGET_STARTUP_S = 3.0
+TARGET_REALTIME_FACTOR_24 = 5.0
+
+
+def _rss_kib(pid: int) -> int:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
+
+
+def _controller_pids(run_id: str) -> list[int]:
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if b"controller" in cmdline and run_id.encode() in cmdline:
+            pids.append(int(entry.name))
+    return pids
+
+
+def distributed(n_uavs: int, case: int, duration_s: float | None, log_dir: Path) -> dict[str, Any]:
+    """Time one ``sil run`` through its clock channel."""
+    from sil.messages import Clock
+    from sil.transport import Keys, free_loopback_port, open_session
+
+    port = free_loopback_port()
+    run_id = f"bench-{n_uavs}-{os.getpid()}-{port}"
+    command = [
+        sys.executable, "-m", "sil.cli", "run", "--uavs", str(n_uavs), "--case", str(case),
+        "--listen", f"tcp/127.0.0.1:{port}", "--run-id", run_id,
+        "--log", str(log_dir / f"{run_id}.mcap"), "--json",
+    ]
+    if duration_s is not None:
+        command += ["--duration", repr(duration_s)]
+    clock_times: list[tuple[float, float]] = []
+    memory: list[int] = []
+    started = time.perf_counter()
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    def watch() -> None:
+        session = None
+        while process.poll() is None and session is None:
+            try:
+                session = open_session("client", connect=[f"tcp/127.0.0.1:{port}"])
+            except Exception:
+                time.sleep(0.05)
+        if session is None:
+            return
+
+        def on_clock(sample: Any) -> None:
+            clock_times.append(
+                (time.perf_counter(), Clock.FromString(bytes(sample.payload)).time_s)
+            )
+
+        subscriber = session.declare_subscriber(Keys(run_id).clock, on_clock)
+        while process.poll() is None:
+            if clock_times and not memory:
+                pids = _controller_pids(run_id)
+                if len(pids) >= n_uavs:
+                    time.sleep(0.3)
+                    memory.extend(_rss_kib(pid) for pid in pids)
+            time.sleep(0.05)
+        subscriber.undeclare()
+        session.close()
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    _, err = process.communicate(timeout=1800)
+    total = time.perf_counter() - started
+    watcher.join(5)
+    if process.returncode != 0 or len(clock_times) < 2:
+        raise RuntimeError(f"sil run failed ({process.returncode}): {err.strip()[-300:]}")
+    first_wall, first_sim = clock_times[0]
+    last_wall, last_sim = clock_times[-1]
+    ticks = len(clock_times)
+    flight = last_wall - first_wall
+    simulated = last_sim - first_sim
+    return {
+        "n_uavs": n_uavs,
+        "total_s": total,
+        "startup_s": first_wall - started,
+        "flight_s": flight,
+        "ticks": ticks,
+        "tick_ms": 1e3 * flight / max(ticks - 1, 1),
+        "realtime_factor": simulated / flight if flight > 0 else float("inf"),
+        "controller_rss_mib": (sum(memory) / len(memory) / 1024.0) if memory else float("nan"),
+    }
+
+
+def in_process(n_uavs: int, case: int, duration_s: float | None, log_dir: Path) -> dict[str, Any]:
+    """Time the same flight in this process, with the same log writing."""
+    from sil.closed_loop import fly_in_process
+    from sil.recorder_node import open_run_log
+    from sil.run_command import build_spec
+
+    args = argparse.Namespace(
+        scenario=None, case=case, uavs=n_uavs, controller="impc", tuning="default",
+        solver="osqp", duration=duration_s, realtime=None,
+    )
+    spec = build_spec(args, f"bench-inprocess-{n_uavs}")
+    log = open_run_log(log_dir / f"inprocess-{n_uavs}.mcap", spec, {})
+
+    def sink(tick: int, publications: list) -> None:
+        for pub in publications:
+            log.add(tick, pub.topic, pub.payload)
+        log.flush_before(tick + 1)
+
+    started = time.perf_counter()
+    result = fly_in_process(
+        spec.scenario(), spec.tuning_object(), n_uavs, "impc", duration_s=duration_s, sink=sink
+    )
+    log.close()
+    flight = time.perf_counter() - started
+    ticks = len(result.time_s)
+    return {
+        "n_uavs": n_uavs,
+        "flight_s": flight,
+        "ticks": ticks,
+        "tick_ms": 1e3 * flight / ticks,
+        "realtime_factor": ticks * spec.tuning_object().translational_period_s / flight,
+    }
+
+
+def run(scaling: Sequence[int] = (3, 6, 12, 24), scaling_duration_s: float = 20.0) -> dict:
+    """Measure everything; returns the figures and the target checks."""
+    from fmu.build import ensure_fmu
+
+    ensure_fmu()
+    with tempfile.TemporaryDirectory() as tmp:
+        log_dir = Path(tmp)
+        main = distributed(3, 2, None, log_dir)
+        reference = in_process(3, 2, None, log_dir)
+        table = [main] + [distributed(n, 2, scaling_duration_s, log_dir) for n in scaling if n != 3]
+    ratio = main["flight_s"] / reference["flight_s"]
+    largest = max(table, key=lambda row: row["n_uavs"])
+    checks = {
+        f"3 UAVs >= {TARGET_REALTIME_FACTOR:g}x real time": main["realtime_factor"]
+        >= TARGET_REALTIME_FACTOR,
+        f"distributed <= {TARGET_DISTRIBUTED_RATIO:g}x in-process": ratio
+        <= TARGET_DISTRIBUTED_RATIO,
+        f"start-up <= {TARGET_STARTUP_S:g} s": main["startup_s"] <= TARGET_STARTUP_S,
+        f"{largest['n_uavs']} UAVs >= {TARGET_REALTIME_FACTOR_24:g}x real time": largest[
+            "realtime_factor"
+        ] >= TARGET_REALTIME_FACTOR_24,
+    }
+    return {"main": main, "in_process": reference, "ratio": ratio, "table": table,
+            "checks": checks}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Print the figures; 0 when every target is met, 1 otherwise."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scaling", type=int, nargs="*", default=[3, 6, 12, 24])
+    parser.add_argument("--scaling-duration", type=float, default=20.0,
+                        help="simulated seconds of the scaling runs (default 20)")
+    args = parser.parse_args(argv)
+    figures = run(args.scaling, args.scaling_duration)
+    m, r = figures["main"], figures["in_process"]
+    print("sil run --uavs 3 --case 2 (lockstep, 60 s of flight)")
+    print(f"  distributed: total {m['total_s']:.2f} s = start-up {m['startup_s']:.2f} s "
+          f"+ flight {m['flight_s']:.2f} s + shutdown/summary; "
+          f"{m['realtime_factor']:.1f}x real time, {m['tick_ms']:.3f} ms per tick")
+    print(f"  in-process:  flight {r['flight_s']:.2f} s, {r['realtime_factor']:.1f}x real time, "
+          f"{r['tick_ms']:.3f} ms per tick")
+    print(f"  distributed / in-process flight time: {figures['ratio']:.2f}")
+    print()
+    print(f" UAVs  ticks  ms/tick  x real time  controller RSS MiB   "
+          f"(flight {args.scaling_duration:g} s for N != 3)")
+    for row in figures["table"]:
+        print(f" {row['n_uavs']:>4} {row['ticks']:>6} {row['tick_ms']:>8.3f} "
+              f"{row['realtime_factor']:>12.1f} {row['controller_rss_mib']:>18.1f}")
+    print()
+    for name, ok in figures["checks"].items():
+        print(f"  {'OK  ' if ok else 'MISS'} {name}")
+    return 0 if all(figures["checks"].values()) else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
