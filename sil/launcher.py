@@ -39,6 +39,8 @@ class ChildProcess:
     name: str
     process: subprocess.Popen[str]
     stderr_lines: list[str]
+    relaying: bool = True
+    relay_thread: threading.Thread | None = None
 
     @property
     def alive(self) -> bool:
@@ -64,8 +66,14 @@ class Launcher:
         self.children: list[ChildProcess] = []
         self._say = say or (lambda text: print(text, file=sys.stderr, flush=True))
 
-    def start(self, name: str, args: Sequence[str], capture_stdout: bool = False) -> ChildProcess:
-        """Start ``python -m sil.cli ARGS`` as child ``name``."""
+    def start(
+        self, name: str, args: Sequence[str], capture_stdout: bool = False, relay: bool = True
+    ) -> ChildProcess:
+        """Start ``python -m sil.cli ARGS`` as child ``name``.
+
+        With ``relay=False`` its stderr is held back until :meth:`relay` (so that a child that
+        fails to start is reported once, by the caller).
+        """
         env = dict(os.environ)
         env["PYTHONUNBUFFERED"] = "1"
         process = subprocess.Popen(
@@ -78,8 +86,9 @@ class Launcher:
             preexec_fn=_die_with_parent,
             env=env,
         )
-        child = ChildProcess(name, process, [])
-        threading.Thread(target=self._relay, args=(child,), daemon=True).start()
+        child = ChildProcess(name, process, [], relaying=relay)
+        child.relay_thread = threading.Thread(target=self._relay, args=(child,), daemon=True)
+        child.relay_thread.start()
         self.children.append(child)
         return child
 
@@ -88,8 +97,16 @@ class Launcher:
         for line in child.process.stderr:
             line = line.rstrip("\n")
             child.stderr_lines.append(line)
-            if line.strip():
+            if line.strip() and child.relaying:
                 self._say(line)
+
+    def relay(self, child: ChildProcess) -> None:
+        """Start relaying ``child``'s stderr, with what it printed so far."""
+        if not child.relaying:
+            for line in list(child.stderr_lines):
+                if line.strip():
+                    self._say(line)
+            child.relaying = True
 
     def wait_for_line(self, child: ChildProcess, prefix: str, timeout_s: float) -> str:
         """The first stdout line of ``child`` starting with ``prefix``."""
@@ -108,9 +125,12 @@ class Launcher:
         reader.join(timeout_s)
         if box:
             return box[0]
+        if not reader.is_alive():  # its stdout closed: it is exiting
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                child.process.wait(timeout=10.0)
         if not child.alive:
-            child.process.wait()
-            time.sleep(0.05)
+            if child.relay_thread is not None:
+                child.relay_thread.join(timeout=5.0)
             raise LaunchError(child.last_error())
         raise LaunchError(f"{child.name} did not start within {timeout_s:g} s")
 

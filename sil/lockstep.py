@@ -274,7 +274,12 @@ class WorldCore:
             )
         self.tick += 1
         for i, slot in enumerate(self._slots):
-            reference = self.scenario.trajectory.sample(self.time_s, self._offsets[i]).position_m
+            # A vehicle in failsafe hovers instead of tracking: only its physical envelope counts.
+            reference = (
+                None
+                if slot.failsafe
+                else self.scenario.trajectory.sample(self.time_s, self._offsets[i]).position_m
+            )
             reason = state_out_of_bounds(slot.vehicle.state, reference)
             if reason:
                 result.stop_reason = f"UAV {i + 1}: {reason} at t = {self.time_s:.2f} s"

@@ -148,12 +148,27 @@ class RecorderNode:
                 last_tick = max(last_tick, tick)
                 log.add(tick, topic, payload)
                 if topic == "event" and RunEvent.FromString(payload).kind == "end":
+                    self._drain_stragglers(log)
                     return 0
         finally:
             subscriber.undeclare()
             world.undeclare()
             log.close()
             token.undeclare()
+
+
+    def _drain_stragglers(self, log: TickOrderedLog, quiet_s: float = 0.3) -> None:
+        """After the end event, take what is still on its way (from other publishers)."""
+        while True:
+            try:
+                item = self._inbox.get(timeout=quiet_s)
+            except queue.Empty:
+                return
+            if item is None:
+                return
+            topic, tick, payload = item
+            if tick >= 0 and topic not in ("world-lost",):
+                log.add(tick, topic, payload)
 
 
 def install_stop_handlers(node: RecorderNode) -> None:

@@ -239,11 +239,12 @@ def _run_distributed(
 
     previous = signal.signal(signal.SIGTERM, on_term)
     try:
-        world = launcher.start("world", world_args, capture_stdout=True)
+        world = launcher.start("world", world_args, capture_stdout=True, relay=False)
         try:
             launcher.wait_for_line(world, "ready", timeout_s=60.0)
         except LaunchError as exc:
             raise UsageError(str(exc).removeprefix("sil world: error: ")) from None
+        launcher.relay(world)
         recorder = launcher.start("recorder", [
             "record", "--connect", connect, "--run", spec.run_id, "--log", str(log_path),
             "--command-line", metadata["run"]["command_line"], *config,

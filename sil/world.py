@@ -77,6 +77,7 @@ class WorldServer:
         self._inbox: queue.SimpleQueue[tuple[str, object]] = queue.SimpleQueue()
         self._claims = _Claims()
         self._stop = threading.Event()
+        self._failed = ""  # set (with the reason) when --fail-fast ends the run
         self._recorder_alive = threading.Event()
         self._recorder_done = threading.Event()
         self.core = WorldCore(
@@ -179,7 +180,7 @@ class WorldServer:
             ready()
         status = 0
         try:
-            if not self._wait_for_everyone():
+            if not self._wait_for_everyone(publish):
                 return 130 if self._stop.is_set() else 2
             status = self._loop(publish)
             return status
@@ -189,7 +190,7 @@ class WorldServer:
             for handle in handles:
                 handle.undeclare()
 
-    def _wait_for_everyone(self) -> bool:
+    def _wait_for_everyone(self, publish: Callable[[int, list[Publication]], None]) -> bool:
         deadline = time.monotonic() + self.options.startup_timeout_s
         needed = set(range(1, self.spec.n_uavs + 1))
         while time.monotonic() < deadline and not self._stop.is_set():
@@ -197,7 +198,9 @@ class WorldServer:
                 ready = needed <= (self._claims.alive & set(self._claims.granted))
             if ready and (not self.options.wait_for_recorder or self._recorder_alive.is_set()):
                 return True
-            self._drain(timeout=0.05)
+            for kind, item in self._drain(timeout=0.05):
+                if kind == "refused":
+                    self._handle(kind, item, 0, {}, {}, publish)
         if not self._stop.is_set():
             with self._claims.lock:
                 missing = sorted(needed - self._claims.alive)
@@ -231,7 +234,7 @@ class WorldServer:
                 deadline = time.monotonic() + opts.tick_timeout_s
             else:
                 deadline = started + (k + 1) * period / factor
-            while not self._stop.is_set():
+            while not self._stop.is_set() and not self._failed:
                 expected = {u for u in range(1, self.spec.n_uavs + 1) if not core.is_lost(u)}
                 if factor is None and expected <= set(commands):
                     break
@@ -240,6 +243,9 @@ class WorldServer:
                     break
                 for kind, item in self._drain(timeout=min(0.05, deadline - now)):
                     self._handle(kind, item, k, commands, latest, publish)
+            if self._failed:
+                publish(k, [core.event("stopped", self._failed)])
+                return 1
             if self._stop.is_set():
                 return 130
             if factor is None:
@@ -294,7 +300,7 @@ class WorldServer:
                 self._say(f"sil world: UAV {uav}: {reason}")
                 publish(k, [event])
                 if self.options.fail_fast:
-                    self._stop.set()
+                    self._failed = f"fail-fast: UAV {uav}: {reason}"
         elif kind == "refused":
             uav, reason = item  # type: ignore[misc]
             self._say(f"sil world: refused a second controller: {reason}")
