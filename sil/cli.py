@@ -121,7 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--zenoh-config", type=Path, default=None, help="Zenoh JSON5 config")
 
     bench = sub.add_parser("bench", help="benchmarks that print figures and check targets")
-    bench.add_argument("what", choices=("fmu", "controller"), help="what to measure")
+    bench.add_argument("what", choices=("fmu", "controller", "run"), help="what to measure")
     return parser
 
 
@@ -192,6 +192,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         from benchmarks import bench_fmu
 
         return bench_fmu.main([])
+    if args.what == "run":
+        from benchmarks import bench_run
+
+        return bench_run.main([])
     from benchmarks import bench_controller
 
     return bench_controller.main()

@@ -11,7 +11,13 @@ from rich.table import Table
 from controller.types import ANGLES
 from sil.closed_loop import FlightResult
 
-__all__ = ["flight_metrics", "print_analysis", "print_flight_summary"]
+__all__ = ["flight_metrics", "make_console", "print_analysis", "print_flight_summary"]
+
+
+def make_console() -> Console:
+    """A console that is wide enough for the tables when output is not a terminal."""
+    probe = Console()
+    return probe if probe.is_terminal else Console(width=132)
 
 
 def flight_metrics(result: FlightResult) -> list[dict[str, float]]:
@@ -42,17 +48,17 @@ def flight_metrics(result: FlightResult) -> list[dict[str, float]]:
 
 def print_flight_summary(result: FlightResult, console: Console | None = None) -> None:
     """Print the per-UAV summary table of a flight."""
-    console = console or Console()
+    console = console or make_console()
     lim = result.scenario.limits
     table = Table(
         title=f"{result.scenario.name} · {result.controller} · tuning {result.tuning.name} · "
         f"{len(result.time_s)} ticks"
     )
     for column in (
-        "UAV", "RMS track [m]", "RMS formation [m]", "peak |roll|/|pitch| [rad]",
-        f"peak U1 [N] (<= {lim.thrust_max_n:g})",
-        f"peak |U2|,|U3| (<= {lim.roll_pitch_input_max:g})",
-        f"peak |U4| (<= {lim.yaw_input_max:g})", "TS QP failures",
+        "UAV", "track RMS m", "formation RMS m", "max |roll|/|pitch| rad",
+        f"max U1 N (<={lim.thrust_max_n:g})",
+        f"max |U2|,|U3| (<={lim.roll_pitch_input_max:g})",
+        f"max |U4| (<={lim.yaw_input_max:g})", "TS QP infeasible",
     ):
         table.add_column(column, justify="right")
     for row in flight_metrics(result):

@@ -43,7 +43,7 @@ def build_spec(args: argparse.Namespace, run_id: str | None = None) -> RunSpec:
     if run_id is None:
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         run_id = f"{Path(source).stem}-{args.controller}-{stamp}-{secrets.token_hex(2)}"
-    return RunSpec(
+    spec = RunSpec(
         run_id=run_id,
         scenario_toml=text,
         scenario_source=source,
@@ -53,7 +53,15 @@ def build_spec(args: argparse.Namespace, run_id: str | None = None) -> RunSpec:
         solver=args.solver,
         duration_s=args.duration,
         realtime_factor=getattr(args, "realtime", None),
+        formation_shape=getattr(args, "formation", None),
+        formation_size_m=getattr(args, "formation_size", None),
+        topology=getattr(args, "topology", None),
     )
+    try:
+        spec.scenario().formation(spec.n_uavs)
+    except ValueError as exc:
+        raise UsageError(f"formation: {exc}") from None
+    return spec
 
 
 def add_run_arguments(parser: argparse.ArgumentParser, positive_int, positive_float) -> None:
@@ -70,6 +78,13 @@ def add_run_arguments(parser: argparse.ArgumentParser, positive_int, positive_fl
                         help="QP solver (default: %(default)s)")
     parser.add_argument("--duration", type=positive_float, default=None,
                         help="override the scenario's duration [s]")
+    parser.add_argument("--formation", choices=("triangle", "ring", "line", "grid"),
+                        default=None, help="formation shape (default: the scenario's; "
+                        "followers beyond the scenario's UAVs get offsets from it)")
+    parser.add_argument("--formation-size", type=positive_float, default=None,
+                        help="circumradius (ring, triangle) or spacing (line, grid) [m]")
+    parser.add_argument("--topology", choices=("complete", "ring"), default=None,
+                        help="communication graph of the consensus (default: the scenario's)")
     parser.add_argument("--realtime", type=positive_float, nargs="?", const=1.0, default=None,
                         metavar="FACTOR",
                         help="pace to the wall clock, FACTOR times faster than real time "
@@ -108,9 +123,7 @@ def _connect_endpoint(listen: str) -> str:
 
 
 def _print_summary(log_path: Path, as_json: bool) -> int:
-    from rich.console import Console
-
-    from sil.report import flight_metrics, print_flight_summary
+    from sil.report import flight_metrics, make_console, print_flight_summary
     from sil.summary import flight_from_log
 
     result, events = flight_from_log(log_path)
@@ -123,7 +136,7 @@ def _print_summary(log_path: Path, as_json: bool) -> int:
             "uavs": flight_metrics(result),
         }))
     else:
-        console = Console()
+        console = make_console()
         for event in events:
             if " end " not in event:
                 console.print(f"event: {event}")
@@ -229,6 +242,9 @@ def _run_distributed(
         *(["--duration", repr(spec.duration_s)] if spec.duration_s else []),
         *(["--realtime", repr(spec.realtime_factor)] if spec.realtime_factor else []),
         *(["--fail-fast"] if args.fail_fast else []),
+        *(["--formation", spec.formation_shape] if spec.formation_shape else []),
+        *(["--formation-size", repr(spec.formation_size_m)] if spec.formation_size_m else []),
+        *(["--topology", spec.topology] if spec.topology else []),
         *config,
     ]
     stop_progress = threading.Event()

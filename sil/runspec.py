@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import tomllib
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 from controller.scenario import Scenario
 from controller.tunings import Tuning, get_tuning
@@ -35,6 +35,9 @@ class RunSpec:
         Override of the scenario's duration.
     realtime_factor : float or None
         ``None`` for lockstep.
+    formation_shape, formation_size_m, topology : optional
+        Overrides of the scenario's formation (``--formation``, ``--formation-size``,
+        ``--topology``).
     """
 
     run_id: str
@@ -46,10 +49,21 @@ class RunSpec:
     solver: str
     duration_s: float | None = None
     realtime_factor: float | None = None
+    formation_shape: str | None = None
+    formation_size_m: float | None = None
+    topology: str | None = None
 
     def scenario(self) -> Scenario:
-        """The scenario, parsed and validated."""
-        return Scenario.from_mapping(tomllib.loads(self.scenario_toml))
+        """The scenario, parsed and validated, with the formation overrides applied."""
+        scenario = Scenario.from_mapping(tomllib.loads(self.scenario_toml))
+        overrides: dict[str, object] = {}
+        if self.formation_shape is not None:
+            overrides["shape"] = self.formation_shape
+        if self.formation_size_m is not None:
+            overrides["size_m"] = self.formation_size_m
+        if self.topology is not None:
+            overrides["topology"] = self.topology
+        return replace(scenario, **overrides) if overrides else scenario
 
     def tuning_object(self) -> Tuning:
         """The tuning."""
