@@ -29,7 +29,14 @@ import numpy as np
 import scipy.linalg
 
 from controller.models import AugmentedModel
-from controller.qp import ActiveSetKkt, QpResult, QpSolver, SolverName, make_solver
+from controller.qp import (
+    ActiveSetKkt,
+    QpResult,
+    QpSolver,
+    SolverName,
+    is_infeasible,
+    make_solver,
+)
 from controller.tuning import MpcTuning
 
 __all__ = ["IncrementalMpc", "MpcLimits", "MpcSolution", "dlqr", "prediction_matrices"]
@@ -232,6 +239,7 @@ class IncrementalMpc:
         self._warm_active = np.zeros(0, dtype=np.intp)
         self._warm_relaxed = np.zeros(0, dtype=np.intp)
         self._kkt = ActiveSetKkt(self.H, self.Gamma)
+        self._certificate: np.ndarray | None = None
         # [q; dU*; Gamma dU* - Theta_affine v] = fused [X_bar; u_base; x; x_prev].
         self._n_z = self.H.shape[0]
         n_e = self._G.shape[1]
@@ -351,7 +359,13 @@ class IncrementalMpc:
                 warm[:m], "solved", True, 0, tuple(int(i) for i in self._warm_active),
                 self._cost(warm, q),
             )
-        result = self._solver.solve(q, theta)
+        if is_infeasible(self._certificate, theta):
+            # Last infeasible tick's Farkas certificate proves this one infeasible too.
+            result = QpResult(dU, False, "primal infeasible", 0, self._certificate)
+        else:
+            result = self._solver.solve(q, theta)
+            if result.certificate is not None:
+                self._certificate = result.certificate
         if result.solved:
             slack = theta - self.Gamma @ result.z
             active = np.flatnonzero(slack <= 1e-7 * (1.0 + np.abs(theta)))

@@ -35,6 +35,8 @@ __all__ = [
     "QpResult",
     "QpSolver",
     "SolverName",
+    "farkas_certificate",
+    "is_infeasible",
     "make_solver",
     "polish",
     "polish_from",
@@ -59,12 +61,16 @@ class QpResult:
         Solver status, for example ``"solved"``, ``"primal infeasible"``, ``"max iterations"``.
     iterations : int
         Iterations the solver spent.
+    certificate : ndarray, optional
+        For an infeasible problem, a Farkas certificate ``r >= 0`` with ``Gamma' r = 0`` and
+        ``theta' r < 0`` (see :func:`is_infeasible`): reusable for any other ``theta``.
     """
 
     z: np.ndarray
     solved: bool
     status: str
     iterations: int
+    certificate: np.ndarray | None = None
 
 
 class QpSolver(Protocol):
@@ -135,6 +141,46 @@ class ActiveSetKkt:
             if float(np.max(self.Gamma @ z - theta)) > _KKT_TOL * scale:
                 return None
         return z if np.all(np.isfinite(z)) else None
+
+
+def farkas_certificate(Gamma: np.ndarray, ray: np.ndarray | None) -> np.ndarray | None:
+    """``ray`` cleaned into a Farkas certificate of ``Gamma z <= .`` (``None`` if it is not one).
+
+    A certificate is ``r >= 0``, ``|r| = 1``, with ``Gamma' r = 0``: then ``theta' r < 0`` proves
+    that ``Gamma z <= theta`` has no solution, for *any* ``theta`` — so it can be checked again
+    at the next tick for the price of a dot product.
+    """
+    if ray is None:
+        return None
+    approx = np.maximum(np.asarray(ray, dtype=float), 0.0)
+    top = float(np.max(approx)) if approx.size else 0.0
+    if not np.isfinite(top) or top <= 0.0:
+        return None
+    # Solvers return an approximate ray: make it exact on its support, as the null vector of
+    # Gamma_S' (the certificate must be exact for theta' r < 0 to prove anything).
+    support = np.flatnonzero(approx > 1e-3 * top)
+    _, singular, vt = np.linalg.svd(Gamma[support].T, full_matrices=True)
+    scale = max(float(np.linalg.norm(Gamma[support])), 1e-300)
+    if support.size > singular.size or singular[-1] <= 1e-10 * scale:
+        null = vt[-1]
+    else:
+        return None
+    null = null if float(null @ approx[support]) >= 0.0 else -null
+    if float(null.min()) < -1e-12:
+        return None
+    r = np.zeros_like(approx)
+    r[support] = np.maximum(null, 0.0)
+    r /= float(np.linalg.norm(r))
+    if float(np.linalg.norm(Gamma.T @ r)) > 1e-10 * max(float(np.linalg.norm(Gamma)), 1.0):
+        return None
+    return r
+
+
+def is_infeasible(certificate: np.ndarray | None, theta: np.ndarray) -> bool:
+    """Whether ``certificate`` proves ``Gamma z <= theta`` infeasible (``theta' r < 0``)."""
+    if certificate is None:
+        return False
+    return float(theta @ certificate) < -1e-9 * (1.0 + float(np.max(np.abs(theta))))
 
 
 def polish(
@@ -234,7 +280,15 @@ class OsqpSolver:
             osqp.SolverStatus.OSQP_SOLVED,
             osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
         ):
-            return QpResult(np.zeros(self._H.shape[0]), False, str(result.info.status), iterations)
+            certificate = None
+            if result.info.status_val in (
+                osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
+                osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE,
+            ):
+                certificate = farkas_certificate(self._Gamma, result.prim_inf_cert)
+            return QpResult(
+                np.zeros(self._H.shape[0]), False, str(result.info.status), iterations, certificate
+            )
         z = np.asarray(result.x, dtype=float)
         y = np.asarray(result.y, dtype=float)
         exact = polish_from(self._kkt, q, theta, z, y)
@@ -322,7 +376,8 @@ class HildrethSolver:
                 if exact is not None:
                     return QpResult(exact, True, "solved", sweep)
                 if self._is_farkas_ray(lam - lam_checked, theta):
-                    return QpResult(z, False, "primal infeasible", sweep)
+                    certificate = farkas_certificate(self._Gamma, lam - lam_checked)
+                    return QpResult(z, False, "primal infeasible", sweep, certificate)
                 lam_checked = lam.copy()
             if converged:
                 z = z_unconstrained - self._H_inv_Gamma_t @ lam

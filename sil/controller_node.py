@@ -19,6 +19,7 @@ from pathlib import Path
 import zenoh
 
 from sil.lockstep import ControllerCore
+from sil.messages import RunEvent, StateBatch
 from sil.protocol import decode_state
 from sil.runspec import RunSpec
 from sil.transport import Keys, TransportError, open_session, pack_tick
@@ -106,8 +107,8 @@ class ControllerNode:
             spec.controller, spec.solver,  # type: ignore[arg-type]
         )
 
-        def on_state(sample: zenoh.Sample) -> None:
-            self._inbox.put(("state", bytes(sample.payload)))
+        def on_states(sample: zenoh.Sample) -> None:
+            self._inbox.put(("states", bytes(sample.payload)))
 
         def on_event(sample: zenoh.Sample) -> None:
             self._inbox.put(("event", bytes(sample.payload)))
@@ -116,7 +117,7 @@ class ControllerNode:
             if sample.kind == zenoh.SampleKind.DELETE:
                 self._inbox.put(("world_lost", None))
 
-        handles = [session.declare_subscriber(keys.state(j), on_state) for j in core.sources]
+        handles = [session.declare_subscriber(keys.states, on_states)]
         handles.append(session.declare_subscriber(keys.event, on_event))
         handles.append(
             session.liveliness().declare_subscriber(keys.alive("world"), on_world, history=True)
@@ -126,6 +127,7 @@ class ControllerNode:
             for leaf in ("diag", "timing", "heartbeat", "attitude_target")
         }
         token = session.liveliness().declare_token(keys.alive(f"controller/{self.uav}"))
+        sources = set(core.sources)
         pending: dict[int, dict[int, object]] = {}
         next_tick = 0
         period = core.period_s
@@ -144,15 +146,16 @@ class ControllerNode:
                     self._say(f"sil controller {self.uav}: the world is gone; exiting")
                     return 3
                 if kind == "event":
-                    from sil.messages import RunEvent
-
                     if RunEvent.FromString(item).kind == "end":  # type: ignore[arg-type]
                         return 0
                     continue
-                tick, _, uav, state, _ = decode_state(item)  # type: ignore[arg-type]
-                if tick < next_tick:
+                batch = StateBatch.FromString(item)  # type: ignore[arg-type]
+                if batch.tick < next_tick:
                     continue
-                pending.setdefault(tick, {})[uav] = state
+                for payload in batch.states:
+                    tick, _, uav, state, _ = decode_state(payload)
+                    if uav in sources:
+                        pending.setdefault(tick, {})[uav] = state
                 ready = pending.get(next_tick)
                 while ready is not None and len(ready) == len(core.sources):
                     for pub in core.on_tick(next_tick, ready):  # type: ignore[arg-type]

@@ -8,7 +8,9 @@ Key expressions, under ``sil/<run>/``:
 ===========================  ====================  =============================================
 key                          type                  sent by
 ===========================  ====================  =============================================
-``uav/<i>/state``            VehicleState          world, each tick (``i`` = 1..N)
+``states``                   StateBatch            world, each tick: every UAV's VehicleState
+``uav/<i>/state``            VehicleState          (in the log: the batch's entries, one channel
+                                                   per UAV)
 ``uav/<i>/attitude_target``  MavlinkFrame          controller i: SET_ATTITUDE_TARGET bytes
 ``uav/<i>/diag``             ControllerDiagnostics controller i, each tick
 ``uav/<i>/heartbeat``        Heartbeat             controller i, 1 Hz: MAVLink HEARTBEAT bytes
@@ -32,6 +34,7 @@ __all__ = [
     "Heartbeat",
     "MavlinkFrame",
     "RunEvent",
+    "StateBatch",
     "Timing",
     "VehicleInputs",
     "VehicleState",
@@ -50,6 +53,10 @@ _MESSAGES: dict[str, list[tuple[str, int, int]]] = {
         ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
         *((name, _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL) for name in STATE_FIELDS),
         ("failsafe", _T.TYPE_BOOL, _T.LABEL_OPTIONAL),
+    ],
+    "StateBatch": [
+        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
+        ("states", _T.TYPE_BYTES, _T.LABEL_REPEATED),
     ],
     "MavlinkFrame": [
         ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
@@ -132,4 +139,5 @@ Timing = message_class("Timing")
 Clock = message_class("Clock")
 RunEvent = message_class("RunEvent")
 VehicleInputs = message_class("VehicleInputs")
+StateBatch = message_class("StateBatch")
 Heartbeat = message_class("Heartbeat")

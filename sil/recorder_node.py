@@ -15,7 +15,7 @@ from pathlib import Path
 
 import zenoh
 
-from sil.messages import RunEvent
+from sil.messages import RunEvent, StateBatch, VehicleState
 from sil.recording import FlightRecorder
 from sil.runspec import RunSpec
 from sil.tick_log import TickOrderedLog
@@ -146,7 +146,7 @@ class RecorderNode:
                 if topic == "clock":
                     log.flush_before(tick)
                 last_tick = max(last_tick, tick)
-                log.add(tick, topic, payload)
+                self._add(log, tick, topic, payload)
                 if topic == "event" and RunEvent.FromString(payload).kind == "end":
                     self._drain_stragglers(log)
                     return 0
@@ -156,6 +156,15 @@ class RecorderNode:
             log.close()
             token.undeclare()
 
+
+    @staticmethod
+    def _add(log: TickOrderedLog, tick: int, topic: str, payload: bytes) -> None:
+        """Queue one message; a state batch is logged as one state channel per UAV."""
+        if topic == "states":
+            for state in StateBatch.FromString(payload).states:
+                log.add(tick, f"uav/{VehicleState.FromString(state).uav}/state", state)
+            return
+        log.add(tick, topic, payload)
 
     def _drain_stragglers(self, log: TickOrderedLog, quiet_s: float = 0.3) -> None:
         """After the end event, take what is still on its way (from other publishers)."""
@@ -168,7 +177,7 @@ class RecorderNode:
                 return
             topic, tick, payload = item
             if tick >= 0 and topic not in ("world-lost",):
-                log.add(tick, topic, payload)
+                self._add(log, tick, topic, payload)
 
 
 def install_stop_handlers(node: RecorderNode) -> None:

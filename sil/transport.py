@@ -137,6 +137,11 @@ class Keys:
         """State of UAV ``uav``."""
         return self.uav(uav, "state")
 
+    @property
+    def states(self) -> str:
+        """Every UAV's state of one tick, in one message."""
+        return f"{self.root}/states"
+
     def attitude_target(self, uav: int) -> str:
         """SET_ATTITUDE_TARGET of UAV ``uav``."""
         return self.uav(uav, "attitude_target")

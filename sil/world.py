@@ -25,6 +25,7 @@ from pathlib import Path
 import zenoh
 
 from sil.lockstep import Publication, WorldCore
+from sil.messages import StateBatch
 from sil.runspec import RunSpec
 from sil.transport import Keys, open_session, pack_tick, unpack_tick
 
@@ -167,6 +168,11 @@ class WorldServer:
 
         def publish(tick: int, publications: list[Publication]) -> None:
             attachment = pack_tick(tick)
+            states = [pub.payload for pub in publications if pub.topic.endswith("/state")]
+            if states:  # one message carries every UAV's state (O(N) messages, not O(N^2))
+                publications = [p for p in publications if not p.topic.endswith("/state")]
+                batch = StateBatch(tick=tick, states=states).SerializeToString()
+                publications.append(Publication("states", batch))
             for pub in publications:
                 publisher = publishers.get(pub.topic)
                 if publisher is None:
