@@ -198,7 +198,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         return bench_run.main([])
     from benchmarks import bench_controller
 
-    return bench_controller.main()
+    return bench_controller.main([])
 
 
 def main(argv: Sequence[str] | None = None) -> int:
