@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.params import QuadrotorParams
-from controller.thrust import force_to_thrust_attitude
+from controller.thrust import AttitudeTargetShaper
 from controller.types import (
     ANGLE_RATES,
     ANGLES,
@@ -96,8 +96,7 @@ class SlidingModePosition:
         self, params: QuadrotorParams, gains: SlidingModeGains, period_s: float, max_tilt_rad: float
     ) -> None:
         self.params, self.gains, self.period_s = params, gains, period_s
-        self.max_tilt_rad = max_tilt_rad
-        self._angles_prev = np.zeros(2)
+        self._shaper = AttitudeTargetShaper(params, period_s, max_tilt_rad)
 
     def step(
         self,
@@ -113,14 +112,7 @@ class SlidingModePosition:
         s = e_dot + g.lambda_position * e
         accel = -g.lambda_position * e_dot - g.k_position * g.switch(s, g.boundary_position)
         force = self.params.mass_kg * accel + consensus_force_n
-        shaped = force_to_thrust_attitude(force, yaw_rad, self.params, self.max_tilt_rad)
-        angles = np.array([shaped.roll_rad, shaped.pitch_rad])
-        rates = (angles - self._angles_prev) / self.period_s
-        self._angles_prev = angles
-        return AttitudeTarget(
-            shaped.roll_rad, shaped.pitch_rad, yaw_rad, float(rates[0]), float(rates[1]), 0.0,
-            shaped.thrust_n, self.params.max_thrust_n,
-        )
+        return self._shaper.shape(force, yaw_rad)[0]
 
 
 class SlidingModeAttitude:

@@ -19,8 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.params import QuadrotorParams
+from controller.types import AttitudeTarget
 
-__all__ = ["ThrustAttitude", "force_to_thrust_attitude"]
+__all__ = ["AttitudeTargetShaper", "ThrustAttitude", "force_to_thrust_attitude"]
 
 
 @dataclass(frozen=True)
@@ -83,3 +84,45 @@ def force_to_thrust_attitude(
     roll = math.asin(max(-1.0, min(1.0, (hx * s - hy * c) / thrust)))
     pitch = math.atan2(hx * c + hy * s, vertical)
     return ThrustAttitude(thrust, roll, pitch, np.array([hx, hy, vertical - mg]), saturated)
+
+
+class AttitudeTargetShaper:
+    """Eq. (18)-(20) with memory: a TS force into an :class:`AttitudeTarget`.
+
+    The target's roll and pitch rates are eq. (20)'s backward differences of the reference
+    angles over one TS period; the yaw rate is 0 (the paper holds ``psi_r`` constant).
+
+    Parameters
+    ----------
+    params : QuadrotorParams
+        Nominal parameters.
+    period_s : float
+        The TS period ``T_T``.
+    max_tilt_rad : float
+        Tilt bound of the thrust vector.
+    """
+
+    def __init__(self, params: QuadrotorParams, period_s: float, max_tilt_rad: float) -> None:
+        self.params, self.period_s, self.max_tilt_rad = params, period_s, max_tilt_rad
+        self._previous = (0.0, 0.0)
+
+    def shape(self, force_n: np.ndarray, yaw_rad: float) -> tuple[AttitudeTarget, ThrustAttitude]:
+        """The target for ``force_n`` and the saturated thrust/attitude it came from."""
+        shaped = force_to_thrust_attitude(force_n, yaw_rad, self.params, self.max_tilt_rad)
+        roll_prev, pitch_prev = self._previous
+        self._previous = (shaped.roll_rad, shaped.pitch_rad)
+        target = AttitudeTarget(
+            roll_rad=shaped.roll_rad,
+            pitch_rad=shaped.pitch_rad,
+            yaw_rad=yaw_rad,
+            roll_rate_rad_s=(shaped.roll_rad - roll_prev) / self.period_s,
+            pitch_rate_rad_s=(shaped.pitch_rad - pitch_prev) / self.period_s,
+            yaw_rate_rad_s=0.0,
+            thrust_n=shaped.thrust_n,
+            max_thrust_n=self.params.max_thrust_n,
+        )
+        return target, shaped
+
+    def reset(self) -> None:
+        """Forget the previous angles (the next rates are taken from level)."""
+        self._previous = (0.0, 0.0)

@@ -23,7 +23,7 @@ from controller.models import augment, translational_model
 from controller.mpc import IncrementalMpc, MpcLimits, MpcSolution
 from controller.params import QuadrotorParams
 from controller.qp import SolverName
-from controller.thrust import force_to_thrust_attitude
+from controller.thrust import AttitudeTargetShaper
 from controller.tuning import MpcTuning
 from controller.types import AttitudeTarget, ReferenceSample, translational_state
 
@@ -101,7 +101,7 @@ class TranslationalController:
         self._x_prev: np.ndarray | None = None
         self._ref_prev: np.ndarray | None = None
         self._u_m = np.zeros(3)
-        self._angles_prev = np.zeros(2)
+        self._shaper = AttitudeTargetShaper(params, tuning.period_s, limits.max_tilt_rad)
 
     def step(
         self,
@@ -140,25 +140,13 @@ class TranslationalController:
         u_base = self._u_m + u_c
         solution = self.mpc.solve(error, u_base, x, self._x_prev)
         u = u_base + solution.du
-        shaped = force_to_thrust_attitude(u, yaw_rad, self.params, self.limits.max_tilt_rad)
+        target, shaped = self._shaper.shape(u, yaw_rad)
         self._u_m = shaped.realized_force_n - u_c
-        rates = (np.array([shaped.roll_rad, shaped.pitch_rad]) - self._angles_prev) / self.period_s
-        self._angles_prev = np.array([shaped.roll_rad, shaped.pitch_rad])
         self._x_prev, self._ref_prev = x, x_ref
-        target = AttitudeTarget(
-            roll_rad=shaped.roll_rad,
-            pitch_rad=shaped.pitch_rad,
-            yaw_rad=yaw_rad,
-            roll_rate_rad_s=float(rates[0]),
-            pitch_rate_rad_s=float(rates[1]),
-            yaw_rate_rad_s=0.0,
-            thrust_n=shaped.thrust_n,
-            max_thrust_n=self.params.max_thrust_n,
-        )
         return target, solution
 
     def reset_to_hover(self) -> None:
         """Forget the history: the next tick starts from hover (``u_m = 0``)."""
         self._x_prev = self._ref_prev = None
         self._u_m = np.zeros(3)
-        self._angles_prev = np.zeros(2)
+        self._shaper.reset()

@@ -79,16 +79,19 @@ class Tuning:
 
     def translational(self, kind: MpcKind) -> MpcTuning:
         """The TS :class:`MpcTuning` for IMPC or RMPC."""
-        return MpcTuning(
-            kind, self.translational_period_s, self.ts_horizon, self.ts_control_horizon,
-            self.ts_output_weight, self.ts_input_weight, self.ts_tau, self.ts_beta,
-        )
+        return self._mpc("ts", kind, self.translational_period_s)
 
     def rotational(self, kind: MpcKind) -> MpcTuning:
         """The RS :class:`MpcTuning` for IMPC or RMPC."""
+        return self._mpc("rs", kind, self.attitude_period_s)
+
+    def _mpc(self, subsystem: str, kind: MpcKind, period_s: float) -> MpcTuning:
+        value = {name: getattr(self, f"{subsystem}_{name}") for name in (
+            "horizon", "control_horizon", "output_weight", "input_weight", "tau", "beta",
+        )}
         return MpcTuning(
-            kind, self.attitude_period_s, self.rs_horizon, self.rs_control_horizon,
-            self.rs_output_weight, self.rs_input_weight, self.rs_tau, self.rs_beta,
+            kind, period_s, value["horizon"], value["control_horizon"], value["output_weight"],
+            value["input_weight"], value["tau"], value["beta"],
         )
 
 
