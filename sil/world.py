@@ -199,14 +199,20 @@ class WorldServer:
     def _wait_for_everyone(self, publish: Callable[[int, list[Publication]], None]) -> bool:
         deadline = time.monotonic() + self.options.startup_timeout_s
         needed = set(range(1, self.spec.n_uavs + 1))
+        early: list[Publication] = []  # events before the recorder listens: held until it does
+
+        def hold(tick: int, publications: list[Publication]) -> None:
+            early.extend(publications)
+
         while time.monotonic() < deadline and not self._stop.is_set():
             with self._claims.lock:
                 ready = needed <= (self._claims.alive & set(self._claims.granted))
             if ready and (not self.options.wait_for_recorder or self._recorder_alive.is_set()):
+                publish(0, early)
                 return True
             for kind, item in self._drain(timeout=0.05):
                 if kind == "refused":
-                    self._handle(kind, item, 0, {}, {}, publish)
+                    self._handle(kind, item, 0, {}, {}, hold)
         if not self._stop.is_set():
             with self._claims.lock:
                 missing = sorted(needed - self._claims.alive)
