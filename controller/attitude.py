@@ -13,13 +13,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.models import augment, rotational_model
-from controller.mpc import IncrementalMpc, MpcLimits, MpcSolution
+from controller.mpc import FEASIBILITY_TOL, IncrementalMpc, MpcLimits, MpcSolution
 from controller.params import QuadrotorParams
 from controller.qp import SolverName
 from controller.tuning import MpcTuning
 from controller.types import AttitudeTarget, rotational_state
 
-__all__ = ["AttitudeController", "AttitudeLimits"]
+__all__ = ["AttitudeController", "AttitudeControllerBank", "AttitudeLimits"]
 
 
 @dataclass(frozen=True)
@@ -123,3 +123,78 @@ class AttitudeController:
     def torques(self) -> np.ndarray:
         """The torque inputs last commanded."""
         return self._u.copy()
+
+
+class AttitudeControllerBank:
+    """``n`` attitude controllers of one tuning, stepped together.
+
+    Every vehicle of a world flies the same RS MPC, so the unconstrained step of all of them is
+    one matrix product; only the vehicles whose unconstrained optimum violates a constraint go
+    through their own QP (:meth:`IncrementalMpc.solve`, with its warm active set).  The result
+    equals stepping ``n`` :class:`AttitudeController` objects one by one.
+
+    Parameters
+    ----------
+    params, tuning, limits, solver
+        As for :class:`AttitudeController`.
+    n : int
+        Number of vehicles.
+    """
+
+    def __init__(
+        self,
+        params: QuadrotorParams,
+        tuning: MpcTuning,
+        limits: AttitudeLimits,
+        n: int,
+        solver: SolverName = "osqp",
+    ) -> None:
+        self.controllers = [AttitudeController(params, tuning, limits, solver) for _ in range(n)]
+        mpc = self.controllers[0].mpc
+        self._fast = mpc.fast_path_matrices()
+        self._C_t = mpc.model.plant.C.T.copy()
+        self._n_out = mpc.model.plant.n_outputs
+        self._lo, self._hi = mpc.limits.input_min, mpc.limits.input_max
+        self._x_prev: np.ndarray | None = None
+        self._u = np.zeros((n, mpc.model.n_inputs))
+        self._ref = np.zeros((n, mpc.model.n_states))
+
+    def step(
+        self, states: np.ndarray, targets: list[AttitudeTarget]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Torques ``[U2, U3, U4]`` of every vehicle, shape (n, 3), and which QPs were solved.
+
+        Parameters
+        ----------
+        states : ndarray of shape (n, 12)
+            The vehicles' states.
+        targets : list of AttitudeTarget
+            Their latest targets.
+        """
+        x = states[:, _RS_COLUMNS]
+        if self._x_prev is None:
+            self._x_prev = x.copy()
+        ref = self._ref
+        for i, target in enumerate(targets):
+            ref[i, -3] = target.roll_rad
+            ref[i, -2] = target.pitch_rad
+            ref[i, -1] = target.yaw_rad
+        error = np.hstack((x - self._x_prev, x @ self._C_t)) - ref
+        fused_t, theta0, n_z, n_in = self._fast
+        r = np.hstack((error, self._u, x, self._x_prev)) @ fused_t
+        du = r[:, n_z : n_z + n_in].copy()
+        solved = np.ones(len(targets), dtype=bool)
+        if theta0.size:
+            violation = np.max(r[:, 2 * n_z :] - theta0, axis=1)
+            for i in np.flatnonzero(violation > FEASIBILITY_TOL):
+                solution = self.controllers[i].mpc.solve(
+                    error[i], self._u[i], x[i], self._x_prev[i]
+                )
+                du[i] = solution.du
+                solved[i] = solution.solved
+        self._u = np.clip(self._u + du, self._lo, self._hi)
+        self._x_prev = x
+        return self._u.copy(), solved
+
+
+_RS_COLUMNS = np.array([6, 9, 7, 10, 8, 11])  # controller.types.rotational_state, for (n, 12)

@@ -119,6 +119,9 @@ class FormationGraph:
             raise ValueError("consensus gains k_x, k_y, k_z must be > 0")
         if n > 1 and not _connected(E):
             raise ValueError("the formation graph is not connected: some vehicles hear nobody")
+        # deg_i p_i* - sum_j e_ij p_j*, the constant part of eq. (8) for every vehicle.
+        anchor = E.sum(axis=1)[:, None] * P - E @ P
+        object.__setattr__(self, "_anchor", anchor)
 
     @property
     def size(self) -> int:
@@ -143,11 +146,11 @@ class FormationGraph:
         positions_m : ndarray of shape (n, 3)
             Positions of all vehicles (rows of non-neighbours are not read).
         """
-        force = np.zeros(3)
-        p_i, star_i = positions_m[i], self.offsets_m[i]
-        for j in self.neighbours(i):
-            force -= self.adjacency[i, j] * ((p_i - positions_m[j]) - (star_i - self.offsets_m[j]))
-        return self.gains_n_per_m * force
+        # sum_j e_ij ((p_i - p_j) - (p_i* - p_j*)) = deg_i p_i - e_i P - (deg_i p_i* - e_i P*)
+        weights = self.adjacency[i]
+        degree = float(weights.sum())
+        error = degree * positions_m[i] - weights @ positions_m - self._anchor[i]
+        return -self.gains_n_per_m * error
 
     def formation_error(self, positions_m: np.ndarray) -> np.ndarray:
         """Per vehicle, the RMS over its neighbours of ``|(x_i - x_j) - p_ij|`` [m]."""

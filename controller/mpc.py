@@ -39,10 +39,17 @@ from controller.qp import (
 )
 from controller.tuning import MpcTuning
 
-__all__ = ["IncrementalMpc", "MpcLimits", "MpcSolution", "dlqr", "prediction_matrices"]
+__all__ = [
+    "FEASIBILITY_TOL",
+    "IncrementalMpc",
+    "MpcLimits",
+    "MpcSolution",
+    "dlqr",
+    "prediction_matrices",
+]
 
 _ROW_EPS = 1e-13
-_FEASIBILITY_TOL = 1e-9
+FEASIBILITY_TOL = 1e-9
 
 
 @dataclass(frozen=True)
@@ -344,7 +351,7 @@ class IncrementalMpc:
         if self._solver is None:
             return MpcSolution(dU[:m], "unconstrained", True, 0, (), 0.5 * float(q @ dU))
         # The unconstrained optimum is the QP's optimum when it is feasible (convexity).
-        if float(np.max(r[2 * nz :] - self._theta0)) <= _FEASIBILITY_TOL:
+        if float(np.max(r[2 * nz :] - self._theta0)) <= FEASIBILITY_TOL:
             return MpcSolution(dU[:m], "unconstrained", True, 0, (), 0.5 * float(q @ dU))
         theta = self.theta(u_base, x, x_prev)
         # Warm active set: last tick's active constraints, solved exactly; accepted only if it
@@ -400,6 +407,15 @@ class IncrementalMpc:
                 return MpcSolution(du, status, False, iterations, (), self._cost(relaxed.z, q))
         du = self._saturate(dU[:m], u_base)
         return MpcSolution(du, status + "; saturated", False, iterations)
+
+    def fast_path_matrices(self) -> tuple[np.ndarray, np.ndarray, int, int]:
+        """What a batch of controllers needs for the unconstrained step of :meth:`solve`.
+
+        Returns ``(fused_t, theta0, n_z, n_inputs)``: for rows ``v = [X_bar; u_base; x; x_prev]``,
+        ``v @ fused_t = [q; dU*; Gamma dU* - Theta_affine v]``, and ``dU*`` is the tick's answer
+        when ``max(last block - theta0) <= FEASIBILITY_TOL``.
+        """
+        return self._fused.T.copy(), self._theta0, self._n_z, self.model.n_inputs
 
     def _saturate(self, du: np.ndarray, u_base: np.ndarray) -> np.ndarray:
         """The move clipped to the increment and input bounds (always feasible for those)."""

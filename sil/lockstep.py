@@ -22,7 +22,7 @@ from controller.qp import SolverName
 from controller.scenario import Scenario
 from controller.tunings import Tuning
 from controller.types import POSITION, AttitudeTarget
-from fmu.plant import PlantError, QuadrotorPlant, open_fleet
+from fmu.plant import QuadrotorPlant, open_fleet
 from sil.envelope import state_out_of_bounds
 from sil.protocol import (
     CompanionLink,
@@ -34,7 +34,7 @@ from sil.protocol import (
     state_payload,
     timing_payload,
 )
-from sil.uav import Companion, CompanionOutput, ControllerKind, Vehicle
+from sil.uav import Companion, CompanionOutput, ControllerKind, Fleet, VehiclePlantError
 
 __all__ = ["ControllerCore", "Publication", "WorldCore"]
 
@@ -108,7 +108,6 @@ class ControllerCore:
 
 @dataclass
 class _VehicleSlot:
-    vehicle: Vehicle
     codec: AttitudeTargetCodec
     target: AttitudeTarget
     last_command_s: float = 0.0
@@ -172,9 +171,9 @@ class WorldCore:
         hover = scenario.nominal.hover_thrust_n
         self._failsafe_target = AttitudeTarget.level(hover, scenario.nominal.max_thrust_n)
         try:
+            self._fleet = Fleet(self._plants, scenario, tuning, kind, solver)
             self._slots = [
                 _VehicleSlot(
-                    Vehicle(i, self._plants[i], scenario, tuning, kind, solver),
                     AttitudeTargetCodec(i + 1, scenario.plant.max_thrust_n),
                     self._failsafe_target,
                 )
@@ -197,7 +196,7 @@ class WorldCore:
 
     def states(self) -> np.ndarray:
         """Current states, shape (N, 12)."""
-        return np.array([slot.vehicle.state for slot in self._slots])
+        return self._fleet.states.copy()
 
     def publish_tick(self) -> list[Publication]:
         """The clock and every UAV's state at the current tick."""
@@ -207,7 +206,7 @@ class WorldCore:
             out.append(
                 Publication(
                     uav_topic(i + 1, "state"),
-                    state_payload(self.tick, t, i + 1, slot.vehicle.state, slot.failsafe),
+                    state_payload(self.tick, t, i + 1, self._fleet.states[i], slot.failsafe),
                 )
             )
         return out
@@ -258,17 +257,19 @@ class WorldCore:
                         uav,
                     )
                 )
+        try:
+            peaks = self._fleet.fly([slot.target for slot in self._slots], t)
+        except VehiclePlantError as exc:
+            result.stop_reason = f"UAV {exc.index + 1}: plant error at t = {t:.2f} s: {exc}"
+            return result
         for i, slot in enumerate(self._slots):
-            try:
-                slot.peaks = peaks = slot.vehicle.fly(slot.target, t)
-            except PlantError as exc:
-                result.stop_reason = f"UAV {i + 1}: plant error at t = {t:.2f} s: {exc}"
-                return result
+            slot.peaks = peaks[i].copy()
             result.publications.append(
                 Publication(
                     uav_topic(i + 1, "inputs"),
                     inputs_payload(
-                        self.tick, i + 1, peaks, slot.vehicle.attitude_failures, slot.failsafe
+                        self.tick, i + 1, slot.peaks, int(self._fleet.attitude_failures[i]),
+                        slot.failsafe,
                     ),
                 )
             )
@@ -280,7 +281,7 @@ class WorldCore:
                 if slot.failsafe
                 else self.scenario.trajectory.sample(self.time_s, self._offsets[i]).position_m
             )
-            reason = state_out_of_bounds(slot.vehicle.state, reference)
+            reason = state_out_of_bounds(self._fleet.states[i], reference)
             if reason:
                 result.stop_reason = f"UAV {i + 1}: {reason} at t = {self.time_s:.2f} s"
                 break
@@ -314,7 +315,7 @@ class WorldCore:
 
     def attitude_qp_failures(self) -> int:
         """Attitude-loop QPs that could not be solved, over all vehicles."""
-        return sum(slot.vehicle.attitude_failures for slot in self._slots)
+        return int(self._fleet.attitude_failures.sum())
 
     def close(self) -> None:
         """Free the plant instances."""

@@ -13,7 +13,7 @@ from typing import Literal
 
 import numpy as np
 
-from controller.attitude import AttitudeController
+from controller.attitude import AttitudeControllerBank
 from controller.mpc import MpcSolution
 from controller.qp import SolverName
 from controller.scenario import Scenario
@@ -21,15 +21,16 @@ from controller.smc import SlidingModeAttitude, SlidingModePosition
 from controller.translational import TranslationalController, TranslationalLimits
 from controller.tunings import Tuning
 from controller.types import POSITION, AttitudeTarget
-from fmu.plant import QuadrotorPlant
+from fmu.plant import PlantError, QuadrotorPlant
 
 __all__ = [
     "CONTROLLER_KINDS",
     "Companion",
     "CompanionOutput",
     "ControllerKind",
+    "Fleet",
     "TickDiagnostics",
-    "Vehicle",
+    "VehiclePlantError",
     "translational_limits",
 ]
 
@@ -160,81 +161,95 @@ class Companion:
         return CompanionOutput(target, diagnostics, reference.position_m, u_c)
 
 
-class Vehicle:
-    """The autopilot and airframe of one UAV: attitude loop plus plant FMU.
+class VehiclePlantError(PlantError):
+    """A plant FMU failed; ``index`` is the (0-based) vehicle."""
+
+    def __init__(self, index: int, error: PlantError) -> None:
+        super().__init__(str(error))
+        self.index = index
+
+
+class Fleet:
+    """The autopilots and airframes of a world: attitude loops plus plant FMUs.
+
+    The attitude loops of the MPC controllers step together (:class:`AttitudeControllerBank`);
+    the SMC's inner loops one by one.
 
     Parameters
     ----------
-    index : int
-        The UAV (0-based).
-    plant : QuadrotorPlant
-        Its plant instance (started at the scenario's initial position).
+    plants : list of QuadrotorPlant
+        One plant instance per vehicle (started at its initial position).
     scenario, tuning, kind, solver
         As for :class:`Companion`.
     """
 
     def __init__(
         self,
-        index: int,
-        plant: QuadrotorPlant,
+        plants: list[QuadrotorPlant],
         scenario: Scenario,
         tuning: Tuning,
         kind: ControllerKind,
         solver: SolverName = "osqp",
     ) -> None:
-        self.index, self.plant, self.scenario, self.tuning = index, plant, scenario, tuning
+        self.plants, self.scenario, self.tuning = plants, scenario, tuning
+        n = len(plants)
         limits = scenario.limits.attitude_limits()
-        self._mpc: AttitudeController | None = None
-        self._smc: SlidingModeAttitude | None = None
+        self._bank: AttitudeControllerBank | None = None
+        self._smc: list[SlidingModeAttitude] = []
         if kind == "smc":
-            self._smc = SlidingModeAttitude(
-                scenario.nominal, tuning.smc, limits.mpc_limits().input_max
-            )
+            self._smc = [
+                SlidingModeAttitude(scenario.nominal, tuning.smc, limits.mpc_limits().input_max)
+                for _ in range(n)
+            ]
         else:
-            self._mpc = AttitudeController(
-                scenario.nominal, tuning.rotational(kind), limits, solver
+            self._bank = AttitudeControllerBank(
+                scenario.nominal, tuning.rotational(kind), limits, n, solver
             )
-        self._controls = plant.bind_inputs(CONTROL_INPUTS)
-        self._disturbances = plant.bind_inputs(DISTURBANCE_INPUTS)
-        self._state = plant.read_outputs()
-        self._inputs = np.zeros(4)
+        self._controls = [plant.bind_inputs(CONTROL_INPUTS) for plant in plants]
+        self._disturbance_ports = [plant.bind_inputs(DISTURBANCE_INPUTS) for plant in plants]
+        self.states = np.array([plant.read_outputs() for plant in plants])
+        self._inputs = np.zeros((n, 4))
         self._last_disturbance: np.ndarray | None = None
-        self.attitude_failures = 0
+        #: Attitude-loop QPs that could not be solved, per vehicle.
+        self.attitude_failures = np.zeros(n, dtype=int)
 
-    @property
-    def state(self) -> np.ndarray:
-        """The latest plant state (12 values)."""
-        return self._state
+    def fly(self, targets: list[AttitudeTarget], t0: float) -> np.ndarray:
+        """Track each vehicle's target for one TS period from ``t0``.
 
-    @property
-    def inputs(self) -> np.ndarray:
-        """The last applied ``[U1, U2, U3, U4]``."""
-        return self._inputs
+        Returns the peak ``|U1..U4|`` of each vehicle over the period, shape (n, 4).
 
-    def fly(self, target: AttitudeTarget, t0: float) -> np.ndarray:
-        """Track ``target`` for one TS period starting at ``t0``.
-
-        Returns the peak ``|U|`` per input over the period.
+        Raises
+        ------
+        VehiclePlantError
+            When a plant FMU fails (its index is in the exception).
         """
         dt = self.tuning.attitude_period_s
-        peak = np.zeros(4)
+        peaks = np.zeros_like(self._inputs)
+        thrust = np.array([target.thrust_n for target in targets])
         for j in range(self.tuning.attitude_steps_per_tick):
-            t = t0 + j * dt
-            disturbance = self.scenario.disturbance_at(t + 0.5 * dt)
+            disturbance = self.scenario.disturbance_at(t0 + j * dt + 0.5 * dt)
             if self._last_disturbance is None or not np.array_equal(
                 disturbance, self._last_disturbance
             ):
-                self._disturbances.set(disturbance)
+                for port in self._disturbance_ports:
+                    port.set(disturbance)
                 self._last_disturbance = disturbance
-            if self._smc is not None:
-                torques = self._smc.step(self._state, target)
+            if self._bank is not None:
+                torques, solved = self._bank.step(self.states, targets)
+                self.attitude_failures += ~solved
             else:
-                assert self._mpc is not None
-                torques, solution = self._mpc.step(self._state, target)
-                self.attitude_failures += not solution.solved
-            self._inputs = np.array([target.thrust_n, *torques])
-            self._controls.set(self._inputs)
-            self.plant.step(dt)
-            self._state = self.plant.read_outputs()
-            np.maximum(peak, np.abs(self._inputs), out=peak)
-        return peak
+                torques = np.array(
+                    [smc.step(state, target)
+                     for smc, state, target in zip(self._smc, self.states, targets, strict=True)]
+                )
+            self._inputs[:, 0] = thrust
+            self._inputs[:, 1:] = torques
+            for i, plant in enumerate(self.plants):
+                self._controls[i].set(self._inputs[i])
+                try:
+                    plant.step(dt)
+                except PlantError as exc:
+                    raise VehiclePlantError(i, exc) from exc
+                plant.read_outputs(self.states[i])
+            np.maximum(peaks, np.abs(self._inputs), out=peaks)
+        return peaks
