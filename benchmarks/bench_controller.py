@@ -28,7 +28,7 @@ from unittest import mock
 import numpy as np
 
 import sil.uav
-from controller.attitude import AttitudeController
+from controller.attitude import AttitudeController, AttitudeControllerBank
 from controller.mpc import MpcSolution
 from controller.qp import SolverName
 from controller.scenario import Scenario
@@ -127,19 +127,23 @@ def record(scenario: Scenario, tuning: Tuning, kind: str, n_uavs: int = 3) -> Re
             self._log.append((np.array(state, dtype=float), reference, u_c, yaw_rad))
             return super().step(state, reference, consensus_force_n, yaw_rad)
 
-    class RecordingAttitude(AttitudeController):
+    class RecordingAttitudeBank(AttitudeControllerBank):
+        """The world steps all attitude loops together; keep UAV 1's inputs."""
+
         def __init__(self, *args: Any, **kwargs: Any) -> None:
             super().__init__(*args, **kwargs)
             self._log: list[tuple[np.ndarray, AttitudeTarget]] = []
             rs_logs.append(self._log)
 
-        def step(self, state: np.ndarray, target: AttitudeTarget) -> tuple[np.ndarray, MpcSolution]:
-            self._log.append((np.array(state, dtype=float), target))
-            return super().step(state, target)
+        def step(
+            self, states: np.ndarray, targets: list[AttitudeTarget]
+        ) -> tuple[np.ndarray, np.ndarray]:
+            self._log.append((np.array(states[0], dtype=float), targets[0]))
+            return super().step(states, targets)
 
     with (
         mock.patch.object(sil.uav, "TranslationalController", RecordingTranslational),
-        mock.patch.object(sil.uav, "AttitudeController", RecordingAttitude),
+        mock.patch.object(sil.uav, "AttitudeControllerBank", RecordingAttitudeBank),
     ):
         flight = fly_in_process(scenario, tuning, n_uavs=n_uavs, controller=kind)  # type: ignore[arg-type]
     return Recording(tuning, kind, ts_logs[0], rs_logs[0], flight.completed)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import socket
 import subprocess
 import sys
 import tempfile
@@ -79,10 +80,11 @@ def distributed(n_uavs: int, case: int, duration_s: float | None, log_dir: Path)
     def watch() -> None:
         session = None
         while process.poll() is None and session is None:
-            try:
+            try:  # wait until the world listens, then connect (a Zenoh connect would block)
+                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
                 session = open_session("client", connect=[f"tcp/127.0.0.1:{port}"])
             except Exception:
-                time.sleep(0.05)
+                time.sleep(0.01)
         if session is None:
             return
 
@@ -114,10 +116,13 @@ def distributed(n_uavs: int, case: int, duration_s: float | None, log_dir: Path)
     ticks = len(clock_times)
     flight = last_wall - first_wall
     simulated = last_sim - first_sim
+    # The watcher may connect after the first ticks: extrapolate back to tick 0 at the
+    # measured rate, so that start-up is not overstated by the ticks it missed.
+    seconds_per_sim_second = flight / simulated if simulated > 0 else 0.0
     return {
         "n_uavs": n_uavs,
         "total_s": total,
-        "startup_s": first_wall - started,
+        "startup_s": first_wall - started - first_sim * seconds_per_sim_second,
         "flight_s": flight,
         "ticks": ticks,
         "tick_ms": 1e3 * flight / max(ticks - 1, 1),

@@ -1,0 +1,31 @@
+"""The benchmarks still run (their figures are checked by the benchmarks, not here)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from benchmarks import bench_controller, bench_fmu, bench_run
+
+
+def test_fmu_benchmark_measures_ticks() -> None:
+    rows = bench_fmu.run((1, 2), ticks=200)
+    assert [row["n_uavs"] for row in rows] == [1, 2]
+    assert all(0.0 < row["median_us"] <= row["p99_us"] for row in rows)
+
+
+def test_controller_benchmark_replays_a_real_flight() -> None:
+    rows = bench_controller.run(
+        tunings=("default",), kinds=("impc",), solvers=("osqp",), repeats=1
+    )
+    (row,) = rows
+    assert row["ts_total"] > 0 and row["rs_total"] > 0
+    assert row["ts_median_us"] > 0.0 and row["rs_median_us"] > 0.0
+    assert 0.0 < row["ts_qp_fraction"] < 1.0
+
+
+def test_run_benchmark_times_a_short_distributed_flight(tmp_path: Path) -> None:
+    row = bench_run.distributed(3, 1, 10.0, tmp_path)
+    assert row["ticks"] >= 2 and row["flight_s"] > 0.0
+    assert math.isfinite(row["realtime_factor"]) and row["realtime_factor"] > 0.0
+    assert row["controller_rss_mib"] > 0.0
