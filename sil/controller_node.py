@@ -19,8 +19,8 @@ from pathlib import Path
 import zenoh
 
 from sil.lockstep import ControllerCore
-from sil.messages import RunEvent, StateBatch
-from sil.protocol import decode_state
+from sil.messages import RunEvent
+from sil.protocol import decode_state_batch
 from sil.runspec import RunSpec
 from sil.transport import Keys, TransportError, open_session, pack_tick
 
@@ -149,13 +149,10 @@ class ControllerNode:
                     if RunEvent.FromString(item).kind == "end":  # type: ignore[arg-type]
                         return 0
                     continue
-                batch = StateBatch.FromString(item)  # type: ignore[arg-type]
-                if batch.tick < next_tick:
+                tick, _, states, _ = decode_state_batch(item)  # type: ignore[arg-type]
+                if tick < next_tick:
                     continue
-                for payload in batch.states:
-                    tick, _, uav, state, _ = decode_state(payload)
-                    if uav in sources:
-                        pending.setdefault(tick, {})[uav] = state
+                pending[tick] = {uav: states[uav - 1] for uav in sources}
                 ready = pending.get(next_tick)
                 while ready is not None and len(ready) == len(core.sources):
                     for pub in core.on_tick(next_tick, ready):  # type: ignore[arg-type]

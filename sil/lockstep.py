@@ -31,6 +31,7 @@ from sil.protocol import (
     diagnostics_payload,
     event_payload,
     inputs_payload,
+    state_batch_payload,
     state_payload,
     timing_payload,
 )
@@ -201,7 +202,7 @@ class WorldCore:
     def publish_tick(self) -> list[Publication]:
         """The clock and every UAV's state at the current tick."""
         t = self.time_s
-        out = [Publication("clock", clock_payload(self.tick, t))]
+        out = [self.clock()]
         for i, slot in enumerate(self._slots):
             out.append(
                 Publication(
@@ -210,6 +211,16 @@ class WorldCore:
                 )
             )
         return out
+
+    def clock(self) -> Publication:
+        """The clock message of the current tick."""
+        return Publication("clock", clock_payload(self.tick, self.time_s))
+
+    def state_batch(self) -> bytes:
+        """Every UAV's state at the current tick in one payload (what goes on the wire)."""
+        return state_batch_payload(
+            self.tick, self.time_s, self._fleet.states, [slot.failsafe for slot in self._slots]
+        )
 
     def event(self, kind: str, text: str, uav: int = 0) -> Publication:
         """A run event at the current time."""

@@ -56,7 +56,10 @@ _MESSAGES: dict[str, list[tuple[str, int, int]]] = {
     ],
     "StateBatch": [
         ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
-        ("states", _T.TYPE_BYTES, _T.LABEL_REPEATED),
+        ("time_s", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        # N x 12 float64, little-endian, row-major in STATE_FIELDS order (UAV 1 first)
+        ("states", _T.TYPE_BYTES, _T.LABEL_OPTIONAL),
+        ("failsafe", _T.TYPE_BOOL, _T.LABEL_REPEATED),
     ],
     "MavlinkFrame": [
         ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),

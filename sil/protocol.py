@@ -17,6 +17,7 @@ from sil.messages import (
     Heartbeat,
     MavlinkFrame,
     RunEvent,
+    StateBatch,
     Timing,
     VehicleInputs,
     VehicleState,
@@ -28,9 +29,12 @@ __all__ = [
     "CompanionLink",
     "clock_payload",
     "decode_state",
+    "decode_state_batch",
     "diagnostics_payload",
     "event_payload",
     "inputs_payload",
+    "split_state_batch",
+    "state_batch_payload",
     "state_payload",
     "timing_payload",
 ]
@@ -44,6 +48,32 @@ def state_payload(tick: int, time_s: float, uav: int, state: np.ndarray, failsaf
     for name, value in zip(STATE_FIELDS, state, strict=True):
         setattr(message, name, float(value))
     return message.SerializeToString(deterministic=True)
+
+
+def state_batch_payload(
+    tick: int, time_s: float, states: np.ndarray, failsafe: list[bool]
+) -> bytes:
+    """``states``: every UAV's state of one tick in one message (packed float64)."""
+    packed = np.ascontiguousarray(states, dtype="<f8").tobytes()
+    return StateBatch(tick=tick, time_s=time_s, states=packed, failsafe=failsafe).SerializeToString(
+        deterministic=True
+    )
+
+
+def decode_state_batch(payload: bytes) -> tuple[int, float, np.ndarray, list[bool]]:
+    """``(tick, time_s, states (N, 12), failsafe)`` of a state batch."""
+    batch = StateBatch.FromString(payload)
+    states = np.frombuffer(batch.states, dtype="<f8").reshape(-1, len(STATE_FIELDS))
+    return int(batch.tick), float(batch.time_s), states, list(batch.failsafe)
+
+
+def split_state_batch(payload: bytes) -> list[tuple[int, bytes]]:
+    """``(uav, uav/<i>/state payload)`` of each UAV in a batch, as the in-process run logs them."""
+    tick, time_s, states, failsafe = decode_state_batch(payload)
+    return [
+        (i + 1, state_payload(tick, time_s, i + 1, states[i], failsafe[i]))
+        for i in range(states.shape[0])
+    ]
 
 
 def decode_state(payload: bytes) -> tuple[int, float, int, np.ndarray, bool]:

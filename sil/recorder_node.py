@@ -15,7 +15,8 @@ from pathlib import Path
 
 import zenoh
 
-from sil.messages import RunEvent, StateBatch, VehicleState
+from sil.messages import RunEvent
+from sil.protocol import split_state_batch
 from sil.recording import FlightRecorder
 from sil.runspec import RunSpec
 from sil.tick_log import TickOrderedLog
@@ -161,8 +162,8 @@ class RecorderNode:
     def _add(log: TickOrderedLog, tick: int, topic: str, payload: bytes) -> None:
         """Queue one message; a state batch is logged as one state channel per UAV."""
         if topic == "states":
-            for state in StateBatch.FromString(payload).states:
-                log.add(tick, f"uav/{VehicleState.FromString(state).uav}/state", state)
+            for uav, state in split_state_batch(payload):
+                log.add(tick, f"uav/{uav}/state", state)
             return
         log.add(tick, topic, payload)
 

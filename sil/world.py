@@ -25,7 +25,6 @@ from pathlib import Path
 import zenoh
 
 from sil.lockstep import Publication, WorldCore
-from sil.messages import StateBatch
 from sil.runspec import RunSpec
 from sil.transport import Keys, open_session, pack_tick, unpack_tick
 
@@ -168,11 +167,6 @@ class WorldServer:
 
         def publish(tick: int, publications: list[Publication]) -> None:
             attachment = pack_tick(tick)
-            states = [pub.payload for pub in publications if pub.topic.endswith("/state")]
-            if states:  # one message carries every UAV's state (O(N) messages, not O(N^2))
-                publications = [p for p in publications if not p.topic.endswith("/state")]
-                batch = StateBatch(tick=tick, states=states).SerializeToString()
-                publications.append(Publication("states", batch))
             for pub in publications:
                 publisher = publishers.get(pub.topic)
                 if publisher is None:
@@ -240,7 +234,9 @@ class WorldServer:
         latest: dict[int, tuple[int, bytes]] = {}
         while not core.finished:
             k = core.tick
-            publish(k, core.publish_tick())
+            # One message carries every UAV's state (O(N) messages per tick, not O(N^2)); the
+            # recorder logs it as one state channel per UAV, as the in-process run does.
+            publish(k, [core.clock(), Publication("states", core.state_batch())])
             commands: dict[int, bytes] = {}
             if factor is None:
                 deadline = time.monotonic() + opts.tick_timeout_s
