@@ -49,6 +49,8 @@ def flight_from_log(path: Path) -> tuple[FlightResult, list[str]]:
                 stop_reason = event.text
             if event.kind == "end":
                 completed = event.text == "completed"
+                if not completed and not stop_reason:
+                    stop_reason = f"the run ended {event.text}"
             continue
         if parts[0] == "uav":
             uav, leaf = int(parts[1]) - 1, "/".join(parts[2:])
