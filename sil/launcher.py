@@ -76,6 +76,10 @@ class Launcher:
         """
         env = dict(os.environ)
         env["PYTHONUNBUFFERED"] = "1"
+        # The matrices are tiny: BLAS worker threads only spin and steal the 2 cores the run's
+        # processes share (measured: 13.6x -> 15.5x real time for Case 2 with 3 UAVs).
+        env.setdefault("OPENBLAS_NUM_THREADS", "1")
+        env.setdefault("OMP_NUM_THREADS", "1")
         process = subprocess.Popen(
             [sys.executable, "-m", "sil.cli", *args],
             stdin=subprocess.DEVNULL,
