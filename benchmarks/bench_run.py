@@ -61,6 +61,7 @@ def _controller_pids(run_id: str) -> list[int]:
 def distributed(n_uavs: int, case: int, duration_s: float | None, log_dir: Path) -> dict[str, Any]:
     """Time one ``sil run`` through its clock channel."""
     from sil.messages import Clock
+    from sil.protocol import split_bundle
     from sil.transport import Keys, free_loopback_port, open_session
 
     port = free_loopback_port()
@@ -88,12 +89,13 @@ def distributed(n_uavs: int, case: int, duration_s: float | None, log_dir: Path)
         if session is None:
             return
 
-        def on_clock(sample: Any) -> None:
-            clock_times.append(
-                (time.perf_counter(), Clock.FromString(bytes(sample.payload)).time_s)
-            )
+        def on_world(sample: Any) -> None:
+            arrived = time.perf_counter()
+            for topic, _, payload in split_bundle(bytes(sample.payload)):
+                if topic == "clock":
+                    clock_times.append((arrived, Clock.FromString(payload).time_s))
 
-        subscriber = session.declare_subscriber(Keys(run_id).clock, on_clock)
+        subscriber = session.declare_subscriber(Keys(run_id).world, on_world)
         while process.poll() is None:
             if clock_times and not memory:
                 pids = _controller_pids(run_id)

@@ -153,18 +153,27 @@ class FormationGraph:
         return -self.gains_n_per_m * error
 
     def formation_error(self, positions_m: np.ndarray) -> np.ndarray:
-        """Per vehicle, the RMS over its neighbours of ``|(x_i - x_j) - p_ij|`` [m]."""
-        out = np.zeros(self.size)
-        for i in range(self.size):
-            nbrs = self.neighbours(i)
-            if not nbrs:
-                continue
-            star = self.offsets_m
-            err = [
-                np.linalg.norm(positions_m[i] - positions_m[j] - star[i] + star[j]) for j in nbrs
-            ]
-            out[i] = math.sqrt(float(np.mean(np.square(err))))
-        return out
+        """Per vehicle, the RMS over its neighbours of ``|(x_i - x_j) - p_ij|`` [m].
+
+        Parameters
+        ----------
+        positions_m : ndarray of shape (n, 3) or (t, n, 3)
+            Positions of all vehicles, at one instant or at ``t`` instants.
+
+        Returns
+        -------
+        ndarray of shape (n,) or (t, n)
+            Zero for a vehicle without neighbours.
+        """
+        p = np.asarray(positions_m, dtype=float)
+        # (x_i - p_i*) - (x_j - p_j*) for every pair, then the mean over i's neighbours.
+        relative = p - self.offsets_m
+        diff = relative[..., :, None, :] - relative[..., None, :, :]
+        squared = np.einsum("...ijk,...ijk->...ij", diff, diff)
+        linked = self.adjacency > 0
+        counts = linked.sum(axis=1)
+        total = np.where(linked, squared, 0.0).sum(axis=-1)
+        return np.sqrt(np.divide(total, counts, out=np.zeros_like(total), where=counts > 0))
 
 
 def _connected(E: np.ndarray) -> bool:

@@ -78,7 +78,7 @@ class FlightResult:
     def formation_error(self) -> np.ndarray:
         """Per tick and UAV, RMS over neighbours of ``|(x_i - x_j) - p_ij|`` [m]."""
         graph = self.scenario.formation(self.n_uavs)
-        return np.array([graph.formation_error(s[:, POSITION]) for s in self.states])
+        return graph.formation_error(self.states[:, :, POSITION])
 
     def qp_failures(self) -> np.ndarray:
         """Per UAV, the TS ticks whose QP was not solved."""

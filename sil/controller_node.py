@@ -2,8 +2,9 @@
 
 It connects to the world (or a router), claims its UAV (refused if another controller holds it),
 receives the run's configuration with the claim, then answers every tick: once it holds tick
-``k`` of its own state and its neighbours', it publishes its diagnostics and, last, its
-SET_ATTITUDE_TARGET.  It exits when the run ends, and by itself when the world disappears.
+``k`` of its own state and its neighbours', it publishes one bundle: its SET_ATTITUDE_TARGET,
+its diagnostics and timing (and a HEARTBEAT at 1 Hz).  It exits when the run ends, and by itself
+when the world disappears.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import zenoh
 
 from sil.lockstep import ControllerCore
 from sil.messages import RunEvent
-from sil.protocol import decode_state_batch
+from sil.protocol import bundle_payload, decode_state_batch, split_bundle
 from sil.runspec import RunSpec
 from sil.transport import Keys, TransportError, open_session, pack_tick
 
@@ -107,25 +108,26 @@ class ControllerNode:
             spec.controller, spec.solver,  # type: ignore[arg-type]
         )
 
-        def on_states(sample: zenoh.Sample) -> None:
-            self._inbox.put(("states", bytes(sample.payload)))
+        def on_world(bundle: zenoh.Sample) -> None:
+            try:
+                parts = split_bundle(bytes(bundle.payload))
+            except Exception:  # not a bundle (protobuf raises DecodeError): ignored
+                return
+            for topic, _, payload in parts:
+                if topic in ("states", "event"):
+                    self._inbox.put((topic, payload))
 
-        def on_event(sample: zenoh.Sample) -> None:
-            self._inbox.put(("event", bytes(sample.payload)))
-
-        def on_world(sample: zenoh.Sample) -> None:
+        def on_world_alive(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.DELETE:
                 self._inbox.put(("world_lost", None))
 
-        handles = [session.declare_subscriber(keys.states, on_states)]
-        handles.append(session.declare_subscriber(keys.event, on_event))
-        handles.append(
-            session.liveliness().declare_subscriber(keys.alive("world"), on_world, history=True)
-        )
-        publishers = {
-            leaf: session.declare_publisher(keys.uav(self.uav, leaf))
-            for leaf in ("diag", "timing", "heartbeat", "attitude_target")
-        }
+        handles = [
+            session.declare_subscriber(keys.world, on_world),
+            session.liveliness().declare_subscriber(
+                keys.alive("world"), on_world_alive, history=True
+            ),
+        ]
+        publisher = session.declare_publisher(keys.controller(self.uav))
         token = session.liveliness().declare_token(keys.alive(f"controller/{self.uav}"))
         sources = set(core.sources)
         pending: dict[int, dict[int, object]] = {}
@@ -155,11 +157,11 @@ class ControllerNode:
                 pending[tick] = {uav: states[uav - 1] for uav in sources}
                 ready = pending.get(next_tick)
                 while ready is not None and len(ready) == len(core.sources):
-                    for pub in core.on_tick(next_tick, ready):  # type: ignore[arg-type]
-                        leaf = pub.topic.rsplit("/", 1)[1]
-                        mine = claim if leaf == "attitude_target" else b""
-                        attachment = pack_tick(next_tick, mine)
-                        publishers[leaf].put(pub.payload, attachment=attachment)
+                    publications = core.on_tick(next_tick, ready)  # type: ignore[arg-type]
+                    publisher.put(
+                        bundle_payload((pub.topic, next_tick, pub.payload) for pub in publications),
+                        attachment=pack_tick(next_tick, claim),
+                    )
                     del pending[next_tick]
                     next_tick += 1
                     ready = pending.get(next_tick)

@@ -85,7 +85,8 @@ class ControllerCore:
     def on_tick(self, tick: int, states: Mapping[int, np.ndarray]) -> list[Publication]:
         """Publications for ``tick`` given the states of :attr:`sources` (1-based keys).
 
-        The attitude target comes last: when the world holds it, the rest of the tick is out.
+        The attitude target comes last (the order in which a bundle carries and a log records
+        them).
         """
         started = time.perf_counter_ns()
         positions = np.zeros((self.n_uavs, 3))

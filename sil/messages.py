@@ -17,7 +17,18 @@ key                          type                  sent by
 ``uav/<i>/inputs``           VehicleInputs         world, each tick: actuator peaks, failsafe
 ``uav/<i>/timing``           Timing                controller i (wall clock: not deterministic)
 ``clock``                    Clock                 world, each tick
-``event``                    RunEvent              anyone: faults, failsafe, refusals
+``event``                    RunEvent              world: faults, failsafe, refusals, the end
+===========================  ====================  =============================================
+
+These are the *topics* (and the log's channels).  On the wire they travel in bundles, one Zenoh
+message per sender and tick (each message costs far more than its bytes):
+
+===========================  ====================  =============================================
+``world``                    Bundle                world: the previous step's ``uav/<i>/inputs``,
+                                                   then ``clock`` and ``states`` of the tick; an
+                                                   event as soon as it happens
+``uav/<i>/tick``             Bundle                controller i: ``attitude_target``, ``diag``,
+                                                   ``timing`` (and ``heartbeat`` at 1 Hz)
 ===========================  ====================  =============================================
 """
 
@@ -29,6 +40,7 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
 __all__ = [
     "STATE_FIELDS",
+    "Bundle",
     "Clock",
     "ControllerDiagnostics",
     "Heartbeat",
@@ -46,7 +58,8 @@ STATE_FIELDS = (
 )
 
 _T = descriptor_pb2.FieldDescriptorProto
-_MESSAGES: dict[str, list[tuple[str, int, int]]] = {
+#: message -> fields ``(name, type, label[, message type name])``, numbered from 1 in order.
+_MESSAGES: dict[str, list[tuple]] = {
     "VehicleState": [
         ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
         ("time_s", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
@@ -111,6 +124,15 @@ _MESSAGES: dict[str, list[tuple[str, int, int]]] = {
         ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
         ("text", _T.TYPE_STRING, _T.LABEL_OPTIONAL),
     ],
+    # One message of a bundle: its topic (relative to sil/<run>/), tick and payload bytes.
+    "Part": [
+        ("topic", _T.TYPE_STRING, _T.LABEL_OPTIONAL),
+        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
+        ("payload", _T.TYPE_BYTES, _T.LABEL_OPTIONAL),
+    ],
+    "Bundle": [
+        ("parts", _T.TYPE_MESSAGE, _T.LABEL_REPEATED, ".sil.Part"),
+    ],
 }
 
 
@@ -120,8 +142,9 @@ def _build_pool() -> descriptor_pool.DescriptorPool:
     )
     for name, fields in _MESSAGES.items():
         message = file_proto.message_type.add(name=name)
-        for number, (field_name, field_type, label) in enumerate(fields, start=1):
-            message.field.add(name=field_name, number=number, type=field_type, label=label)
+        for number, (field_name, field_type, label, *type_name) in enumerate(fields, start=1):
+            message.field.add(name=field_name, number=number, type=field_type, label=label,
+                              type_name=type_name[0] if type_name else None)
     pool = descriptor_pool.DescriptorPool()
     pool.Add(file_proto)
     return pool
@@ -144,3 +167,4 @@ RunEvent = message_class("RunEvent")
 VehicleInputs = message_class("VehicleInputs")
 StateBatch = message_class("StateBatch")
 Heartbeat = message_class("Heartbeat")
+Bundle = message_class("Bundle")

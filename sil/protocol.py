@@ -3,6 +3,7 @@ produce the same bytes (and so the same log)."""
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,6 +13,7 @@ from bridge.attitude_target import AttitudeTargetCodec
 from controller.types import AttitudeTarget
 from sil.messages import (
     STATE_FIELDS,
+    Bundle,
     Clock,
     ControllerDiagnostics,
     Heartbeat,
@@ -27,12 +29,14 @@ from sil.uav import CompanionOutput
 __all__ = [
     "HEARTBEAT_PERIOD_S",
     "CompanionLink",
+    "bundle_payload",
     "clock_payload",
     "decode_state",
     "decode_state_batch",
     "diagnostics_payload",
     "event_payload",
     "inputs_payload",
+    "split_bundle",
     "split_state_batch",
     "state_batch_payload",
     "state_payload",
@@ -40,6 +44,20 @@ __all__ = [
 ]
 
 HEARTBEAT_PERIOD_S = 1.0
+
+
+def bundle_payload(parts: Iterable[tuple[str, int, bytes]]) -> bytes:
+    """One wire message carrying several topics' payloads, ``(topic, tick, payload)`` each."""
+    bundle = Bundle()
+    add = bundle.parts.add
+    for topic, tick, payload in parts:
+        add(topic=topic, tick=tick, payload=payload)
+    return bundle.SerializeToString(deterministic=True)
+
+
+def split_bundle(payload: bytes) -> list[tuple[str, int, bytes]]:
+    """``(topic, tick, payload)`` of every part of a bundle, in order (raises on garbage)."""
+    return [(part.topic, int(part.tick), part.payload) for part in Bundle.FromString(payload).parts]
 
 
 def state_payload(tick: int, time_s: float, uav: int, state: np.ndarray, failsafe: bool) -> bytes:

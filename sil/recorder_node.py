@@ -1,12 +1,14 @@
 """The recorder process (``sil record``): everything under ``sil/<run>/**`` into one MCAP file.
 
-Like ``ros2 bag record``, it is just another subscriber.  It finalises the file when the run
+Like ``ros2 bag record``, it is just another subscriber.  Bundles (:mod:`sil.messages`) are
+recorded as the topics they carry.  It finalises the file when the run
 ends, on SIGINT or SIGTERM, and leaves a file readable up to its last chunk if it is killed.
 """
 
 from __future__ import annotations
 
 import queue
+import re
 import signal
 import sys
 import threading
@@ -16,13 +18,15 @@ from pathlib import Path
 import zenoh
 
 from sil.messages import RunEvent
-from sil.protocol import split_state_batch
+from sil.protocol import split_bundle, split_state_batch
 from sil.recording import FlightRecorder
 from sil.runspec import RunSpec
 from sil.tick_log import TickOrderedLog
 from sil.transport import Keys, open_session, unpack_tick
 
 __all__ = ["RecorderNode", "open_run_log"]
+
+_CONTROLLER_KEY = re.compile(r"uav/[0-9]+/tick")
 
 
 def open_run_log(
@@ -122,8 +126,17 @@ class RecorderNode:
         keys = self.keys
 
         def on_sample(sample: zenoh.Sample) -> None:
+            key = keys.relative(str(sample.key_expr))
+            if key == "world" or _CONTROLLER_KEY.fullmatch(key):
+                try:
+                    parts = split_bundle(bytes(sample.payload))
+                except Exception:  # not a bundle (protobuf raises DecodeError): not recorded
+                    return
+                for part in parts:
+                    self._inbox.put(part)
+                return
             tick, _ = unpack_tick(bytes(sample.attachment) if sample.attachment else None)
-            self._inbox.put((keys.relative(str(sample.key_expr)), tick, bytes(sample.payload)))
+            self._inbox.put((key, tick, bytes(sample.payload)))
 
         def on_world(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.DELETE:

@@ -193,6 +193,7 @@ def _progress(connect: str, spec: RunSpec, zenoh_config: Path | None, stop: thre
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from sil.messages import Clock
+    from sil.protocol import split_bundle
     from sil.transport import Keys, open_session
 
     scenario = spec.scenario()
@@ -211,10 +212,16 @@ def _progress(connect: str, spec: RunSpec, zenoh_config: Path | None, stop: thre
         ) as progress:
             task = progress.add_task(f"{scenario.name} x{spec.n_uavs}", total=duration)
 
-            def on_clock(sample) -> None:
-                progress.update(task, completed=Clock.FromString(bytes(sample.payload)).time_s)
+            def on_world(sample) -> None:
+                try:
+                    parts = split_bundle(bytes(sample.payload))
+                except Exception:  # not a bundle: nothing to show
+                    return
+                for topic, _, payload in parts:
+                    if topic == "clock":
+                        progress.update(task, completed=Clock.FromString(payload).time_s)
 
-            subscriber = session.declare_subscriber(Keys(spec.run_id).clock, on_clock)
+            subscriber = session.declare_subscriber(Keys(spec.run_id).world, on_world)
             stop.wait()
             subscriber.undeclare()
         session.close()

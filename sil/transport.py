@@ -133,33 +133,19 @@ class Keys:
         """``sil/<run>/uav/<uav>/<leaf>`` (``uav`` is 1-based)."""
         return f"{self.root}/uav/{uav}/{leaf}"
 
-    def state(self, uav: int) -> str:
-        """State of UAV ``uav``."""
-        return self.uav(uav, "state")
+    @property
+    def world(self) -> str:
+        """The world's bundles: clock, states, inputs and events (:mod:`sil.messages`)."""
+        return f"{self.root}/world"
+
+    def controller(self, uav: int) -> str:
+        """Controller ``uav``'s bundle of one tick: SET_ATTITUDE_TARGET, diagnostics, timing."""
+        return self.uav(uav, "tick")
 
     @property
-    def states(self) -> str:
-        """Every UAV's state of one tick, in one message."""
-        return f"{self.root}/states"
-
-    def attitude_target(self, uav: int) -> str:
-        """SET_ATTITUDE_TARGET of UAV ``uav``."""
-        return self.uav(uav, "attitude_target")
-
-    @property
-    def all_attitude_targets(self) -> str:
-        """``sil/<run>/uav/*/attitude_target``."""
-        return f"{self.root}/uav/*/attitude_target"
-
-    @property
-    def clock(self) -> str:
-        """The world's clock."""
-        return f"{self.root}/clock"
-
-    @property
-    def event(self) -> str:
-        """Run events (faults, failsafe, refusals, end)."""
-        return f"{self.root}/event"
+    def all_controllers(self) -> str:
+        """``sil/<run>/uav/*/tick``."""
+        return f"{self.root}/uav/*/tick"
 
     def claim(self, uav: int) -> str:
         """Queryable through which a controller claims its UAV."""

@@ -25,6 +25,7 @@ from pathlib import Path
 import zenoh
 
 from sil.lockstep import Publication, WorldCore
+from sil.protocol import bundle_payload, split_bundle
 from sil.runspec import RunSpec
 from sil.transport import Keys, open_session, pack_tick, unpack_tick
 
@@ -114,10 +115,14 @@ class WorldServer:
     def _on_command(self, sample: zenoh.Sample) -> None:
         try:
             uav = int(str(sample.key_expr).split("/")[-2])
-        except ValueError:
+            parts = split_bundle(bytes(sample.payload))
+        except Exception:  # a bad key or not a bundle (protobuf raises DecodeError): ignored
             return
         tick, claim = unpack_tick(bytes(sample.attachment) if sample.attachment else None)
-        self._inbox.put(("command", (uav, tick, claim, bytes(sample.payload))))
+        target = f"uav/{uav}/attitude_target"
+        for topic, _, payload in parts:
+            if topic == target:
+                self._inbox.put(("command", (uav, tick, claim, payload)))
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         role = self.keys.relative(str(sample.key_expr)).removeprefix("alive/")
@@ -158,22 +163,21 @@ class WorldServer:
         handles = [
             session.declare_queryable(f"{keys.root}/claim/*", self._on_claim),
             session.declare_queryable(f"{keys.root}/info", self._on_info),
-            session.declare_subscriber(keys.all_attitude_targets, self._on_command),
+            session.declare_subscriber(keys.all_controllers, self._on_command),
             session.liveliness().declare_subscriber(
                 f"{keys.root}/alive/**", self._on_alive, history=True
             ),
         ]
-        publishers: dict[str, zenoh.Publisher] = {}
+        publisher = session.declare_publisher(keys.world)
+        self._carried: list[tuple[int, Publication]] = []
 
         def publish(tick: int, publications: list[Publication]) -> None:
-            attachment = pack_tick(tick)
-            for pub in publications:
-                publisher = publishers.get(pub.topic)
-                if publisher is None:
-                    publisher = publishers[pub.topic] = session.declare_publisher(
-                        f"{keys.root}/{pub.topic}"
-                    )
-                publisher.put(pub.payload, attachment=attachment)
+            # One Zenoh message: what the last step left to send, then these publications.
+            parts = [(t, pub) for t, pub in self._carried] + [(tick, pub) for pub in publications]
+            self._carried = []
+            if parts:
+                payload = bundle_payload((pub.topic, t, pub.payload) for t, pub in parts)
+                publisher.put(payload, attachment=pack_tick(tick))
 
         token = session.liveliness().declare_token(keys.alive("world"))
         if ready is not None:
@@ -271,7 +275,8 @@ class WorldServer:
                     commands.setdefault(uav, payload)
                 latest.clear()
             step = core.step(commands)
-            publish(k, step.publications)
+            # The step's reports travel with the next tick's states (one message per tick).
+            self._carried = [(k, pub) for pub in step.publications]
             if step.stop_reason:
                 self._say(f"sil world: stopped: {step.stop_reason}")
                 publish(k, [core.event("stopped", step.stop_reason)])

@@ -126,3 +126,22 @@ def test_formation_offsets() -> None:
         formation_offsets("triangle", 4)
     with pytest.raises(ValueError):
         formation_offsets("ring", 0)
+
+
+@pytest.mark.parametrize("topology", ["ring", "complete"])
+def test_formation_error_is_the_rms_over_neighbours(topology: str) -> None:
+    offsets = formation_offsets("ring", N, 2.0)
+    graph = FormationGraph(offsets, adjacency(topology, N), GAINS)
+    rng = np.random.default_rng(7)
+    history = rng.uniform(-3.0, 3.0, (4, N, 3))
+    expected = np.array([
+        [
+            math.sqrt(np.mean([
+                np.sum((p[i] - p[j] - offsets[i] + offsets[j]) ** 2) for j in graph.neighbours(i)
+            ]))
+            for i in range(N)
+        ]
+        for p in history
+    ])
+    np.testing.assert_allclose(graph.formation_error(history), expected, rtol=1e-12)
+    np.testing.assert_allclose(graph.formation_error(history[2]), expected[2], rtol=1e-12)

@@ -184,6 +184,7 @@ class RunWatcher:
 
     def __init__(self, endpoint: str, run_id: str) -> None:
         from sil.messages import Clock, RunEvent
+        from sil.protocol import split_bundle
         from sil.transport import Keys, open_session
 
         self._lock = threading.Lock()
@@ -193,15 +194,17 @@ class RunWatcher:
         keys = Keys(run_id)
         self.session = open_session("client", connect=[endpoint])
 
-        def on_clock(sample) -> None:  # type: ignore[no-untyped-def]
-            clock = Clock.FromString(bytes(sample.payload))
-            with self._lock:
-                self.ticks.append((int(clock.tick), time.monotonic()))
-
-        def on_event(sample) -> None:  # type: ignore[no-untyped-def]
-            event = RunEvent.FromString(bytes(sample.payload))
-            with self._lock:
-                self.events.append((event.kind, int(event.uav), event.text, time.monotonic()))
+        def on_world(sample) -> None:  # type: ignore[no-untyped-def]
+            arrived = time.monotonic()
+            for topic, _, payload in split_bundle(bytes(sample.payload)):
+                if topic == "clock":
+                    clock = Clock.FromString(payload)
+                    with self._lock:
+                        self.ticks.append((int(clock.tick), arrived))
+                elif topic == "event":
+                    event = RunEvent.FromString(payload)
+                    with self._lock:
+                        self.events.append((event.kind, int(event.uav), event.text, arrived))
 
         def on_alive(sample) -> None:  # type: ignore[no-untyped-def]
             import zenoh
@@ -214,8 +217,7 @@ class RunWatcher:
                     self.alive.discard(role)
 
         self._subscribers = [
-            self.session.declare_subscriber(keys.clock, on_clock),
-            self.session.declare_subscriber(keys.event, on_event),
+            self.session.declare_subscriber(keys.world, on_world),
             self.session.liveliness().declare_subscriber(
                 f"{keys.root}/alive/**", on_alive, history=True
             ),
