@@ -120,6 +120,10 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--command-line", default=None, help="command line to store in the log")
     rec.add_argument("--zenoh-config", type=Path, default=None, help="Zenoh JSON5 config")
 
+    from sil.log_commands import add_log_commands
+
+    add_log_commands(sub, _positive_float)
+
     bench = sub.add_parser("bench", help="benchmarks that print figures and check targets")
     bench.add_argument("what", choices=("fmu", "controller", "run"), help="what to measure")
     return parser
@@ -207,11 +211,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     from controller.scenario import ScenarioError
     from fmu.build import FmuBuildError
     from fmu.plant import PlantError
+    from sil.log_commands import cmd_compare, cmd_info, cmd_plot, cmd_replay
     from sil.run_command import UsageError, cmd_controller, cmd_record, cmd_run, cmd_world
 
     handlers = {
         "fmu": _cmd_fmu, "analyze": _cmd_analyze, "run": cmd_run, "bench": _cmd_bench,
         "world": cmd_world, "controller": cmd_controller, "record": cmd_record,
+        "replay": cmd_replay, "info": cmd_info, "plot": cmd_plot, "compare": cmd_compare,
     }
     try:
         return handlers[args.command](args)

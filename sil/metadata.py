@@ -7,6 +7,8 @@ import subprocess
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 
+from controller.numerics import math_profile
+
 __all__ = ["run_metadata"]
 
 _PACKAGES = (
@@ -36,7 +38,8 @@ def _git_revision() -> str:
 
 def run_metadata(command_line: list[str]) -> dict[str, dict[str, str]]:
     """``run`` and ``versions`` metadata records."""
-    versions = {"python": platform.python_version()}
+    versions = {"python": platform.python_version(), "math_kernels": math_profile(),
+                "machine": platform.machine()}
     for name in _PACKAGES:
         try:
             versions[name] = importlib_metadata.version(name)

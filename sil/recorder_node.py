@@ -158,7 +158,11 @@ class RecorderNode:
                 if tick < 0:
                     continue  # not a run message (no tick attachment)
                 if topic == "clock":
-                    log.flush_before(tick)
+                    # Tick k is written once the clock of k + 2 is here, not k + 1: a controller's
+                    # bundle, forwarded by the world, may arrive after the world's own next
+                    # clock (two sources, no order between them), but not after the one after,
+                    # since the world waited for that controller's next bundle in between.
+                    log.flush_before(tick - 1)
                 last_tick = max(last_tick, tick)
                 self._add(log, tick, topic, payload)
                 if topic == "event" and RunEvent.FromString(payload).kind == "end":

@@ -7,14 +7,14 @@ from pathlib import Path
 import numpy as np
 
 from sil.closed_loop import TARGET_FIELDS, FlightResult
-from sil.logread import decode, read_log
+from sil.logread import LogContents, LogError, decode, read_log
 from sil.messages import RunEvent
 from sil.protocol import decode_state
 from sil.recording import METADATA_NAME
 from sil.runspec import RunSpec
 from sil.uav import TickDiagnostics
 
-__all__ = ["flight_from_log"]
+__all__ = ["flight_from_contents", "flight_from_log"]
 
 
 def flight_from_log(path: Path) -> tuple[FlightResult, list[str]]:
@@ -25,8 +25,15 @@ def flight_from_log(path: Path) -> tuple[FlightResult, list[str]]:
     sil.logread.LogError
         When the file is not a readable flight log.
     """
-    log = read_log(path)
-    spec = RunSpec.from_json(log.metadata["spec"]["json"])
+    return flight_from_contents(read_log(path))
+
+
+def flight_from_contents(log: LogContents) -> tuple[FlightResult, list[str]]:
+    """As :func:`flight_from_log`, for a log already opened with :func:`read_log`."""
+    try:
+        spec = RunSpec.from_json(log.metadata["spec"]["json"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise LogError(f"{log.path} has no readable run configuration: {exc}") from None
     scenario, tuning = spec.scenario(), spec.tuning_object()
     n = int(log.metadata[METADATA_NAME]["n_uavs"])
     states: dict[int, np.ndarray] = {}
