@@ -30,6 +30,9 @@ message per sender and tick (each message costs far more than its bytes):
 ``uav/<i>/tick``             Bundle                controller i: ``attitude_target``, ``diag``,
                                                    ``timing`` (and ``heartbeat`` at 1 Hz)
 ===========================  ====================  =============================================
+
+``sil replay`` sends the same two kinds of bundle, with the log's ``uav/<i>/state`` parts in
+place of the ``states`` batch (:mod:`sil.replay`).
 """
 
 from __future__ import annotations

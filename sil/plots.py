@@ -65,6 +65,26 @@ def _colour(i: int) -> Any:
     return plt.get_cmap("tab10")(i % 10)
 
 
+def _tracked_per_axis(
+    t: np.ndarray, actual: np.ndarray, wanted: np.ndarray, ylabels: tuple[str, ...],
+    wanted_name: str, title: str,
+) -> Any:
+    """One panel per axis: each UAV's ``actual[:, i, a]`` (solid) and ``wanted`` (dashed)."""
+    n = actual.shape[1]
+    fig, axes = plt.subplots(len(ylabels), 1, figsize=(10, 9), sharex=True)
+    for a, ax in enumerate(axes):
+        for i in range(n):
+            ax.plot(t, actual[:, i, a], color=_colour(i), lw=1.2, label=f"UAV {i + 1}")
+            ax.plot(t, wanted[:, i, a], color=_colour(i), lw=0.9, ls="--",
+                    label=f"UAV {i + 1} {wanted_name}")
+        ax.set_ylabel(ylabels[a])
+        ax.grid(True, alpha=0.3)
+    axes[0].set_title(title)
+    axes[0].legend(fontsize=7, ncol=min(2 * n, 6))
+    axes[-1].set_xlabel("time [s]")
+    return fig
+
+
 def plot_flight(summary: Any, out_dir: Path) -> list[Path]:
     """The figures of one flight log (in the spirit of the paper's Figures 5-17), as PNGs.
 
@@ -100,18 +120,9 @@ def plot_flight(summary: Any, out_dir: Path) -> list[Path]:
     ax.legend(fontsize=7, ncol=2 if n > 4 else 1)
     written.append(_save(fig, out_dir / FLIGHT_FIGURES[0]))
 
-    fig, axes = plt.subplots(3, 1, figsize=(10, 9), sharex=True)
-    for a, ax in enumerate(axes):
-        for i in range(n):
-            ax.plot(t, flight.states[:, i, a], color=_colour(i), lw=1.2, label=f"UAV {i + 1}")
-            ax.plot(t, flight.references[:, i, a], color=_colour(i), lw=0.9, ls="--",
-                    label=f"UAV {i + 1} reference")
-        ax.set_ylabel(f"{_AXES[a]} [m]")
-        ax.grid(True, alpha=0.3)
-    axes[0].set_title(f"Position tracking per axis\n{title}")
-    axes[0].legend(fontsize=7, ncol=min(2 * n, 6))
-    axes[-1].set_xlabel("time [s]")
-    written.append(_save(fig, out_dir / FLIGHT_FIGURES[1]))
+    written.append(_save(_tracked_per_axis(
+        t, flight.states[:, :, :3], flight.references, ("x [m]", "y [m]", "z [m]"), "reference",
+        f"Position tracking per axis\n{title}"), out_dir / FLIGHT_FIGURES[1]))
 
     graph = flight.scenario.formation(n)
     pairs = [(i, j) for i in range(n) for j in range(i + 1, n) if graph.adjacency[i, j] > 0]
@@ -131,18 +142,10 @@ def plot_flight(summary: Any, out_dir: Path) -> list[Path]:
     axes[-1].set_xlabel("time [s]")
     written.append(_save(fig, out_dir / FLIGHT_FIGURES[2]))
 
-    fig, axes = plt.subplots(3, 1, figsize=(10, 9), sharex=True)
-    for a, (ax, name) in enumerate(zip(axes, ("roll phi", "pitch theta", "yaw psi"), strict=True)):
-        for i in range(n):
-            ax.plot(t, flight.states[:, i, 6 + a], color=_colour(i), lw=1.2, label=f"UAV {i + 1}")
-            ax.plot(t, flight.targets[:, i, a], color=_colour(i), lw=0.9, ls="--",
-                    label=f"UAV {i + 1} command")
-        ax.set_ylabel(f"{name} [rad]")
-        ax.grid(True, alpha=0.3)
-    axes[0].set_title(f"Rotational subsystem: angles and their commands\n{title}")
-    axes[0].legend(fontsize=7, ncol=min(2 * n, 6))
-    axes[-1].set_xlabel("time [s]")
-    written.append(_save(fig, out_dir / FLIGHT_FIGURES[3]))
+    written.append(_save(_tracked_per_axis(
+        t, flight.states[:, :, 6:9], flight.targets[:, :, :3],
+        ("roll phi [rad]", "pitch theta [rad]", "yaw psi [rad]"), "command",
+        f"Rotational subsystem: angles and their commands\n{title}"), out_dir / FLIGHT_FIGURES[3]))
 
     lim = flight.scenario.limits
     bounds = (lim.thrust_max_n, lim.roll_pitch_input_max, lim.roll_pitch_input_max,

@@ -334,6 +334,15 @@ def test_killed_controller_fails_safe_and_the_others_fly_on(procs: Processes, ru
             f"(diag count {log.channels[f'/uav/{uav}/diag'].count}, world exit 0)"
         )
         assert not any(s.failsafe for s in states_of(log_path, uav))
+    # The log tells the story (sil info) and every command sent still follows from the states.
+    info = procs.run("info", "info", str(log_path), "--json")
+    assert info.popen.returncode == 0, info.stderr()
+    faults = json.loads(info.stdout())["faults"]
+    assert [(f["kind"], f["uav"]) for f in faults] == [("controller_lost", 2)]
+    verify = procs.run("verify", "replay", "--verify", str(log_path))
+    assert verify.popen.returncode == 0, verify.stdout() + verify.stderr()
+    assert "0 different" in verify.stdout() and "reproduced without a recorded one" in \
+        verify.stdout()
 
 
 def test_killed_controller_with_fail_fast_stops_the_run(procs: Processes, run_id: str,
@@ -409,9 +418,11 @@ def test_second_controller_for_a_flown_uav_is_refused(procs: Processes, run_id: 
                                                       tmp_path: Path, watchers):
     log_path = tmp_path / "run.mcap"
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
-    ticks = round(30 / PERIOD_S)  # long enough (~5 s wall) for the intruder to start up
+    ticks = round(30 / PERIOD_S)
+    # Paced (6 s of wall time): lockstep would be over before the intruder has started up.
     run = procs.start("sil run", "run", "--uavs", "3", "--case", "2", "--duration", "30",
-                      "--log", str(log_path), "--run-id", run_id, "--listen", endpoint, "--json")
+                      "--realtime", "5", "--log", str(log_path), "--run-id", run_id,
+                      "--listen", endpoint, "--json")
     wait_for_listening(run)
     watcher = watchers(endpoint, run_id)
     assert watcher.wait_for_tick(10, timeout_s=60), "the run did not start"

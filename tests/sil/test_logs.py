@@ -14,7 +14,6 @@ import struct
 import subprocess
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -54,17 +53,6 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
                     "--controller", "rmpc", "--inprocess", "--log", str(out["rmpc"]))
     assert inprocess.returncode == 0, inprocess.stderr
     return out
-
-
-@pytest.fixture
-def procs(tmp_path: Path) -> Iterator[Processes]:
-    out = tmp_path / "proc-output"
-    out.mkdir()
-    manager = Processes(out)
-    try:
-        yield manager
-    finally:
-        manager.cleanup()
 
 
 def raw_messages(path: Path) -> list[tuple[str, int, bytes]]:
