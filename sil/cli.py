@@ -79,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     analyze.add_argument("--plot", type=Path, default=None,
                          help="PNG of the poles (default: logs/poles-<tuning>.png)")
 
-    from sil.run_command import add_run_arguments
+    from sil.run_command import add_gcs_arguments, add_run_arguments
 
     run = sub.add_parser(
         "run",
@@ -94,6 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--listen", default=None,
                      help="the world's Zenoh endpoint (default: a free tcp/127.0.0.1 port)")
     run.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_gcs_arguments(run, _positive_float)
     run.set_defaults(argv=None)
 
     world = sub.add_parser("world", help="serve a run: the vehicles, the clock, the Zenoh hub")
@@ -106,6 +107,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="seconds to wait for every controller (and the recorder)")
     world.add_argument("--no-recorder", action="store_true",
                        help="start without waiting for a recorder")
+    world.add_argument("--wait-for", action="append", default=[], metavar="ROLE",
+                       help="also wait for this liveliness role before the first tick (gcs)")
 
     ctl = sub.add_parser("controller", help="fly one UAV of a run from this process")
     ctl.add_argument("--uav", type=_positive_int, required=True, help="the UAV (1-based)")
@@ -119,6 +122,12 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument("--log", type=Path, required=True, help="MCAP file to write")
     rec.add_argument("--command-line", default=None, help="command line to store in the log")
     rec.add_argument("--zenoh-config", type=Path, default=None, help="Zenoh JSON5 config")
+
+    gcs = sub.add_parser("gcs", help="stream a run to ground stations as MAVLink telemetry")
+    gcs.add_argument("--connect", required=True, help="the world's endpoint, tcp/HOST:PORT")
+    gcs.add_argument("--run", required=True, help="run id")
+    add_gcs_arguments(gcs, _positive_float, required=True)
+    gcs.add_argument("--zenoh-config", type=Path, default=None, help="Zenoh JSON5 config")
 
     from sil.log_commands import add_log_commands
 
@@ -212,12 +221,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     from fmu.build import FmuBuildError
     from fmu.plant import PlantError
     from sil.log_commands import cmd_compare, cmd_info, cmd_plot, cmd_replay
-    from sil.run_command import UsageError, cmd_controller, cmd_record, cmd_run, cmd_world
+    from sil.run_command import (
+        UsageError,
+        cmd_controller,
+        cmd_gcs,
+        cmd_record,
+        cmd_run,
+        cmd_world,
+    )
 
     handlers = {
         "fmu": _cmd_fmu, "analyze": _cmd_analyze, "run": cmd_run, "bench": _cmd_bench,
         "world": cmd_world, "controller": cmd_controller, "record": cmd_record,
-        "replay": cmd_replay, "info": cmd_info, "plot": cmd_plot, "compare": cmd_compare,
+        "gcs": cmd_gcs, "replay": cmd_replay, "info": cmd_info, "plot": cmd_plot,
+        "compare": cmd_compare,
     }
     try:
         return handlers[args.command](args)

@@ -44,6 +44,9 @@ def add_log_commands(sub: Any, positive_float: Callable[[str], float]) -> None:
     replay.add_argument("--wait", type=positive_float, default=10.0, metavar="S",
                         help="seconds to wait for a subscriber before playing (default: 10)")
     replay.add_argument("--zenoh-config", type=Path, default=None, help="Zenoh JSON5 config")
+    from sil.run_command import add_gcs_arguments
+
+    add_gcs_arguments(replay, positive_float)
 
     info = sub.add_parser("info", help="what a flight log holds: run, channels, faults, metrics")
     info.add_argument("log", type=Path, help="the MCAP flight log")
@@ -130,13 +133,19 @@ def _replay(log: LogContents, args: argparse.Namespace) -> int:
                             None if args.fast else args.speed)
         print(f"sil replay: {log.path} as run {replayer.spec.run_id}, {where}", file=sys.stderr,
               flush=True)
-        if not replayer.wait_for_subscriber(args.wait, stop) and not stop.is_set():
+        from sil.run_command import open_gcs_bridge
+
+        gcs = open_gcs_bridge(args, replayer.spec)
+        if gcs is None and not replayer.wait_for_subscriber(args.wait, stop) \
+                and not stop.is_set():
             print(f"sil replay: no subscriber within {args.wait:g} s; playing anyway",
                   file=sys.stderr)
         try:
-            stats = replayer.serve(stop)
+            stats = replayer.serve(stop, tap=None if gcs is None else gcs.feed)
         finally:
             replayer.close()
+            if gcs is not None:
+                gcs.close()
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

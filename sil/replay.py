@@ -129,9 +129,16 @@ class Replayer:
                 return False
         return False
 
-    def serve(self, stop: threading.Event, on_tick: Callable[[int], None] | None = None
-              ) -> ReplayStats:
-        """Publish everything (paced) in log order, unless ``stop`` is set."""
+    def serve(
+        self,
+        stop: threading.Event,
+        on_tick: Callable[[int], None] | None = None,
+        tap: Callable[[list[tuple[str, int, bytes]]], None] | None = None,
+    ) -> ReplayStats:
+        """Publish everything (paced) in log order, unless ``stop`` is set.
+
+        ``tap`` also gets every bundle's parts (``sil replay --gcs`` feeds its telemetry so).
+        """
         stats = ReplayStats()
         started = time.monotonic()
         first_ns: int | None = None
@@ -150,6 +157,8 @@ class Replayer:
             tick = round(time_ns / self.period_ns)
             for key, parts in bundles:
                 self._publisher(key).put(bundle_payload(parts), attachment=pack_tick(tick))
+                if tap is not None:
+                    tap(parts)
                 stats.bundles += 1
                 stats.messages += len(parts)
             stats.ticks += 1

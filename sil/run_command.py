@@ -16,9 +16,11 @@ from sil.runspec import RunSpec
 from sil.scenarios import SCENARIO_DIR, load_case, load_scenario_file
 
 __all__ = [
+    "add_gcs_arguments",
     "add_run_arguments",
     "build_spec",
     "cmd_controller",
+    "cmd_gcs",
     "cmd_record",
     "cmd_run",
     "cmd_world",
@@ -101,6 +103,41 @@ def add_run_arguments(parser: argparse.ArgumentParser, positive_int, positive_fl
                         help="Zenoh JSON5 config (TLS, mTLS, user/password) for every session")
 
 
+def add_gcs_arguments(parser: argparse.ArgumentParser, positive_float,
+                      required: bool = False) -> None:
+    """``--gcs`` and its options (``sil run``, ``sil gcs``, ``sil replay``)."""
+    parser.add_argument("--gcs", action="append", default=[], required=required,
+                        metavar="ENDPOINT",
+                        help="stream every UAV as a MAVLink system to a ground station: "
+                             "udpout:HOST:PORT, udpin:, tcp: or tcpin: (repeatable)")
+    parser.add_argument("--gcs-rate", type=positive_float, default=10.0, metavar="HZ",
+                        help="attitude and position messages per second (default 10; "
+                             "HEARTBEAT and SYS_STATUS at 1 Hz)")
+    parser.add_argument("--home", default="47.397742,8.545594,488", metavar="LAT,LON,ALT",
+                        help="where the local origin is, for GLOBAL_POSITION_INT (default: "
+                             "PX4 SITL's home)")
+
+
+def open_gcs_bridge(args: argparse.Namespace, spec: RunSpec):
+    """The :class:`sil.gcs_bridge.GcsBridge` of ``--gcs`` (``None`` without it)."""
+    if not getattr(args, "gcs", None):
+        return None
+    from bridge.gcs import GcsError, GcsTelemetry, Home
+    from sil.gcs_bridge import GcsBridge
+
+    try:
+        telemetry = GcsTelemetry(args.gcs, spec.n_uavs, spec.tuning_object().translational_period_s,
+                                 args.gcs_rate, Home.parse(args.home))
+    except GcsError as exc:
+        raise UsageError(str(exc)) from None
+    return GcsBridge(telemetry, spec.n_uavs)
+
+
+def _gcs_args(args: argparse.Namespace) -> list[str]:
+    out = [item for endpoint in args.gcs for item in ("--gcs", endpoint)]
+    return [*out, "--gcs-rate", repr(args.gcs_rate), "--home", args.home] if out else []
+
+
 def _check_log_path(path: Path) -> None:
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -170,12 +207,15 @@ def _run_inprocess(spec: RunSpec, log_path: Path, metadata: dict, args: argparse
 
     if spec.realtime_factor is not None:
         raise UsageError("--realtime needs the distributed run (drop --inprocess)")
+    gcs = open_gcs_bridge(args, spec)
     log = open_run_log(log_path, spec, metadata)
     try:
         def sink(tick: int, publications: list) -> None:
             for pub in publications:
                 log.add(tick, pub.topic, pub.payload)
             log.flush_before(tick + 1)
+            if gcs is not None:
+                gcs.feed((pub.topic, tick, pub.payload) for pub in publications)
 
         fly_in_process(
             spec.scenario(), spec.tuning_object(), spec.n_uavs, spec.controller,  # type: ignore[arg-type]
@@ -184,6 +224,8 @@ def _run_inprocess(spec: RunSpec, log_path: Path, metadata: dict, args: argparse
         )
     finally:
         log.close()
+        if gcs is not None:
+            gcs.close()
     return _print_summary(log_path, args.json)
 
 
@@ -252,8 +294,11 @@ def _run_distributed(
         *(["--formation", spec.formation_shape] if spec.formation_shape else []),
         *(["--formation-size", repr(spec.formation_size_m)] if spec.formation_size_m else []),
         *(["--topology", spec.topology] if spec.topology else []),
+        *(["--wait-for", "gcs"] if args.gcs else []),
         *config,
     ]
+    if args.gcs:
+        open_gcs_bridge(args, spec).close()  # bad endpoints fail here, before anything starts
     stop_progress = threading.Event()
     interrupted = False
 
@@ -272,6 +317,9 @@ def _run_distributed(
             "record", "--connect", connect, "--run", spec.run_id, "--log", str(log_path),
             "--command-line", metadata["run"]["command_line"], *config,
         ])
+        if args.gcs:
+            launcher.start("gcs", ["gcs", "--connect", connect, "--run", spec.run_id,
+                                   *_gcs_args(args), *config])
         for uav in range(1, spec.n_uavs + 1):
             launcher.start(f"controller {uav}", [
                 "controller", "--uav", str(uav), "--connect", connect, "--run", spec.run_id,
@@ -315,7 +363,7 @@ def cmd_world(args: argparse.Namespace) -> int:
         listen=(args.listen,), zenoh_config=args.zenoh_config,
         command_timeout_s=args.command_timeout, tick_timeout_s=args.tick_timeout,
         startup_timeout_s=args.startup_timeout, fail_fast=args.fail_fast,
-        wait_for_recorder=not args.no_recorder,
+        wait_for_recorder=not args.no_recorder, wait_for=tuple(args.wait_for),
     )
     server = WorldServer(spec, options)
     install_stop_handlers(server)
@@ -365,3 +413,47 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 __all__ += ["UsageError"]
 _ = os  # re-exported for tests that patch the environment
+
+
+def cmd_gcs(args: argparse.Namespace) -> int:
+    """``sil gcs``: follow a run and stream it to ground stations until the world is gone."""
+    import zenoh
+
+    from sil.runspec import RunSpec
+    from sil.transport import Keys, TransportError, open_session
+
+    _check_config(args.zenoh_config)
+    try:
+        session = open_session("client", connect=[args.connect], config_file=args.zenoh_config)
+    except TransportError as exc:
+        raise UsageError(str(exc)) from None
+    keys = Keys(args.run)
+    try:
+        replies = [r.ok for r in session.get(f"{keys.root}/info", timeout=10.0) if r.ok]
+        if not replies:
+            raise UsageError(f"run {args.run} not found at {args.connect}")
+        spec = RunSpec.from_json(bytes(replies[0].payload))
+        bridge = open_gcs_bridge(args, spec)
+        gone = threading.Event()
+
+        def on_world(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                gone.set()
+
+        watch = session.liveliness().declare_subscriber(keys.alive("world"), on_world,
+                                                         history=True)
+        bridge.subscribe(session, keys)
+        token = session.liveliness().declare_token(keys.alive("gcs"))
+        signal.signal(signal.SIGTERM, lambda *_: gone.set())
+        try:
+            while not gone.wait(0.5):
+                pass
+        except KeyboardInterrupt:
+            pass
+        finally:
+            token.undeclare()
+            watch.undeclare()
+            bridge.close()
+    finally:
+        session.close()
+    return 0

@@ -44,6 +44,8 @@ class WorldOptions:
     fail_fast: bool = False
     wait_for_recorder: bool = True
     fmu_path: Path | None = None
+    #: Further liveliness roles (e.g. ``gcs``) that must be present before the first tick.
+    wait_for: tuple[str, ...] = ()
 
 
 @dataclass
@@ -81,6 +83,7 @@ class WorldServer:
         self._failed = ""  # set (with the reason) when --fail-fast ends the run
         self._recorder_alive = threading.Event()
         self._recorder_done = threading.Event()
+        self._roles: set[str] = set()
         self.core = WorldCore(
             spec.scenario(), spec.tuning_object(), spec.n_uavs, spec.controller,  # type: ignore[arg-type]
             spec.solver, options.fmu_path, options.command_timeout_s,  # type: ignore[arg-type]
@@ -129,6 +132,10 @@ class WorldServer:
         present = sample.kind == zenoh.SampleKind.PUT
         if role == "recorder":
             (self._recorder_alive if present else self._recorder_done).set()
+            return
+        if not role.startswith("controller/"):
+            with self._claims.lock:
+                (self._roles.add if present else self._roles.discard)(role)
             return
         if role.startswith("controller/"):
             try:
@@ -205,6 +212,7 @@ class WorldServer:
         while time.monotonic() < deadline and not self._stop.is_set():
             with self._claims.lock:
                 ready = needed <= (self._claims.alive & set(self._claims.granted))
+                ready = ready and set(self.options.wait_for) <= self._roles
             if ready and (not self.options.wait_for_recorder or self._recorder_alive.is_set()):
                 publish(0, early)
                 return True
@@ -214,7 +222,10 @@ class WorldServer:
         if not self._stop.is_set():
             with self._claims.lock:
                 missing = sorted(needed - self._claims.alive)
-            what = f"controllers for UAV {missing}" if missing else "the recorder"
+            with self._claims.lock:
+                absent = sorted(set(self.options.wait_for) - self._roles)
+            what = (f"controllers for UAV {missing}" if missing
+                    else f"the {', '.join(absent)} bridge" if absent else "the recorder")
             self._say(f"sil world: error: {what} did not join within "
                       f"{self.options.startup_timeout_s:g} s")
         return False

@@ -1,0 +1,250 @@
+"""Every simulated UAV as a MAVLink system of its own on ground-station links.
+
+System id = UAV id, component 1 (the autopilot).  Each UAV sends, on every link:
+
+==========================  ===============  =================================================
+message                     rate             content
+==========================  ===============  =================================================
+HEARTBEAT                   1 Hz             MAV_TYPE_QUADROTOR, ArduPilot autopilot, armed,
+                                             custom mode 4 (GUIDED); MAV_STATE_CRITICAL in
+                                             failsafe
+SYS_STATUS                  1 Hz             sensors present and healthy, a full battery
+ATTITUDE                    ``rate_hz``      roll, pitch, yaw of FRD in NED, body rates (FRD)
+ATTITUDE_QUATERNION         ``rate_hz``      the same as a quaternion
+LOCAL_POSITION_NED          ``rate_hz``      position and velocity, local NED from the origin
+GLOBAL_POSITION_INT         ``rate_hz``      the same from the home position (flat earth)
+ATTITUDE_TARGET             ``rate_hz``      the last SET_ATTITUDE_TARGET the UAV received
+==========================  ===============  =================================================
+
+``time_boot_ms`` is the simulation time.  Frames are converted in :mod:`bridge.frames` only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import socket
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink2
+
+from bridge.frames import (
+    enu_to_ned,
+    euler_rates_to_body_rates,
+    euler_to_quaternion_ned_frd,
+    flu_to_frd,
+)
+
+__all__ = ["GUIDED_MODE", "GcsError", "GcsTelemetry", "Home", "ned_euler"]
+
+#: ArduCopter's GUIDED custom mode: what a GCS shows for a vehicle flown by a companion.
+GUIDED_MODE = 4
+_EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial radius
+_AUTOPILOT_COMPONENT = 1
+_SENSORS = (
+    mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink2.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink2.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink2.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mavlink2.MAV_SYS_STATUS_SENSOR_GPS | mavlink2.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | mavlink2.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | mavlink2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+)
+
+
+class GcsError(ValueError):
+    """A ground-station endpoint that cannot be opened."""
+
+
+@dataclass(frozen=True)
+class Home:
+    """Where the local origin is on Earth (default: PX4 SITL's home in Zurich)."""
+
+    lat_deg: float = 47.397742
+    lon_deg: float = 8.545594
+    alt_m: float = 488.0
+
+    @classmethod
+    def parse(cls, text: str) -> Home:
+        """``"LAT,LON,ALT"`` in degrees and metres (AMSL)."""
+        try:
+            lat, lon, alt = (float(v) for v in text.split(","))
+        except ValueError:
+            raise GcsError(f"home must be LAT,LON,ALT (degrees, metres), got {text!r}") from None
+        if not (-90.0 < lat < 90.0 and -180.0 <= lon <= 180.0 and math.isfinite(alt)):
+            raise GcsError(f"home {text!r} is not on Earth")
+        return cls(lat, lon, alt)
+
+    def lat_lon(self, north_m: float, east_m: float) -> tuple[float, float]:
+        """Latitude and longitude [deg] of a local NED offset (flat earth, fine for km)."""
+        lat = self.lat_deg + math.degrees(north_m / _EARTH_RADIUS_M)
+        lon = self.lon_deg + math.degrees(
+            east_m / (_EARTH_RADIUS_M * math.cos(math.radians(self.lat_deg)))
+        )
+        return lat, lon
+
+
+def ned_euler(q: Sequence[float]) -> tuple[float, float, float]:
+    """ZYX Euler angles (roll, pitch, yaw) of a (w, x, y, z) FRD-in-NED quaternion [rad]."""
+    w, x, y, z = q
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+class GcsTelemetry:
+    """MAVLink telemetry of N simulated UAVs to one or more ground-station endpoints.
+
+    Parameters
+    ----------
+    endpoints : sequence of str
+        pymavlink connection strings: ``udpout:HOST:PORT``, ``udpin:HOST:PORT``,
+        ``tcp:HOST:PORT``, ``tcpin:HOST:PORT``.
+    n_uavs : int
+    period_s : float
+        The TS period (one tick).
+    rate_hz : float
+        Rate of the attitude and position messages (at most one per tick).
+    home : Home
+
+    Raises
+    ------
+    GcsError
+        An endpoint that pymavlink cannot open.
+    """
+
+    def __init__(self, endpoints: Sequence[str], n_uavs: int, period_s: float,
+                 rate_hz: float = 10.0, home: Home | None = None) -> None:
+        self.home = home or Home()
+        self.links = []
+        for endpoint in endpoints:
+            problem = _endpoint_problem(endpoint)
+            if problem:
+                self.close()
+                raise GcsError(f"GCS endpoint {endpoint!r}: {problem}")
+            try:
+                self.links.append(mavutil.mavlink_connection(endpoint, autoreconnect=True))
+            except Exception as exc:  # socket errors, bad host names
+                self.close()
+                raise GcsError(f"cannot open GCS endpoint {endpoint!r}: {exc}") from None
+        self._mav = [
+            mavlink2.MAVLink(None, srcSystem=uav, srcComponent=_AUTOPILOT_COMPONENT)
+            for uav in range(1, n_uavs + 1)
+        ]
+        self._every = max(1, round(1.0 / (rate_hz * period_s)))
+        self._heartbeat_every = max(1, round(1.0 / period_s))
+        self.sent = 0
+
+    def send(self, tick: int, time_s: float, states: np.ndarray, failsafe: Sequence[bool],
+             targets: Sequence[bytes | None]) -> None:
+        """The messages due at ``tick`` for every UAV.
+
+        Parameters
+        ----------
+        states : ndarray of shape (n, 12)
+            Simulator states (ENU / FLU, :mod:`controller.types`).
+        failsafe : sequence of bool
+        targets : sequence of bytes or None
+            Each UAV's last SET_ATTITUDE_TARGET frame (for ATTITUDE_TARGET).
+        """
+        boot_ms = round(time_s * 1000.0) & 0xFFFFFFFF
+        for i, mav in enumerate(self._mav):
+            out: list[object] = []
+            if tick % self._heartbeat_every == 0:
+                out += self._status(failsafe[i])
+            if tick % self._every == 0:
+                out += self._state(boot_ms, states[i])
+                frame = targets[i] if i < len(targets) else None
+                if frame is not None:
+                    target = _attitude_target(boot_ms, frame)
+                    if target is not None:
+                        out.append(target)
+            for message in out:
+                data = message.pack(mav)  # type: ignore[attr-defined]
+                for link in self.links:
+                    with contextlib.suppress(OSError):  # a GCS that went away: the run goes on
+                        link.write(data)
+                self.sent += 1
+
+    def _status(self, failsafe: bool) -> list[object]:
+        base = (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+                | mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED)
+        state = mavlink2.MAV_STATE_CRITICAL if failsafe else mavlink2.MAV_STATE_ACTIVE
+        return [
+            mavlink2.MAVLink_heartbeat_message(
+                mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
+                GUIDED_MODE, state, 3,
+            ),
+            mavlink2.MAVLink_sys_status_message(
+                _SENSORS, _SENSORS, _SENSORS, 100, 12600, -1, 100, 0, 0, 0, 0, 0, 0,
+            ),
+        ]
+
+    def _state(self, boot_ms: int, state: np.ndarray) -> list[object]:
+        phi, theta, psi = (float(v) for v in state[6:9])
+        q = euler_to_quaternion_ned_frd(phi, theta, psi)
+        roll, pitch, yaw = ned_euler(q)
+        p, q_rate, r = (float(v) for v in flu_to_frd(
+            euler_rates_to_body_rates(phi, theta, state[9:12])
+        ))
+        north, east, down = (float(v) for v in enu_to_ned(np.asarray(state[0:3], dtype=float)))
+        vn, ve, vd = (float(v) for v in enu_to_ned(np.asarray(state[3:6], dtype=float)))
+        lat, lon = self.home.lat_lon(north, east)
+        heading = round(math.degrees(yaw) % 360.0 * 100.0) % 36000
+        return [
+            mavlink2.MAVLink_attitude_message(boot_ms, roll, pitch, yaw, p, q_rate, r),
+            mavlink2.MAVLink_attitude_quaternion_message(
+                boot_ms, *(float(v) for v in q), p, q_rate, r, [1.0, 0.0, 0.0, 0.0]
+            ),
+            mavlink2.MAVLink_local_position_ned_message(boot_ms, north, east, down, vn, ve, vd),
+            mavlink2.MAVLink_global_position_int_message(
+                boot_ms, round(lat * 1e7), round(lon * 1e7),
+                round((self.home.alt_m - down) * 1000.0), round(-down * 1000.0),
+                _cm(vn), _cm(ve), _cm(vd), heading,
+            ),
+        ]
+
+    def close(self) -> None:
+        """Close every link."""
+        for link in self.links:
+            with contextlib.suppress(OSError):
+                link.close()
+        self.links = []
+
+
+def _endpoint_problem(endpoint: str) -> str:
+    """Why ``kind:host:port`` cannot be used ("" if it can)."""
+    parts = endpoint.split(":")
+    if len(parts) != 3 or parts[0] not in ("udpout", "udpin", "tcp", "tcpin"):
+        return "expected udpout:, udpin:, tcp: or tcpin:HOST:PORT"
+    if not parts[2].isdigit() or not 0 < int(parts[2]) < 65536:
+        return f"bad port {parts[2]!r}"
+    try:
+        socket.getaddrinfo(parts[1], int(parts[2]))
+    except OSError as exc:
+        return f"unknown host {parts[1]!r} ({exc.strerror or exc})"
+    return ""
+
+
+def _cm(v: float) -> int:
+    return max(-32768, min(32767, round(v * 100.0)))
+
+
+_PARSER = mavlink2.MAVLink(None)
+_PARSER.robust_parsing = False
+
+
+def _attitude_target(boot_ms: int, frame: bytes) -> object | None:
+    """ATTITUDE_TARGET echoing a received SET_ATTITUDE_TARGET frame (``None`` if invalid)."""
+    try:
+        message = _PARSER.decode(bytearray(frame))
+    except Exception:  # pymavlink raises MAVError and struct errors on bad frames
+        return None
+    if message.get_type() != "SET_ATTITUDE_TARGET":
+        return None
+    return mavlink2.MAVLink_attitude_target_message(
+        boot_ms, message.type_mask, message.q, message.body_roll_rate,
+        message.body_pitch_rate, message.body_yaw_rate, message.thrust,
+    )
