@@ -38,7 +38,16 @@ from bridge.frames import (
     flu_to_frd,
 )
 
-__all__ = ["GUIDED_MODE", "GcsError", "GcsTelemetry", "Home", "ned_euler"]
+__all__ = [
+    "GUIDED_MODE",
+    "GcsError",
+    "GcsTelemetry",
+    "Home",
+    "attitude_target_message",
+    "ned_euler",
+    "state_messages",
+    "status_messages",
+]
 
 #: ArduCopter's GUIDED custom mode: what a GCS shows for a vehicle flown by a companion.
 GUIDED_MODE = 4
@@ -153,12 +162,12 @@ class GcsTelemetry:
         for i, mav in enumerate(self._mav):
             out: list[object] = []
             if tick % self._heartbeat_every == 0:
-                out += self._status(failsafe[i])
+                out += status_messages(failsafe[i])
             if tick % self._every == 0:
-                out += self._state(boot_ms, states[i])
+                out += state_messages(boot_ms, states[i], self.home)
                 frame = targets[i] if i < len(targets) else None
                 if frame is not None:
-                    target = _attitude_target(boot_ms, frame)
+                    target = attitude_target_message(boot_ms, frame)
                     if target is not None:
                         out.append(target)
             for message in out:
@@ -167,44 +176,6 @@ class GcsTelemetry:
                     with contextlib.suppress(OSError):  # a GCS that went away: the run goes on
                         link.write(data)
                 self.sent += 1
-
-    def _status(self, failsafe: bool) -> list[object]:
-        base = (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
-                | mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED)
-        state = mavlink2.MAV_STATE_CRITICAL if failsafe else mavlink2.MAV_STATE_ACTIVE
-        return [
-            mavlink2.MAVLink_heartbeat_message(
-                mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
-                GUIDED_MODE, state, 3,
-            ),
-            mavlink2.MAVLink_sys_status_message(
-                _SENSORS, _SENSORS, _SENSORS, 100, 12600, -1, 100, 0, 0, 0, 0, 0, 0,
-            ),
-        ]
-
-    def _state(self, boot_ms: int, state: np.ndarray) -> list[object]:
-        phi, theta, psi = (float(v) for v in state[6:9])
-        q = euler_to_quaternion_ned_frd(phi, theta, psi)
-        roll, pitch, yaw = ned_euler(q)
-        p, q_rate, r = (float(v) for v in flu_to_frd(
-            euler_rates_to_body_rates(phi, theta, state[9:12])
-        ))
-        north, east, down = (float(v) for v in enu_to_ned(np.asarray(state[0:3], dtype=float)))
-        vn, ve, vd = (float(v) for v in enu_to_ned(np.asarray(state[3:6], dtype=float)))
-        lat, lon = self.home.lat_lon(north, east)
-        heading = round(math.degrees(yaw) % 360.0 * 100.0) % 36000
-        return [
-            mavlink2.MAVLink_attitude_message(boot_ms, roll, pitch, yaw, p, q_rate, r),
-            mavlink2.MAVLink_attitude_quaternion_message(
-                boot_ms, *(float(v) for v in q), p, q_rate, r, [1.0, 0.0, 0.0, 0.0]
-            ),
-            mavlink2.MAVLink_local_position_ned_message(boot_ms, north, east, down, vn, ve, vd),
-            mavlink2.MAVLink_global_position_int_message(
-                boot_ms, round(lat * 1e7), round(lon * 1e7),
-                round((self.home.alt_m - down) * 1000.0), round(-down * 1000.0),
-                _cm(vn), _cm(ve), _cm(vd), heading,
-            ),
-        ]
 
     def close(self) -> None:
         """Close every link."""
@@ -228,6 +199,53 @@ def _endpoint_problem(endpoint: str) -> str:
     return ""
 
 
+def status_messages(failsafe: bool, armed: bool = True, custom_mode: int = GUIDED_MODE
+                    ) -> list[object]:
+    """HEARTBEAT (quadrotor, ArduPilot, the mode and armed state) and SYS_STATUS."""
+    base = (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED
+            | (mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED if custom_mode in (4, 20) else 0)
+            | (mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0))
+    if failsafe:
+        state = mavlink2.MAV_STATE_CRITICAL
+    else:
+        state = mavlink2.MAV_STATE_ACTIVE if armed else mavlink2.MAV_STATE_STANDBY
+    return [
+        mavlink2.MAVLink_heartbeat_message(
+            mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
+            custom_mode, state, 3,
+        ),
+        mavlink2.MAVLink_sys_status_message(
+            _SENSORS, _SENSORS, _SENSORS, 100, 12600, -1, 100, 0, 0, 0, 0, 0, 0,
+        ),
+    ]
+
+
+def state_messages(boot_ms: int, state: np.ndarray, home: Home) -> list[object]:
+    """ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED and GLOBAL_POSITION_INT of a state."""
+    phi, theta, psi = (float(v) for v in state[6:9])
+    q = euler_to_quaternion_ned_frd(phi, theta, psi)
+    roll, pitch, yaw = ned_euler(q)
+    p, q_rate, r = (float(v) for v in flu_to_frd(
+        euler_rates_to_body_rates(phi, theta, state[9:12])
+    ))
+    north, east, down = (float(v) for v in enu_to_ned(np.asarray(state[0:3], dtype=float)))
+    vn, ve, vd = (float(v) for v in enu_to_ned(np.asarray(state[3:6], dtype=float)))
+    lat, lon = home.lat_lon(north, east)
+    heading = round(math.degrees(yaw) % 360.0 * 100.0) % 36000
+    return [
+        mavlink2.MAVLink_attitude_message(boot_ms, roll, pitch, yaw, p, q_rate, r),
+        mavlink2.MAVLink_attitude_quaternion_message(
+            boot_ms, *(float(v) for v in q), p, q_rate, r, [1.0, 0.0, 0.0, 0.0]
+        ),
+        mavlink2.MAVLink_local_position_ned_message(boot_ms, north, east, down, vn, ve, vd),
+        mavlink2.MAVLink_global_position_int_message(
+            boot_ms, round(lat * 1e7), round(lon * 1e7),
+            round((home.alt_m - down) * 1000.0), round(-down * 1000.0),
+            _cm(vn), _cm(ve), _cm(vd), heading,
+        ),
+    ]
+
+
 def _cm(v: float) -> int:
     return max(-32768, min(32767, round(v * 100.0)))
 
@@ -236,7 +254,7 @@ _PARSER = mavlink2.MAVLink(None)
 _PARSER.robust_parsing = False
 
 
-def _attitude_target(boot_ms: int, frame: bytes) -> object | None:
+def attitude_target_message(boot_ms: int, frame: bytes) -> object | None:
     """ATTITUDE_TARGET echoing a received SET_ATTITUDE_TARGET frame (``None`` if invalid)."""
     try:
         message = _PARSER.decode(bytearray(frame))

@@ -107,6 +107,11 @@ def build_parser() -> argparse.ArgumentParser:
                        help="seconds to wait for every controller (and the recorder)")
     world.add_argument("--no-recorder", action="store_true",
                        help="start without waiting for a recorder")
+    world.add_argument("--mavlink", nargs="?", const="tcp:127.0.0.1:5760", default=None,
+                       metavar="tcp:HOST:PORT",
+                       help="make every UAV a MAVLink vehicle (ArduCopter-like) listening on "
+                            "PORT + 10 (i - 1) (default tcp:127.0.0.1:5760, as SITL); paced to "
+                            "the wall clock, runs until --duration or Ctrl-C")
     world.add_argument("--wait-for", action="append", default=[], metavar="ROLE",
                        help="also wait for this liveliness role before the first tick (gcs)")
 
@@ -132,6 +137,10 @@ def build_parser() -> argparse.ArgumentParser:
     from sil.log_commands import add_log_commands
 
     add_log_commands(sub, _positive_float)
+
+    from sil.fly_command import add_fly_commands
+
+    add_fly_commands(sub, _positive_float)
 
     bench = sub.add_parser("bench", help="benchmarks that print figures and check targets")
     bench.add_argument("what", choices=("fmu", "controller", "run"), help="what to measure")
@@ -220,6 +229,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from controller.scenario import ScenarioError
     from fmu.build import FmuBuildError
     from fmu.plant import PlantError
+    from sil.fly_command import cmd_fly, cmd_pilot
     from sil.log_commands import cmd_compare, cmd_info, cmd_plot, cmd_replay
     from sil.run_command import (
         UsageError,
@@ -234,7 +244,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "fmu": _cmd_fmu, "analyze": _cmd_analyze, "run": cmd_run, "bench": _cmd_bench,
         "world": cmd_world, "controller": cmd_controller, "record": cmd_record,
         "gcs": cmd_gcs, "replay": cmd_replay, "info": cmd_info, "plot": cmd_plot,
-        "compare": cmd_compare,
+        "compare": cmd_compare, "fly": cmd_fly, "pilot": cmd_pilot,
     }
     try:
         return handlers[args.command](args)

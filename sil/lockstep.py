@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -81,6 +81,8 @@ class ControllerCore:
         #: The UAVs whose states this controller needs (itself and its neighbours), 1-based.
         self.sources = tuple(sorted({uav, *(j + 1 for j in self.companion.neighbours)}))
         self.last_output: CompanionOutput | None = None
+        #: Maps the target before it is encoded (``sil fly --thrust-mode``); None: as computed.
+        self.target_map: Callable[[AttitudeTarget, np.ndarray], AttitudeTarget] | None = None
 
     def on_tick(self, tick: int, states: Mapping[int, np.ndarray]) -> list[Publication]:
         """Publications for ``tick`` given the states of :attr:`sources` (1-based keys).
@@ -95,7 +97,10 @@ class ControllerCore:
         output = self.companion.tick(tick, states[self.uav], positions)
         self.last_output = output
         t = tick * self.period_s
-        target = self.link.attitude_target(tick, t, output.target)
+        sent = output.target
+        if self.target_map is not None:
+            sent = self.target_map(sent, states[self.uav])
+        target = self.link.attitude_target(tick, t, sent)
         elapsed_us = (time.perf_counter_ns() - started) / 1e3
         out = [
             Publication(uav_topic(self.uav, "diag"), diagnostics_payload(tick, self.uav, output)),
@@ -115,6 +120,7 @@ class _VehicleSlot:
     last_command_s: float = 0.0
     failsafe: bool = False
     lost: bool = False
+    grounded: bool = False  # disarmed on the ground: not flown, no command timeout
     peaks: np.ndarray = field(default_factory=lambda: np.zeros(4))
 
 
@@ -158,7 +164,9 @@ class WorldCore:
         self.scenario, self.tuning, self.n_uavs = scenario, tuning, n_uavs
         self.period_s = tuning.translational_period_s
         duration = scenario.duration_s if duration_s is None else duration_s
-        self.n_ticks = math.floor(duration / self.period_s + 1e-9)
+        self.n_ticks = (
+            math.floor(duration / self.period_s + 1e-9) if math.isfinite(duration) else 2**62
+        )
         self.command_timeout_s = command_timeout_s
         initial = scenario.initial_positions(n_uavs)
         parameters = []
@@ -185,6 +193,8 @@ class WorldCore:
             self.close()
             raise
         self.tick = 0
+        #: Whether the 50 m tracking envelope applies (not for vehicles flown from outside).
+        self.track_reference = True
 
     @property
     def time_s(self) -> float:
@@ -237,6 +247,26 @@ class WorldCore:
         slot.target = self._failsafe_target
         return self.event("controller_lost", reason, uav)
 
+    def set_grounded(self, uav: int, grounded: bool) -> None:
+        """Hold UAV ``uav`` where it is (disarmed on the ground), or release it (armed).
+
+        A released vehicle flies the failsafe target (level, hover thrust) until its first
+        command, and its command timeout starts now.
+        """
+        slot = self._slots[uav - 1]
+        slot.grounded = grounded
+        slot.target = self._failsafe_target
+        slot.last_command_s = self.time_s
+        slot.failsafe = False
+
+    def is_failsafe(self, uav: int) -> bool:
+        """Whether UAV ``uav`` flies the failsafe target now."""
+        return self._slots[uav - 1].failsafe
+
+    def is_grounded(self, uav: int) -> bool:
+        """Whether UAV ``uav`` is held on the ground."""
+        return self._slots[uav - 1].grounded
+
     def is_lost(self, uav: int) -> bool:
         """Whether UAV ``uav``'s controller has been declared lost."""
         return self._slots[uav - 1].lost
@@ -260,6 +290,8 @@ class WorldCore:
                             self.event("failsafe_exit", "commands resumed", uav)
                         )
                     slot.target, slot.last_command_s, slot.failsafe = accepted, t, False
+            if slot.grounded:
+                continue
             if not slot.failsafe and t - slot.last_command_s >= self.command_timeout_s:
                 slot.failsafe, slot.target = True, self._failsafe_target
                 result.publications.append(
@@ -269,8 +301,16 @@ class WorldCore:
                         uav,
                     )
                 )
+        held = {
+            i: (self._plants[i].snapshot(), self._fleet.states[i].copy())
+            for i, slot in enumerate(self._slots) if slot.grounded
+        }
         try:
             peaks = self._fleet.fly([slot.target for slot in self._slots], t)
+            for i, (blob, state) in held.items():  # on the ground: nothing moved
+                self._plants[i].restore(blob)
+                self._fleet.states[i] = state
+                peaks[i] = 0.0
         except VehiclePlantError as exc:
             result.stop_reason = f"UAV {exc.index + 1}: plant error at t = {t:.2f} s: {exc}"
             return result
@@ -290,7 +330,7 @@ class WorldCore:
             # A vehicle in failsafe hovers instead of tracking: only its physical envelope counts.
             reference = (
                 None
-                if slot.failsafe
+                if slot.failsafe or not self.track_reference
                 else self.scenario.trajectory.sample(self.time_s, self._offsets[i]).position_m
             )
             reason = state_out_of_bounds(self._fleet.states[i], reference)

@@ -166,12 +166,14 @@ class CompanionLink:
 
     def __init__(self, uav: int, max_thrust_n: float, period_s: float) -> None:
         self.uav = uav
+        #: MAVLink system id the commands are addressed to (an external autopilot's may differ).
+        self.target_system = uav
         self.codec = AttitudeTargetCodec(uav, max_thrust_n)
         self._heartbeat_every = max(1, round(HEARTBEAT_PERIOD_S / period_s))
 
     def attitude_target(self, tick: int, time_s: float, target: AttitudeTarget) -> bytes:
         """``uav/<i>/attitude_target`` payload: tick plus the SET_ATTITUDE_TARGET frame."""
-        frame = self.codec.encode(target, self.uav, round(time_s * 1000.0))
+        frame = self.codec.encode(target, self.target_system, round(time_s * 1000.0))
         return MavlinkFrame(tick=tick, uav=self.uav, frame=frame).SerializeToString(
             deterministic=True
         )

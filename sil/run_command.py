@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
+import math
 import os
 import secrets
 import signal
@@ -300,6 +301,7 @@ def _run_distributed(
     if args.gcs:
         open_gcs_bridge(args, spec).close()  # bad endpoints fail here, before anything starts
     stop_progress = threading.Event()
+    progress: threading.Thread | None = None
     interrupted = False
 
     def on_term(signum: int, frame: object) -> None:
@@ -325,7 +327,7 @@ def _run_distributed(
                 "controller", "--uav", str(uav), "--connect", connect, "--run", spec.run_id,
                 *config,
             ])
-        _progress(connect, spec, args.zenoh_config, stop_progress)
+        progress = _progress(connect, spec, args.zenoh_config, stop_progress)
         status = launcher.wait(world)
         launcher.wait(recorder, 60.0)
     except KeyboardInterrupt:
@@ -340,6 +342,10 @@ def _run_distributed(
         status = 130
     finally:
         stop_progress.set()
+        if progress is not None:
+            # Joined, not left as a daemon: a thread still inside Zenoh (Rust) when the
+            # interpreter exits is torn down by a forced unwind, and the process aborts.
+            progress.join(timeout=10.0)
         launcher.stop_all(grace_s=10.0)
         signal.signal(signal.SIGTERM, previous)
     if status == 2:
@@ -354,16 +360,23 @@ def _run_distributed(
 
 def cmd_world(args: argparse.Namespace) -> int:
     """``sil world``: serve a run as its hub."""
+    from bridge.mavlink_link import LinkError
     from sil.transport import TransportError
     from sil.world import WorldOptions, WorldServer, install_stop_handlers
 
     _check_config(args.zenoh_config)
+    if args.mavlink is not None:
+        _check_vehicle_base(args.mavlink)
+        # Vehicles flown from outside run on the wall clock, until --duration or Ctrl-C.
+        args.realtime = args.realtime or 1.0
+        args.duration = args.duration or math.inf
     spec = build_spec(args, args.run_id)
     options = WorldOptions(
         listen=(args.listen,), zenoh_config=args.zenoh_config,
         command_timeout_s=args.command_timeout, tick_timeout_s=args.tick_timeout,
         startup_timeout_s=args.startup_timeout, fail_fast=args.fail_fast,
         wait_for_recorder=not args.no_recorder, wait_for=tuple(args.wait_for),
+        mavlink=args.mavlink,
     )
     server = WorldServer(spec, options)
     install_stop_handlers(server)
@@ -372,11 +385,24 @@ def cmd_world(args: argparse.Namespace) -> int:
         print(f"ready {args.listen} {spec.run_id}", flush=True)
         print(f"sil world: run {spec.run_id} listening on {args.listen}", file=sys.stderr,
               flush=True)
+        if args.mavlink:
+            from sil.vehicle_links import vehicle_endpoint
+
+            for uav in range(1, spec.n_uavs + 1):
+                print(f"sil world: UAV {uav} is a MAVLink vehicle on "
+                      f"{vehicle_endpoint(args.mavlink, uav)}", file=sys.stderr, flush=True)
 
     try:
         return server.serve(ready)
-    except TransportError as exc:
+    except (TransportError, LinkError) as exc:
         raise UsageError(str(exc)) from None
+
+
+def _check_vehicle_base(base: str) -> None:
+    parts = base.split(":")
+    if len(parts) != 3 or parts[0] != "tcp" or not parts[2].isdigit():
+        raise UsageError(f"--mavlink takes tcp:HOST:PORT (UAV i on PORT + 10 (i - 1)), "
+                         f"got {base!r}")
 
 
 def cmd_controller(args: argparse.Namespace) -> int:

@@ -86,7 +86,8 @@ def flight_from_contents(log: LogContents) -> tuple[FlightResult, list[str]]:
                 np.radians(value["pitch_rate_deg_s"]), np.radians(value["yaw_rate_deg_s"]),
                 value["thrust_n"],
             ]
-    ticks = sorted(t for t in states if t in peaks)
+    # A flight of external vehicles (sil fly) has no actuator reports: its states make the ticks.
+    ticks = sorted(t for t in states if t in peaks) if peaks else sorted(states)
     empty = TickDiagnostics("no command", False, 0, 0, 0.0)
     result = FlightResult(
         scenario, tuning, spec.controller,
@@ -96,7 +97,7 @@ def flight_from_contents(log: LogContents) -> tuple[FlightResult, list[str]]:
         np.array([targets.get(t, np.zeros((n, len(TARGET_FIELDS)))) for t in ticks]).reshape(
             len(ticks), n, len(TARGET_FIELDS)
         ),
-        np.array([peaks[t] for t in ticks]).reshape(len(ticks), n, 4),
+        np.array([peaks.get(t, np.zeros((n, 4))) for t in ticks]).reshape(len(ticks), n, 4),
         [[d or empty for d in diags.get(t, [None] * n)] for t in ticks],
         completed=completed,
         stop_reason=stop_reason or ("" if completed else "the log ends before the run's end"),

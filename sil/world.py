@@ -46,6 +46,9 @@ class WorldOptions:
     fmu_path: Path | None = None
     #: Further liveliness roles (e.g. ``gcs``) that must be present before the first tick.
     wait_for: tuple[str, ...] = ()
+    #: ``tcp:HOST:PORT``: every UAV is a MAVLink vehicle on PORT + 10 (i - 1) instead of a
+    #: Zenoh controller's (:mod:`sil.vehicle_links`); the run is paced to the wall clock.
+    mavlink: str | None = None
 
 
 @dataclass
@@ -84,6 +87,7 @@ class WorldServer:
         self._recorder_alive = threading.Event()
         self._recorder_done = threading.Event()
         self._roles: set[str] = set()
+        self._links: list = []
         self.core = WorldCore(
             spec.scenario(), spec.tuning_object(), spec.n_uavs, spec.controller,  # type: ignore[arg-type]
             spec.solver, options.fmu_path, options.command_timeout_s,  # type: ignore[arg-type]
@@ -159,10 +163,41 @@ class WorldServer:
         session = open_session("peer", listen=list(self.options.listen),
                                config_file=self.options.zenoh_config)
         try:
+            self._open_vehicle_links()
             return self._serve(session, keys, spec, ready)
         finally:
+            for link in self._links:
+                link.close()
             self.core.close()
             session.close()
+
+    def _open_vehicle_links(self) -> None:
+        """``--mavlink``: each UAV listens as a MAVLink vehicle, its claim held by its link."""
+        if self.options.mavlink is None:
+            return
+        from sil.messages import MavlinkFrame
+        from sil.vehicle_links import VehicleLink, vehicle_endpoint
+
+        core = self.core
+        core.track_reference = False
+        heights = core.states()[:, 2]
+
+        def on_arm(uav: int, armed: bool) -> None:
+            self._inbox.put(("arm", (uav, armed)))
+
+        def on_command(uav: int, frame: bytes) -> None:
+            tick = core.tick
+            payload = MavlinkFrame(tick=tick, uav=uav, frame=frame).SerializeToString()
+            self._inbox.put(("command", (uav, tick, self._claims.granted[uav], payload)))
+
+        for uav in range(1, self.spec.n_uavs + 1):
+            core.set_grounded(uav, True)
+            with self._claims.lock:
+                self._claims.granted[uav] = os.urandom(16)
+            self._links.append(VehicleLink(
+                uav, vehicle_endpoint(self.options.mavlink, uav), core.period_s,
+                float(heights[uav - 1]), on_arm, on_command,
+            ))
 
     def _serve(
         self, session: zenoh.Session, keys: Keys, spec: RunSpec, ready: Callable[[], None] | None
@@ -203,7 +238,7 @@ class WorldServer:
 
     def _wait_for_everyone(self, publish: Callable[[int, list[Publication]], None]) -> bool:
         deadline = time.monotonic() + self.options.startup_timeout_s
-        needed = set(range(1, self.spec.n_uavs + 1))
+        needed = set() if self.options.mavlink else set(range(1, self.spec.n_uavs + 1))
         early: list[Publication] = []  # events before the recorder listens: held until it does
 
         def hold(tick: int, publications: list[Publication]) -> None:
@@ -288,6 +323,10 @@ class WorldServer:
             step = core.step(commands)
             # The step's reports travel with the next tick's states (one message per tick).
             self._carried = [(k, pub) for pub in step.publications]
+            if self._links:
+                states = core.states()
+                for i, link in enumerate(self._links):
+                    link.send_tick(core.tick, core.time_s, states[i], core.is_failsafe(i + 1))
             if step.stop_reason:
                 self._say(f"sil world: stopped: {step.stop_reason}")
                 publish(k, [core.event("stopped", step.stop_reason)])
@@ -325,12 +364,21 @@ class WorldServer:
                 publish(k, [event])
                 if self.options.fail_fast:
                     self._failed = f"fail-fast: UAV {uav}: {reason}"
+        elif kind == "arm":
+            uav, armed = item  # type: ignore[misc]
+            core.set_grounded(uav, not armed)
+            publish(k, [core.event("armed" if armed else "disarmed", "MAVLink vehicle link", uav)])
         elif kind == "refused":
             uav, reason = item  # type: ignore[misc]
             self._say(f"sil world: refused a second controller: {reason}")
             publish(k, [core.event("claim_refused", reason, uav)])
 
     def _finish(self, publish: Callable[[int, list[Publication]], None], status: int) -> None:
+        for link in self._links:
+            if link.drops:
+                counts = ", ".join(f"{why} {n}" for why, n in sorted(link.drops.items()))
+                self._say(f"sil world: UAV {link.uav} MAVLink link dropped: {counts}")
+                publish(self.core.tick, [self.core.event("link_drops", counts, link.uav)])
         text = {0: "completed", 1: "stopped", 130: "interrupted"}.get(status, "failed")
         publish(self.core.tick, [self.core.event("end", text)])
         if self._recorder_alive.is_set():

@@ -1,0 +1,207 @@
+"""Our simulated UAVs as MAVLink vehicles (``sil world --mavlink``), ArduCopter-like.
+
+UAV ``i`` listens on its own TCP endpoint, laid out like ArduPilot SITL instances
+(``tcp:127.0.0.1:5760 + 10 (i - 1)``), as system ``i``, component 1.  It
+
+- streams HEARTBEAT and SYS_STATUS at 1 Hz and ATTITUDE, ATTITUDE_QUATERNION,
+  LOCAL_POSITION_NED, GLOBAL_POSITION_INT, ATTITUDE_TARGET at 10 Hz by default, each changeable
+  with MAV_CMD_SET_MESSAGE_INTERVAL;
+- accepts COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM (disarming in the air only when forced with
+  21196, as ArduPilot) and MAV_CMD_DO_SET_MODE, and SET_MODE; answers every COMMAND_LONG with a
+  COMMAND_ACK;
+- accepts SET_ATTITUDE_TARGET in GUIDED (4) or GUIDED_NOGPS (20) while armed, with ArduPilot's
+  rules: the quaternion must be unit length within 1e-3, "ignore throttle" is refused, every
+  field must be finite.  No command for ``command_timeout_s`` (ArduPilot's GUID_TIMEOUT, 3 s)
+  and the vehicle levels itself at hover thrust (the world's failsafe).
+
+Refused or malformed input is dropped and counted per reason (:attr:`VehicleLink.drops`), never
+raised; the endpoint takes the next connection when its peer goes away.  A disarmed vehicle sits
+on the ground where it is.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from bridge.gcs import Home, attitude_target_message, state_messages, status_messages
+from bridge.mavlink_link import MavlinkStream
+
+__all__ = ["GUIDED_MODES", "VehicleLink", "vehicle_endpoint"]
+
+GUIDED_MODES = (4, 20)  # ArduCopter GUIDED, GUIDED_NOGPS
+_STABILIZE = 0
+_FORCE_DISARM = 21196.0
+_THROTTLE_IGNORE = mavlink2.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+_GROUND_CLEARANCE_M = 0.3  # below this above its start height a vehicle may disarm
+#: message id -> default interval [s]
+_STREAMS = {
+    mavlink2.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    mavlink2.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE: 0.1,
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 0.1,
+    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.1,
+    mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1,
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE_TARGET: 0.1,
+}
+
+
+def vehicle_endpoint(base: str, uav: int) -> str:
+    """UAV ``uav``'s endpoint: ``tcpin:HOST:PORT + 10 (uav - 1)`` from ``tcp:HOST:PORT``."""
+    _, host, port = base.split(":")
+    return f"tcpin:{host}:{int(port) + 10 * (uav - 1)}"
+
+
+class VehicleLink:
+    """UAV ``uav`` as a MAVLink vehicle on ``endpoint`` (``tcpin:HOST:PORT``).
+
+    Parameters
+    ----------
+    uav : int
+    endpoint : str
+    period_s : float
+        The TS period: telemetry intervals are whole numbers of it.
+    start_height_m : float
+        The vehicle's height on the ground (disarming is allowed near it).
+    on_arm : callable
+        ``on_arm(uav, armed)``, from the link's thread.
+    on_command : callable
+        ``on_command(uav, frame_bytes)`` for every accepted SET_ATTITUDE_TARGET.
+    home : Home
+    """
+
+    def __init__(
+        self,
+        uav: int,
+        endpoint: str,
+        period_s: float,
+        start_height_m: float,
+        on_arm: Callable[[int, bool], None],
+        on_command: Callable[[int, bytes], None],
+        home: Home | None = None,
+    ) -> None:
+        self.uav, self.period_s, self.home = uav, period_s, home or Home()
+        self.stream = MavlinkStream(endpoint, uav, 1)
+        self.drops = self.stream.drops
+        self.armed, self.mode = False, _STABILIZE
+        self.accepted = 0
+        self._on_arm, self._on_command = on_arm, on_command
+        self._start_height = start_height_m
+        self._height = start_height_m
+        self._every = {msgid: self._ticks(interval) for msgid, interval in _STREAMS.items()}
+        self._last_frame: bytes | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._serve, name=f"vehicle-{uav}", daemon=True)
+        self._thread.start()
+
+    def _ticks(self, interval_s: float) -> int:
+        return max(1, round(interval_s / self.period_s))
+
+    # ------------------------------------------------------------------ incoming
+    def _serve(self) -> None:
+        while not self._stop.is_set():
+            for message in self.stream.poll(0.05):
+                try:
+                    self._handle(message)
+                except Exception:  # a message we cannot make sense of: dropped
+                    self.drops["malformed"] += 1
+
+    def _for_me(self, message: Any) -> bool:
+        target = getattr(message, "target_system", None)
+        if target is None or target in (0, self.uav):
+            return True
+        self.drops["other_system"] += 1
+        return False
+
+    def _handle(self, message: Any) -> None:
+        kind = message.get_type()
+        if kind in ("HEARTBEAT", "UNKNOWN") or not self._for_me(message):
+            return
+        if kind == "COMMAND_LONG":
+            self._command_long(message)
+        elif kind == "SET_MODE":
+            self.mode = int(message.custom_mode)
+        elif kind == "SET_ATTITUDE_TARGET":
+            self._attitude_target(message)
+
+    def _ack(self, command: int, result: int) -> None:
+        self.stream.send(mavlink2.MAVLink_command_ack_message(command, result))
+
+    def _command_long(self, m: Any) -> None:
+        accepted, denied = mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_DENIED
+        if m.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
+            arm = m.param1 > 0.5
+            landed = self._height - self._start_height < _GROUND_CLEARANCE_M
+            if not arm and self.armed and not landed and m.param2 != _FORCE_DISARM:
+                self._ack(m.command, denied)
+                return
+            if arm != self.armed:
+                self.armed = arm
+                self._on_arm(self.uav, arm)
+            self._ack(m.command, accepted)
+        elif m.command == mavlink2.MAV_CMD_DO_SET_MODE:
+            self.mode = int(m.param2)
+            self._ack(m.command, accepted)
+        elif m.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
+            msgid, interval_us = int(m.param1), m.param2
+            if msgid not in _STREAMS:
+                self._ack(m.command, denied)
+                return
+            if interval_us < 0:
+                self._every[msgid] = 0  # disabled
+            elif interval_us == 0:
+                self._every[msgid] = self._ticks(_STREAMS[msgid])
+            else:
+                self._every[msgid] = self._ticks(interval_us / 1e6)
+            self._ack(m.command, accepted)
+        else:
+            self._ack(m.command, mavlink2.MAV_RESULT_UNSUPPORTED)
+
+    def _attitude_target(self, m: Any) -> None:
+        values = [*m.q, m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust]
+        if not all(math.isfinite(v) for v in values):
+            self.drops["nan"] += 1
+        elif abs(math.sqrt(sum(v * v for v in m.q)) - 1.0) > 1e-3:
+            self.drops["bad_quaternion"] += 1
+        elif m.type_mask & _THROTTLE_IGNORE:
+            self.drops["throttle_ignored"] += 1
+        elif not self.armed:
+            self.drops["disarmed"] += 1
+        elif self.mode not in GUIDED_MODES:
+            self.drops["not_guided"] += 1
+        else:
+            frame = bytes(m.get_msgbuf())
+            self._last_frame = frame
+            self.accepted += 1
+            self._on_command(self.uav, frame)
+
+    # ------------------------------------------------------------------ outgoing
+    def send_tick(self, tick: int, time_s: float, state: np.ndarray, failsafe: bool) -> None:
+        """The telemetry due at ``tick`` (from the world's thread)."""
+        self._height = float(state[2])
+        if not self.stream.connected:
+            return
+        boot_ms = round(time_s * 1000.0) & 0xFFFFFFFF
+        due = {msgid for msgid, every in self._every.items() if every and tick % every == 0}
+        out: list[Any] = []
+        if due & {mavlink2.MAVLINK_MSG_ID_HEARTBEAT, mavlink2.MAVLINK_MSG_ID_SYS_STATUS}:
+            out += [m for m in status_messages(failsafe, self.armed, self.mode) if m.id in due]
+        if due - {mavlink2.MAVLINK_MSG_ID_HEARTBEAT, mavlink2.MAVLINK_MSG_ID_SYS_STATUS}:
+            out += [m for m in state_messages(boot_ms, state, self.home) if m.id in due]
+            if mavlink2.MAVLINK_MSG_ID_ATTITUDE_TARGET in due and self._last_frame is not None:
+                target = attitude_target_message(boot_ms, self._last_frame)
+                if target is not None:
+                    out.append(target)
+        for message in out:
+            self.stream.send(message)
+
+    def close(self) -> None:
+        """Stop serving and close the endpoint."""
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.stream.close()

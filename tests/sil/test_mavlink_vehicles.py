@@ -1,0 +1,208 @@
+"""Our vehicles as MAVLink endpoints (``sil world --mavlink``) and the controllers flying them
+(``sil fly``), over real TCP sockets and real processes; garbage, forged and malformed input;
+reconnecting links."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink2
+from sil_processes import Processes, wait_until
+
+from bridge.mavlink_link import MavlinkStream
+from sil.loginfo import summarize_log
+from sil.pilot import state_from_telemetry
+from sil.transport import free_loopback_port
+
+PERIOD_S = 0.05
+
+
+def free_port_block(span: int = 30) -> int:
+    """A base port with ``base``, ``base + 10``, ``base + 20`` free (vehicles 1..3)."""
+    for _ in range(50):
+        base = free_loopback_port()
+        try:
+            socks = []
+            for k in range(0, span, 10):
+                sock = socket.socket()
+                sock.bind(("127.0.0.1", base + k))
+                socks.append(sock)
+        except OSError:
+            continue
+        finally:
+            for sock in socks:
+                sock.close()
+        return base
+    raise RuntimeError("no free port block")
+
+
+def start_world(procs: Processes, base: int, uavs: int, *extra: str) -> object:
+    world = procs.start("world", "world", "--mavlink", f"tcp:127.0.0.1:{base}", "--listen",
+                        f"tcp/127.0.0.1:{free_loopback_port()}", "--case", "1", "--uavs",
+                        str(uavs), "--no-recorder", *extra)
+    assert wait_until(lambda: "ready " in world.stdout() or world.popen.poll() is not None, 60)
+    assert "ready " in world.stdout(), world.stderr()
+    return world
+
+
+def collect(stream: MavlinkStream, seconds: float) -> list:
+    out, end = [], time.monotonic() + seconds
+    while time.monotonic() < end:
+        out += stream.poll(0.05)
+    return out
+
+
+def command(stream: MavlinkStream, cmd: int, *params: float) -> int:
+    padded = [*params, *([0.0] * (7 - len(params)))]
+    for _ in range(10):
+        stream.send(mavlink2.MAVLink_command_long_message(1, 1, cmd, 0, *padded))
+        for message in collect(stream, 0.3):
+            if message.get_type() == "COMMAND_ACK" and message.command == cmd:
+                return int(message.result)
+    raise AssertionError(f"no COMMAND_ACK for {cmd}")
+
+
+def attitude_target(thrust: float, q=(1.0, 0.0, 0.0, 0.0), type_mask: int = 0,
+                    target_system: int = 1) -> object:
+    return mavlink2.MAVLink_set_attitude_target_message(0, target_system, 1, type_mask, list(q),
+                                                        0.0, 0.0, 0.0, thrust)
+
+
+def test_vehicle_streams_obeys_arducopter_rules_and_counts_drops(procs: Processes) -> None:
+    base = free_port_block()
+    world = start_world(procs, base, 1, "--realtime", "2", "--duration", "20")
+    link = MavlinkStream(f"tcp:127.0.0.1:{base}", 255, 190)
+    try:
+        first = collect(link, 1.5)
+        kinds = {m.get_type() for m in first}
+        assert {"HEARTBEAT", "SYS_STATUS", "ATTITUDE", "LOCAL_POSITION_NED",
+                "GLOBAL_POSITION_INT", "ATTITUDE_QUATERNION"} <= kinds
+        beat = next(m for m in first if m.get_type() == "HEARTBEAT")
+        assert (beat.get_srcSystem(), beat.type) == (1, mavlink2.MAV_TYPE_QUADROTOR)
+        assert not beat.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+
+        # Disarmed and not guided: commands are dropped, the vehicle stays on the ground.
+        z0 = [m for m in first if m.get_type() == "LOCAL_POSITION_NED"][-1].z
+        for _ in range(10):
+            link.send(attitude_target(0.9))
+        assert command(link, mavlink2.MAV_CMD_DO_SET_MODE, 1, 20) == 0
+        assert command(link, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        assert command(link, 31000) == mavlink2.MAV_RESULT_UNSUPPORTED
+        # Malformed, forged and refused commands, and plain garbage: all dropped, none crash.
+        link.write(os.urandom(3000))
+        link.send(attitude_target(0.9, q=(0.9, 0.0, 0.0, 0.0)))  # not unit length
+        link.send(attitude_target(0.9, type_mask=64))  # throttle ignored: refused
+        link.send(attitude_target(float("nan")))
+        link.send(attitude_target(0.9, target_system=7))  # another vehicle's
+        frame = bytearray(attitude_target(0.9).pack(mavlink2.MAVLink(None, 255, 190)))
+        frame[-1] ^= 0xFF  # bad CRC
+        link.write(bytes(frame))
+        # A valid climb command is flown: up it goes.
+        for _ in range(30):
+            link.send(attitude_target(0.7))
+            time.sleep(0.02)
+        later = [m for m in collect(link, 1.0) if m.get_type() == "LOCAL_POSITION_NED"]
+        assert later[-1].z < z0 - 0.5  # NED: up is negative
+        beat = [m for m in collect(link, 1.2) if m.get_type() == "HEARTBEAT"][-1]
+        assert beat.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED and beat.custom_mode == 20
+        # Disarming in the air is refused (as ArduPilot) unless forced.
+        assert command(link, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0) == \
+            mavlink2.MAV_RESULT_DENIED
+    finally:
+        link.close()
+    world.signal(2)  # type: ignore[attr-defined]
+    assert world.wait(30) == 130  # type: ignore[attr-defined]
+    err = world.stderr()  # type: ignore[attr-defined]
+    assert "Traceback" not in err
+    dropped = next(line for line in err.splitlines() if "MAVLink link dropped" in line)
+    for reason in ("bad_data", "bad_quaternion", "throttle_ignored", "nan", "other_system",
+                   "disarmed"):
+        assert reason in dropped, dropped
+
+
+def test_vehicle_endpoint_takes_a_new_connection_and_the_client_reconnects(
+    procs: Processes,
+) -> None:
+    base = free_port_block()
+    world = start_world(procs, base, 1, "--realtime", "2", "--duration", "30")
+    first = MavlinkStream(f"tcp:127.0.0.1:{base}", 255, 190)
+    assert any(m.get_type() == "HEARTBEAT" for m in collect(first, 1.5))
+    first.close()
+    second = MavlinkStream(f"tcp:127.0.0.1:{base}", 255, 190)
+    try:
+        assert any(m.get_type() == "HEARTBEAT" for m in collect(second, 1.5))
+        # The vehicle goes away and comes back (a restarted SITL): the client reconnects.
+        world.signal(2)  # type: ignore[attr-defined]
+        assert world.wait(30) == 130  # type: ignore[attr-defined]
+        collect(second, 0.5)
+        assert not second.connected
+        again = start_world(procs, base, 1, "--realtime", "2", "--duration", "30")
+        assert wait_until(lambda: any(m.get_type() == "HEARTBEAT" for m in collect(second, 0.3)),
+                          15.0)
+        assert second.connects == 2
+        again.signal(2)  # type: ignore[attr-defined]
+        again.wait(30)  # type: ignore[attr-defined]
+    finally:
+        second.close()
+
+
+def test_state_from_telemetry_inverts_the_vehicle_frames() -> None:
+    from bridge.gcs import Home, state_messages
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        state = np.concatenate([rng.uniform(-5, 5, 6), rng.uniform(-0.6, 0.6, 2),
+                                rng.uniform(-3, 3, 1), rng.uniform(-1, 1, 3)])
+        attitude, _, local, _ = state_messages(0, state, Home())
+        np.testing.assert_allclose(state_from_telemetry(attitude, local), state, atol=1e-9)
+
+
+@pytest.mark.parametrize("n_uavs", [3])
+def test_sil_fly_flies_case1_on_our_mavlink_vehicles(procs: Processes, tmp_path: Path,
+                                                     n_uavs: int) -> None:
+    """The full sequence against ``sil world --mavlink``, close to the lockstep run.
+
+    Tolerance: per-UAV RMS tracking error over the scenario within 0.05 m of the lockstep
+    run's, formation RMS below 0.1 m.  The flights differ because the pilots see float32
+    telemetry, their neighbours' positions as last received (not of the same tick), the
+    hand-over from take-off, and commands that arrive a little late on the wall clock.
+    """
+    base = free_port_block()
+    world = start_world(procs, base, n_uavs, "--realtime", "4")
+    log = tmp_path / "fly.mcap"
+    endpoints = [arg for i in range(n_uavs)
+                 for arg in ("--autopilot", f"tcp:127.0.0.1:{base + 10 * i}")]
+    fly = procs.run("fly", "fly", "--case", "1", *endpoints, "--log", str(log), "--json",
+                    timeout_s=240)
+    assert fly.popen.returncode == 0, fly.stderr()
+    world.signal(2)  # type: ignore[attr-defined]
+    world.wait(30)  # type: ignore[attr-defined]
+    summary = summarize_log(log)
+    kinds = [(e.kind, e.uav) for e in summary.events]
+    for uav in range(1, n_uavs + 1):
+        for kind in ("connected", "armed", "takeoff", "flying", "landing", "disarmed"):
+            assert (kind, uav) in kinds, (kind, uav, kinds)
+    ticks = np.round(summary.flight.time_s / PERIOD_S).astype(int)
+    start = max(round(e.time_s / PERIOD_S) for e in summary.events if e.kind == "flying")
+    end = min(round(e.time_s / PERIOD_S) for e in summary.events if e.kind == "landing")
+    assert end - start == round(40.0 / PERIOD_S)
+    flying = (ticks >= start) & (ticks < end)
+    rms = np.sqrt(np.mean(summary.flight.tracking_error()[flying] ** 2, axis=0))
+    formation = np.sqrt(np.mean(summary.flight.formation_error()[flying] ** 2, axis=0))
+
+    reference = tmp_path / "lockstep.mcap"
+    lockstep = procs.run("lockstep", "run", "--inprocess", "--case", "1", "--uavs",
+                         str(n_uavs), "--log", str(reference), "--json")
+    assert lockstep.popen.returncode == 0, lockstep.stderr()
+    expected = [u["rms_tracking_m"] for u in json.loads(
+        lockstep.stdout().strip().splitlines()[-1])["uavs"]]
+    np.testing.assert_allclose(rms, expected, atol=0.05)
+    assert formation.max() < 0.1
+    final_z = summary.flight.states[-1, :, 2]
+    assert np.all(final_z < 0.1 + 0.3), final_z  # landed
