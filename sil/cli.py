@@ -94,6 +94,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--listen", default=None,
                      help="the world's Zenoh endpoint (default: a free tcp/127.0.0.1 port)")
     run.add_argument("--json", action="store_true", help="print the summary as JSON")
+    run.add_argument("--vehicle-links", nargs="?", const="tcp:127.0.0.1:5760", default=None,
+                     metavar="tcp:HOST:PORT",
+                     help="no controllers: every UAV is a MAVLink vehicle on PORT + 10 (i - 1) "
+                          "for sil fly or any companion (default tcp:127.0.0.1:5760); on the "
+                          "wall clock until --duration or Ctrl-C")
     add_gcs_arguments(run, _positive_float)
     run.set_defaults(argv=None)
 

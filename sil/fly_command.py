@@ -69,6 +69,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     """``sil fly``."""
     from bridge.mavlink_link import LinkError, parse_endpoint
     from sil.launcher import Launcher
+    from sil.messages import RunEvent
     from sil.metadata import run_metadata
     from sil.protocol import event_payload, split_bundle
     from sil.recorder_node import open_run_log
@@ -113,6 +114,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
         for uav, endpoint in enumerate(args.autopilot, start=1)
     ]
     newest = 0
+    ready: set[int] = set()
+    go_tick: int | None = None
+    go = session.declare_publisher(f"{keys.root}/go")
 
     def drain(timeout_s: float) -> None:
         nonlocal newest
@@ -123,6 +127,17 @@ def cmd_fly(args: argparse.Namespace) -> int:
         for topic, tick, payload in parts:
             log.add(tick, topic, payload)
             newest = max(newest, tick)
+            if topic == "event":
+                event = RunEvent.FromString(payload)
+                if event.kind == "ready":
+                    ready.add(event.uav)
+        if len(ready) == len(pilots):
+            # Every pilot holds its start point: the scenario begins, for all at the same log
+            # tick (past every take-off tick, with a margin for the pilots still holding).
+            nonlocal go_tick
+            if go_tick is None:
+                go_tick = newest + 20
+            go.put(str(go_tick).encode())
         log.flush_before(newest - 40)  # the pilots are not in lockstep: a margin of 2 s
 
     previous = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt))
@@ -159,6 +174,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         launcher.stop_all(grace_s=10.0)
         for handle in handles:
             handle.undeclare()
+        go.undeclare()
         session.close()
         signal.signal(signal.SIGTERM, previous)
     if failed:

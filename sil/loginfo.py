@@ -38,7 +38,9 @@ _BASELINE_S = 2.0
 _WINDOW_S = 10.0
 _BAND_M = 0.05
 _BAND_FRACTION = 0.1
-_FAULT_KINDS = {"end"}  # events that are not faults
+#: Events that are part of a normal flight, not faults.
+_NORMAL_KINDS = {"end", "armed", "disarmed", "connected", "takeoff", "ready", "flying", "landing",
+                 "link_back", "failsafe_exit"}
 
 
 @dataclass(frozen=True)
@@ -64,8 +66,8 @@ class LogSummary:
 
     @property
     def faults(self) -> list[RunEvent]:
-        """Recorded events other than the end of the run."""
-        return [e for e in self.events if e.kind not in _FAULT_KINDS]
+        """Recorded events that are not part of a normal flight (losses, refusals, failsafe)."""
+        return [e for e in self.events if e.kind not in _NORMAL_KINDS]
 
     @property
     def duration_s(self) -> float:

@@ -137,6 +137,17 @@ class Pilot:
         self._link_reported_lost = False
         self.events: list[str] = []
         self._subscriber = session.declare_subscriber(self.keys.all_controllers, self._on_bundle)
+        self._go = threading.Event()
+        self._go_tick = 0
+
+        def on_go(sample: zenoh.Sample) -> None:
+            try:
+                self._go_tick = int(bytes(sample.payload))
+            except ValueError:
+                return
+            self._go.set()
+
+        self._go_subscriber = session.declare_subscriber(f"{self.keys.root}/go", on_go)
         self._beating = threading.Event()
         self._beat_thread = threading.Thread(target=self._heartbeats, daemon=True)
         self._beat_thread.start()
@@ -326,21 +337,31 @@ class Pilot:
         self.arm_in_guided()
         takeoff_core = self._core(_hold(self.scenario, start))
 
+        ready = False
+
         def at_start(k: int, state: np.ndarray) -> bool:
+            # Hold the start point until every pilot is there: sil fly then says "go", and all
+            # begin the scenario together (their neighbours' references are of the same time).
+            nonlocal ready
             near = np.linalg.norm(state[:3] - (start + offset)) < _TAKEOFF_TOLERANCE_M
-            return (k * self.period_s >= 0.5 and near and np.linalg.norm(state[3:6]) < 0.3) \
-                or k * self.period_s > 20.0 or self.stop.is_set()
+            if not ready and ((k * self.period_s >= 0.5 and near
+                               and np.linalg.norm(state[3:6]) < 0.3) or k * self.period_s > 20.0):
+                ready = True
+                self._event("ready", "at the start point", k)
+            return self._go.is_set() or self.stop.is_set()
 
         self._event("takeoff", f"to the start point {np.round(start + offset, 3).tolist()}")
         takeoff = self._fly_phase(takeoff_core, None, 0, at_start)
+        # Every pilot's scenario starts at the same log tick, given with "go".
+        base = max(self._go_tick, takeoff)
         n = round((self.spec.duration_s or self.scenario.duration_s) / self.period_s)
-        self._event("flying", f"the scenario, {n} ticks", takeoff)
-        flown = self._fly_phase(self._core(self.scenario), n, takeoff) if not self.stop.is_set() \
+        self._event("flying", f"the scenario, {n} ticks", base)
+        flown = self._fly_phase(self._core(self.scenario), n, base) if not self.stop.is_set() \
             else 0
         land_point = self.scenario.trajectory.sample(flown * self.period_s).position_m.copy()
         ground = float(self.scenario.initial_positions(self.spec.n_uavs)[self.uav - 1, 2])
         land_point[2] = ground - offset[2]
-        self._event("landing", "descending to the ground", takeoff + flown)
+        self._event("landing", "descending to the ground", base + flown)
 
         def landed(k: int, state: np.ndarray) -> bool:
             return (state[2] - ground < _LANDED_CLEARANCE_M and abs(state[5]) < 0.3) \
@@ -348,10 +369,10 @@ class Pilot:
 
         self.stop.clear()  # a Ctrl-C ends the flight, not the landing
         landing = self._fly_phase(self._core(_hold(self.scenario, land_point)), None,
-                                  takeoff + flown, landed)
+                                  base + flown, landed)
         result = self._command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0)
         self._event("disarmed" if result == mavlink2.MAV_RESULT_ACCEPTED else "disarm_refused",
-                    f"after landing (result {result})", takeoff + flown + landing)
+                    f"after landing (result {result})", base + flown + landing)
         return {"takeoff_ticks": takeoff, "flight_ticks": flown, "landing_ticks": landing,
                 "drops": dict(self.stream.drops), "connects": self.stream.connects}
 
@@ -360,6 +381,7 @@ class Pilot:
         self._beating.set()
         self._beat_thread.join(timeout=2.0)
         self._subscriber.undeclare()
+        self._go_subscriber.undeclare()
         self.publisher.undeclare()
         self.stream.close()
 

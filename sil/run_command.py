@@ -189,6 +189,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     from sil.metadata import run_metadata
 
     _check_config(args.zenoh_config)
+    if args.vehicle_links is not None:
+        if args.inprocess:
+            raise UsageError("--vehicle-links needs the distributed run (drop --inprocess)")
+        _check_vehicle_base(args.vehicle_links)
+        args.realtime = args.realtime or 1.0  # flown from outside: on the wall clock
+        args.duration = args.duration or math.inf  # until --duration or Ctrl-C
     spec = build_spec(args, args.run_id)
     log_path = args.log if args.log is not None else Path("logs") / f"{spec.run_id}.mcap"
     _check_log_path(log_path)
@@ -253,7 +259,8 @@ def _progress(connect: str, spec: RunSpec, zenoh_config: Path | None, stop: thre
             TextColumn("{task.completed:.1f}/{task.total:.0f} s"), TimeElapsedColumn(),
             console=console, transient=True, disable=not console.is_terminal,
         ) as progress:
-            task = progress.add_task(f"{scenario.name} x{spec.n_uavs}", total=duration)
+            task = progress.add_task(f"{scenario.name} x{spec.n_uavs}",
+                                     total=duration if math.isfinite(duration) else None)
 
             def on_world(sample) -> None:
                 try:
@@ -289,13 +296,15 @@ def _run_distributed(
         "--controller", spec.controller, "--tuning", spec.tuning, "--solver", spec.solver,
         "--command-timeout", repr(args.command_timeout), "--tick-timeout", repr(args.tick_timeout),
         *(["--scenario", spec.scenario_source] if args.scenario else ["--case", str(args.case)]),
-        *(["--duration", repr(spec.duration_s)] if spec.duration_s else []),
+        *(["--duration", repr(spec.duration_s)]
+          if spec.duration_s and math.isfinite(spec.duration_s) else []),
         *(["--realtime", repr(spec.realtime_factor)] if spec.realtime_factor else []),
         *(["--fail-fast"] if args.fail_fast else []),
         *(["--formation", spec.formation_shape] if spec.formation_shape else []),
         *(["--formation-size", repr(spec.formation_size_m)] if spec.formation_size_m else []),
         *(["--topology", spec.topology] if spec.topology else []),
         *(["--wait-for", "gcs"] if args.gcs else []),
+        *(["--mavlink", args.vehicle_links] if args.vehicle_links else []),
         *config,
     ]
     if args.gcs:
@@ -322,7 +331,7 @@ def _run_distributed(
         if args.gcs:
             launcher.start("gcs", ["gcs", "--connect", connect, "--run", spec.run_id,
                                    *_gcs_args(args), *config])
-        for uav in range(1, spec.n_uavs + 1):
+        for uav in range(1, 0 if args.vehicle_links else spec.n_uavs + 1):
             launcher.start(f"controller {uav}", [
                 "controller", "--uav", str(uav), "--connect", connect, "--run", spec.run_id,
                 *config,

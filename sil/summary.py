@@ -37,6 +37,7 @@ def flight_from_contents(log: LogContents) -> tuple[FlightResult, list[str]]:
     scenario, tuning = spec.scenario(), spec.tuning_object()
     n = int(log.metadata[METADATA_NAME]["n_uavs"])
     states: dict[int, np.ndarray] = {}
+    present: dict[int, int] = {}  # tick -> UAVs whose state it has
     refs: dict[int, np.ndarray] = {}
     peaks: dict[int, np.ndarray] = {}
     targets: dict[int, np.ndarray] = {}
@@ -66,6 +67,7 @@ def flight_from_contents(log: LogContents) -> tuple[FlightResult, list[str]]:
         if leaf == "state":
             tick, _, _, state, _ = decode_state(message.data)
             states.setdefault(tick, np.zeros((n, 12)))[uav] = state
+            present[tick] = present.get(tick, 0) + 1
             continue
         value = decode(message)
         tick = int(value["tick"] if isinstance(value, dict) else value.tick)
@@ -86,8 +88,10 @@ def flight_from_contents(log: LogContents) -> tuple[FlightResult, list[str]]:
                 np.radians(value["pitch_rate_deg_s"]), np.radians(value["yaw_rate_deg_s"]),
                 value["thrust_n"],
             ]
-    # A flight of external vehicles (sil fly) has no actuator reports: its states make the ticks.
-    ticks = sorted(t for t in states if t in peaks) if peaks else sorted(states)
+    # A flight of external vehicles (sil fly) has no actuator reports: its ticks are those with
+    # every UAV's state (a pilot that fell behind skips ticks).
+    ticks = (sorted(t for t in states if t in peaks) if peaks
+             else sorted(t for t in states if present[t] == n))
     empty = TickDiagnostics("no command", False, 0, 0, 0.0)
     result = FlightResult(
         scenario, tuning, spec.controller,

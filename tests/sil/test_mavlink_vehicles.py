@@ -58,10 +58,10 @@ def collect(stream: MavlinkStream, seconds: float) -> list:
     return out
 
 
-def command(stream: MavlinkStream, cmd: int, *params: float) -> int:
+def command(stream: MavlinkStream, cmd: int, *params: float, system: int = 1) -> int:
     padded = [*params, *([0.0] * (7 - len(params)))]
     for _ in range(10):
-        stream.send(mavlink2.MAVLink_command_long_message(1, 1, cmd, 0, *padded))
+        stream.send(mavlink2.MAVLink_command_long_message(system, 1, cmd, 0, *padded))
         for message in collect(stream, 0.3):
             if message.get_type() == "COMMAND_ACK" and message.command == cmd:
                 return int(message.result)
@@ -96,6 +96,7 @@ def test_vehicle_streams_obeys_arducopter_rules_and_counts_drops(procs: Processe
         assert command(link, 31000) == mavlink2.MAV_RESULT_UNSUPPORTED
         # Malformed, forged and refused commands, and plain garbage: all dropped, none crash.
         link.write(os.urandom(3000))
+        link.write(bytes(300))  # ends any frame the garbage began, so the parser resyncs
         link.send(attitude_target(0.9, q=(0.9, 0.0, 0.0, 0.0)))  # not unit length
         link.send(attitude_target(0.9, type_mask=64))  # throttle ignored: refused
         link.send(attitude_target(float("nan")))
@@ -174,7 +175,7 @@ def test_sil_fly_flies_case1_on_our_mavlink_vehicles(procs: Processes, tmp_path:
     hand-over from take-off, and commands that arrive a little late on the wall clock.
     """
     base = free_port_block()
-    world = start_world(procs, base, n_uavs, "--realtime", "4")
+    world = start_world(procs, base, n_uavs, "--realtime", "2")
     log = tmp_path / "fly.mcap"
     endpoints = [arg for i in range(n_uavs)
                  for arg in ("--autopilot", f"tcp:127.0.0.1:{base + 10 * i}")]
@@ -189,12 +190,17 @@ def test_sil_fly_flies_case1_on_our_mavlink_vehicles(procs: Processes, tmp_path:
         for kind in ("connected", "armed", "takeoff", "flying", "landing", "disarmed"):
             assert (kind, uav) in kinds, (kind, uav, kinds)
     ticks = np.round(summary.flight.time_s / PERIOD_S).astype(int)
-    start = max(round(e.time_s / PERIOD_S) for e in summary.events if e.kind == "flying")
-    end = min(round(e.time_s / PERIOD_S) for e in summary.events if e.kind == "landing")
-    assert end - start == round(40.0 / PERIOD_S)
-    flying = (ticks >= start) & (ticks < end)
-    rms = np.sqrt(np.mean(summary.flight.tracking_error()[flying] ** 2, axis=0))
-    formation = np.sqrt(np.mean(summary.flight.formation_error()[flying] ** 2, axis=0))
+    error, formation_error = summary.flight.tracking_error(), summary.flight.formation_error()
+    rms, formation = np.zeros(n_uavs), np.zeros(n_uavs)
+    for i in range(n_uavs):  # each pilot's own scenario phase (take-offs end at their own tick)
+        start = next(round(e.time_s / PERIOD_S) for e in summary.events
+                     if (e.kind, e.uav) == ("flying", i + 1))
+        end = next(round(e.time_s / PERIOD_S) for e in summary.events
+                   if (e.kind, e.uav) == ("landing", i + 1))
+        assert end - start == round(40.0 / PERIOD_S)
+        flying = (ticks >= start) & (ticks < end)
+        rms[i] = np.sqrt(np.mean(error[flying, i] ** 2))
+        formation[i] = np.sqrt(np.mean(formation_error[flying, i] ** 2))
 
     reference = tmp_path / "lockstep.mcap"
     lockstep = procs.run("lockstep", "run", "--inprocess", "--case", "1", "--uavs",
@@ -206,3 +212,30 @@ def test_sil_fly_flies_case1_on_our_mavlink_vehicles(procs: Processes, tmp_path:
     assert formation.max() < 0.1
     final_z = summary.flight.states[-1, :, 2]
     assert np.all(final_z < 0.1 + 0.3), final_z  # landed
+
+
+def test_sil_run_with_vehicle_links_records_what_companions_fly(procs: Processes,
+                                                                 tmp_path: Path) -> None:
+    base = free_port_block()
+    log = tmp_path / "links.mcap"
+    run = procs.start("run", "run", "--vehicle-links", f"tcp:127.0.0.1:{base}", "--case", "1",
+                      "--uavs", "2", "--realtime", "4", "--duration", "20", "--log", str(log),
+                      "--json")
+    streams = [MavlinkStream(f"tcp:127.0.0.1:{base + 10 * i}", 255, 190) for i in range(2)]
+    try:
+        for uav, stream in enumerate(streams, start=1):
+            assert wait_until(lambda s=stream: any(
+                m.get_type() == "HEARTBEAT" for m in collect(s, 0.3)), 30.0)
+            assert command(stream, mavlink2.MAV_CMD_DO_SET_MODE, 1, 4, system=uav) == 0
+            assert command(stream, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1, system=uav) == 0
+        assert run.wait(60) == 0, run.stderr()
+    finally:
+        for stream in streams:
+            stream.close()
+    summary = summarize_log(log)
+    assert summary.flight.completed
+    assert len(summary.flight.time_s) == round(20 / PERIOD_S)
+    assert [(e.kind, e.uav) for e in summary.events if e.kind == "armed"] == [
+        ("armed", 1), ("armed", 2)]
+    # Armed but never commanded: each levels itself after GUID_TIMEOUT (3 s), and says so.
+    assert sorted((e.kind, e.uav) for e in summary.faults) == [("failsafe", 1), ("failsafe", 2)]
