@@ -41,6 +41,9 @@ def add_fly_commands(sub: Any, positive_float: Any) -> None:
                      help="how the SET_ATTITUDE_TARGET thrust field is meant: normalised thrust "
                           "(PX4, ours, ArduPilot with GUID_OPTIONS bit 3) or ArduPilot's "
                           "default climb rate (default: %(default)s)")
+    fly.add_argument("--hover-throttle", type=positive_float, default=None, metavar="H",
+                     help="with --thrust-mode thrust: send U1 / (m g) * H, H being the "
+                          "autopilot's hover throttle (ArduPilot MOT_THST_HOVER, or measured)")
     fly.add_argument("--log", type=Path, default=None, help="MCAP log (default: logs/<run>.mcap)")
     fly.add_argument("--run-id", default=None, help="run id (default: generated)")
     fly.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -51,6 +54,7 @@ def add_fly_commands(sub: Any, positive_float: Any) -> None:
     pilot.add_argument("--connect", required=True, help="sil fly's Zenoh endpoint")
     pilot.add_argument("--run", required=True)
     pilot.add_argument("--thrust-mode", choices=THRUST_MODES, default="thrust")
+    pilot.add_argument("--hover-throttle", type=positive_float, default=None)
 
 
 def _fly_spec(args: argparse.Namespace) -> Any:
@@ -81,6 +85,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
             parse_endpoint(endpoint)
         except LinkError as exc:
             raise UsageError(str(exc)) from None
+    if args.hover_throttle is not None and not (args.hover_throttle < 1.0
+                                                and args.thrust_mode == "thrust"):
+        raise UsageError("--hover-throttle takes a throttle in (0, 1), with --thrust-mode thrust")
     spec = _fly_spec(args)
     log_path = args.log if args.log is not None else Path("logs") / f"{spec.run_id}.mcap"
     _check_log_path(log_path)
@@ -110,6 +117,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         launcher.start(f"pilot {uav}", [
             "pilot", "--uav", str(uav), "--autopilot", endpoint, "--connect", listen,
             "--run", spec.run_id, "--thrust-mode", args.thrust_mode,
+            *(["--hover-throttle", repr(args.hover_throttle)] if args.hover_throttle else []),
         ])
         for uav, endpoint in enumerate(args.autopilot, start=1)
     ]
@@ -205,7 +213,8 @@ def cmd_pilot(args: argparse.Namespace) -> int:
         if not replies:
             raise UsageError(f"run {args.run} not found at {args.connect}")
         spec = RunSpec.from_json(bytes(replies[0].payload))
-        pilot = Pilot(args.uav, args.autopilot, spec, session, args.thrust_mode, stop)
+        pilot = Pilot(args.uav, args.autopilot, spec, session, args.thrust_mode, stop,
+                      args.hover_throttle)
         result = pilot.fly()
         print(json.dumps({"uav": args.uav, **result}), flush=True)
         return 0

@@ -20,6 +20,9 @@ Thrust semantics (``thrust_mode``):
     vehicles, and ArduPilot with GUID_OPTIONS bit 3 set ("SetAttitudeTarget interprets thrust
     as thrust") — ArduPilot then scales it by its own maximum, so ``MOT_THST_HOVER`` must match
     ``m g / U1_max``;
+    With ``hover_throttle`` (``--hover-throttle``, ArduPilot's MOT_THST_HOVER or a calibrated
+    hover) the field is ``U1 / (m g) * hover_throttle`` instead, so that the vehicle's own hover
+    throttle holds the paper's vehicle's hover thrust;
 ``climb-rate``
     ArduPilot's default reading: 0.5 holds the altitude, 0 and 1 ask for the full descent and
     climb rate (PILOT_SPEED_DN / PILOT_SPEED_UP, 2.5 m/s by default); the pilot sends the
@@ -116,7 +119,8 @@ class Pilot:
     """
 
     def __init__(self, uav: int, endpoint: str, spec: RunSpec, session: zenoh.Session,
-                 thrust_mode: str, stop: threading.Event) -> None:
+                 thrust_mode: str, stop: threading.Event,
+                 hover_throttle: float | None = None) -> None:
         self.uav, self.spec, self.stop = uav, spec, stop
         self.scenario, self.tuning = spec.scenario(), spec.tuning_object()
         self.period_s = self.tuning.translational_period_s
@@ -125,6 +129,7 @@ class Pilot:
         self.session = session
         self.publisher = session.declare_publisher(self.keys.controller(uav))
         self.thrust_mode = thrust_mode
+        self.hover_throttle = hover_throttle
         self.vehicle_system = 0
         self.autopilot = _ARDUPILOT
         self._attitude: Any = None
@@ -263,6 +268,13 @@ class Pilot:
     def arm_in_guided(self) -> None:
         """Set GUIDED_NOGPS (ArduPilot) or OFFBOARD (PX4), then arm."""
         if self.autopilot == _PX4:
+            # PX4 enters OFFBOARD only while setpoints stream (> 2 Hz): one second of level,
+            # zero-thrust targets first.
+            idle = mavlink2.MAVLink_set_attitude_target_message(
+                0, self.vehicle_system, 1, 0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0)
+            for _ in range(20):
+                self.stream.send(idle)
+                self._pump(self.period_s)
             mode = (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, _PX4_OFFBOARD, 0)
         else:
             mode = (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, _GUIDED_NOGPS)
@@ -278,7 +290,15 @@ class Pilot:
         core.link.target_system = self.vehicle_system
         if self.thrust_mode == "climb-rate":
             core.target_map = self._climb_rate
+        elif self.hover_throttle is not None:
+            core.target_map = self._hover_scaled
         return core
+
+    def _hover_scaled(self, target: AttitudeTarget, state: np.ndarray) -> AttitudeTarget:
+        """True thrust on an autopilot whose hover throttle is known: ``U1 / (m g) * hover``."""
+        hover_n = self.scenario.nominal.hover_thrust_n
+        field = min(1.0, max(0.0, target.thrust_n / hover_n * self.hover_throttle))
+        return replace(target, thrust_n=field * target.max_thrust_n)
 
     def _climb_rate(self, target: AttitudeTarget, state: np.ndarray) -> AttitudeTarget:
         m, g = self.scenario.nominal.mass_kg, self.scenario.nominal.g

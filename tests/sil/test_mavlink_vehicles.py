@@ -5,6 +5,7 @@ reconnecting links."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import socket
 import time
@@ -239,3 +240,89 @@ def test_sil_run_with_vehicle_links_records_what_companions_fly(procs: Processes
         ("armed", 1), ("armed", 2)]
     # Armed but never commanded: each levels itself after GUID_TIMEOUT (3 s), and says so.
     assert sorted((e.kind, e.uav) for e in summary.faults) == [("failsafe", 1), ("failsafe", 2)]
+
+
+class FakeVehicle:
+    """A minimal vehicle on ``tcpin``: heartbeats, telemetry, COMMAND_ACK for everything."""
+
+    def __init__(self, port: int, system: int = 1) -> None:
+        import threading
+
+        self.stream = MavlinkStream(f"tcpin:127.0.0.1:{port}", system, 1)
+        self.heard: list[str] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        k = 0
+        while not self._stop.is_set():
+            for message in self.stream.poll(0.02):
+                self.heard.append(message.get_type())
+                if message.get_type() == "COMMAND_LONG":
+                    self.stream.send(mavlink2.MAVLink_command_ack_message(message.command, 0))
+            k += 1
+            if k % 10 == 0:
+                self.stream.send(mavlink2.MAVLink_heartbeat_message(
+                    mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 3,
+                    3))
+            self.stream.send(mavlink2.MAVLink_attitude_message(k * 20, 0, 0, 0, 0, 0, 0))
+            self.stream.send(mavlink2.MAVLink_local_position_ned_message(k * 20, 1, 2, -3, 0,
+                                                                         0, 0))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2)
+        self.stream.close()
+
+
+def test_pilot_drops_bad_telemetry_reports_a_lost_link_and_reconnects(tmp_path: Path) -> None:
+    import threading
+
+    from sil.pilot import Pilot
+    from sil.runspec import RunSpec
+    from sil.scenarios import SCENARIO_DIR
+    from sil.transport import open_session
+
+    port = free_loopback_port()
+    spec = RunSpec(run_id="pilot-robust", scenario_toml=(SCENARIO_DIR / "case1.toml").read_text(),
+                   scenario_source="case1", n_uavs=1, controller="impc", tuning="default",
+                   solver="osqp")
+    session = open_session("peer", listen=[f"tcp/127.0.0.1:{free_loopback_port()}"])
+    vehicle = FakeVehicle(port)
+    pilot = Pilot(1, f"tcp:127.0.0.1:{port}", spec, session, "thrust", threading.Event())
+    try:
+        pilot.connect(timeout_s=15)
+        assert pilot.vehicle_system == 1
+        # Garbage, a bad CRC, NaN telemetry and another system's messages: dropped, counted.
+        vehicle.stream.write(os.urandom(2000) + bytes(300))
+        nan = mavlink2.MAVLink_attitude_message(1, float("nan"), 0, 0, 0, 0, 0)
+        for _ in range(3):
+            vehicle.stream.send(nan)
+        other = MavlinkStream(f"tcpin:127.0.0.1:{free_loopback_port()}", 9, 1)  # for packing
+        vehicle.stream.write(mavlink2.MAVLink_attitude_message(1, 0, 0, 0, 0, 0, 0).pack(
+            other.mav))
+        other.close()
+        deadline = time.monotonic() + 3
+        while time.monotonic() < deadline:
+            pilot._pump(0.05)
+        drops = pilot.stream.drops
+        assert drops["bad_data"] > 0 and drops["nan"] >= 1 and drops["other_system"] >= 1, drops
+        assert not math.isnan(pilot._attitude.roll)
+        # The vehicle goes away: reported after 2 s, heartbeats go on; it comes back: reconnect.
+        vehicle.close()
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and not any("link_lost" in e for e in pilot.events):
+            pilot._pump(0.05)
+        assert any("link_lost" in e for e in pilot.events), pilot.events
+        vehicle = FakeVehicle(port)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and not any("link_back" in e for e in pilot.events):
+            pilot._pump(0.05)
+        assert any("link_back" in e for e in pilot.events), pilot.events
+        assert pilot.stream.connects == 2
+        assert wait_until(lambda: "HEARTBEAT" in vehicle.heard, 3.0)  # the pilot still beats
+    finally:
+        pilot.close()
+        vehicle.close()
+        session.close()
