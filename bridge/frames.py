@@ -22,7 +22,9 @@ __all__ = [
     "euler_to_quaternion_ned_frd",
     "flu_to_frd",
     "frd_to_flu",
+    "ned_euler_from_quaternion",
     "ned_to_enu",
+    "quaternion_from_ned_euler",
     "quaternion_from_rotation",
     "quaternion_ned_frd_to_euler",
     "rotation_from_euler",
@@ -156,3 +158,23 @@ def body_rates_to_euler_rates(roll: float, pitch: float, omega: Sequence[float])
     p, q, r = (float(v) for v in omega)
     lateral = q * sr + r * cr
     return np.array([p + lateral * tp, q * cr - r * sr, lateral / cp])
+
+
+def ned_euler_from_quaternion(q: Sequence[float]) -> tuple[float, float, float]:
+    """MAVLink's ZYX Euler angles (roll, pitch, yaw of FRD in NED) of a (w, x, y, z) quaternion,
+    as in ATTITUDE."""
+    w, x, y, z = q
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def quaternion_from_ned_euler(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
+    """The (w, x, y, z) quaternion of MAVLink ZYX Euler angles (the inverse of
+    :func:`ned_euler_from_quaternion`)."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)

@@ -36,6 +36,7 @@ from bridge.frames import (
     euler_rates_to_body_rates,
     euler_to_quaternion_ned_frd,
     flu_to_frd,
+    ned_euler_from_quaternion,
 )
 
 __all__ = [
@@ -94,13 +95,8 @@ class Home:
         return lat, lon
 
 
-def ned_euler(q: Sequence[float]) -> tuple[float, float, float]:
-    """ZYX Euler angles (roll, pitch, yaw) of a (w, x, y, z) FRD-in-NED quaternion [rad]."""
-    w, x, y, z = q
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = math.asin(max(-1.0, min(1.0, 2.0 * (w * y - z * x))))
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
+#: ZYX Euler angles of an FRD-in-NED quaternion (:func:`bridge.frames.ned_euler_from_quaternion`).
+ned_euler = ned_euler_from_quaternion
 
 
 class GcsTelemetry:

@@ -45,9 +45,9 @@ from bridge.frames import (
     body_rates_to_euler_rates,
     frd_to_flu,
     ned_to_enu,
+    quaternion_from_ned_euler,
     quaternion_ned_frd_to_euler,
 )
-from bridge.gcs import ned_euler  # noqa: F401  (re-exported for tests that check frames)
 from bridge.mavlink_link import MavlinkStream
 from controller.scenario import Scenario
 from controller.trajectory import PiecewiseLinear, Trajectory
@@ -77,23 +77,13 @@ class PilotError(RuntimeError):
 def state_from_telemetry(attitude: Any, local: Any) -> np.ndarray:
     """The simulator state (ENU / FLU, :mod:`controller.types`) from ATTITUDE and
     LOCAL_POSITION_NED."""
-    from bridge.frames import euler_to_quaternion_ned_frd  # noqa: F401  (documented inverse)
-
-    q = _quaternion_from_ned_euler(attitude.roll, attitude.pitch, attitude.yaw)
+    q = quaternion_from_ned_euler(attitude.roll, attitude.pitch, attitude.yaw)
     phi, theta, psi = quaternion_ned_frd_to_euler(q)
     omega_flu = frd_to_flu(np.array([attitude.rollspeed, attitude.pitchspeed, attitude.yawspeed]))
     rates = body_rates_to_euler_rates(phi, theta, omega_flu)
     position = ned_to_enu(np.array([local.x, local.y, local.z], dtype=float))
     velocity = ned_to_enu(np.array([local.vx, local.vy, local.vz], dtype=float))
     return np.array([*position, *velocity, phi, theta, psi, *rates], dtype=float)
-
-
-def _quaternion_from_ned_euler(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
 def _hold(scenario: Scenario, point: np.ndarray) -> Scenario:

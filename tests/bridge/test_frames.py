@@ -70,3 +70,21 @@ def test_body_rates_are_the_angular_velocity(roll: float, pitch: float, yaw: flo
     skew = R0.T @ (R1 - R0) / h
     assert np.allclose([skew[2, 1], skew[0, 2], skew[1, 0]], omega, atol=1e-5)
     assert np.allclose(frames.body_rates_to_euler_rates(roll, pitch, omega), rates, atol=1e-9)
+
+
+def test_mavlink_euler_angles_round_trip_through_the_quaternion() -> None:
+    from bridge.frames import (
+        euler_to_quaternion_ned_frd,
+        ned_euler_from_quaternion,
+        quaternion_from_ned_euler,
+    )
+
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        roll, yaw = rng.uniform(-math.pi, math.pi, 2)
+        pitch = rng.uniform(-1.5, 1.5)
+        q = quaternion_from_ned_euler(roll, pitch, yaw)
+        np.testing.assert_allclose(ned_euler_from_quaternion(q), (roll, pitch, yaw), atol=1e-9)
+    # Simulator level, facing east (psi = 0 in ENU): MAVLink roll 0, pitch 0, yaw +90 degrees.
+    q = euler_to_quaternion_ned_frd(0.0, 0.0, 0.0)
+    np.testing.assert_allclose(ned_euler_from_quaternion(q), (0.0, 0.0, math.pi / 2), atol=1e-12)

@@ -326,3 +326,26 @@ def test_pilot_drops_bad_telemetry_reports_a_lost_link_and_reconnects(tmp_path: 
         pilot.close()
         vehicle.close()
         session.close()
+
+
+def test_ctrl_c_makes_sil_fly_land_and_disarm(procs: Processes, tmp_path: Path) -> None:
+    import signal
+
+    base = free_port_block()
+    world = start_world(procs, base, 2, "--realtime", "2")
+    log = tmp_path / "cut.mcap"
+    fly = procs.start("fly", "fly", "--case", "1", "--autopilot", f"tcp:127.0.0.1:{base}",
+                      "--autopilot", f"tcp:127.0.0.1:{base + 10}", "--log", str(log))
+    time.sleep(8.0)  # connected, armed, off the ground and a few seconds into the scenario
+    assert fly.popen.poll() is None  # type: ignore[attr-defined]
+    fly.signal(signal.SIGINT)  # type: ignore[attr-defined]
+    assert fly.wait(90) == 130, fly.stderr()  # type: ignore[attr-defined]
+    world.signal(2)  # type: ignore[attr-defined]
+    world.wait(30)  # type: ignore[attr-defined]
+    summary = summarize_log(log)
+    assert not summary.log.truncated
+    kinds = [(e.kind, e.uav) for e in summary.events]
+    for uav in (1, 2):
+        assert ("landing", uav) in kinds and ("disarmed", uav) in kinds, kinds
+    assert summary.events[-1].kind == "end" and summary.events[-1].text == "interrupted"
+    assert np.all(summary.flight.states[-1, :, 2] < 0.1 + 0.3)
