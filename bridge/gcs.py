@@ -155,6 +155,7 @@ class GcsTelemetry:
             Each UAV's last SET_ATTITUDE_TARGET frame (for ATTITUDE_TARGET).
         """
         boot_ms = round(time_s * 1000.0) & 0xFFFFFFFF
+        self._listen()
         for i, mav in enumerate(self._mav):
             out: list[object] = []
             if tick % self._heartbeat_every == 0:
@@ -172,6 +173,17 @@ class GcsTelemetry:
                     with contextlib.suppress(OSError):  # a GCS that went away: the run goes on
                         link.write(data)
                 self.sent += 1
+
+    def _listen(self) -> None:
+        """Read (and ignore) what ground stations sent: ``udpin`` learns where to send from it,
+        ``tcpin`` accepts its connection so."""
+        for link in self.links:
+            for _ in range(100):
+                try:
+                    if not link.recv():
+                        break
+                except OSError:
+                    break
 
     def close(self) -> None:
         """Close every link."""

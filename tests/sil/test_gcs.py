@@ -3,6 +3,7 @@ real UDP, checked against the run's own log."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import socket
@@ -162,3 +163,39 @@ def test_bad_gcs_endpoint_is_one_line_and_exit_2(endpoint: str, tmp_path: Path) 
     assert out.returncode == 2, out.stdout + out.stderr
     lines = [line for line in out.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and "GCS endpoint" in lines[0] and "Traceback" not in out.stderr
+
+
+def test_garbage_into_a_gcs_endpoint_changes_nothing(tmp_path: Path) -> None:
+    """A GCS endpoint we listen on (udpin) gets fuzzed while the run streams to it."""
+    port = free_udp_port()
+    log = tmp_path / "fuzzed.mcap"
+    proc = subprocess.Popen(
+        [*SIL, "run", "--uavs", "2", "--case", "1", "--duration", "10", "--realtime", "5",
+         "--log", str(log), "--gcs", f"udpin:127.0.0.1:{port}",
+         "--listen", f"tcp/127.0.0.1:{free_loopback_port()}"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    fuzz = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", dialect="common")
+    heard = 0
+    try:
+        deadline = time.monotonic() + 60
+        while proc.poll() is None and time.monotonic() < deadline:
+            for _ in range(20):
+                with contextlib.suppress(OSError):
+                    fuzz.sendto(os.urandom(int.from_bytes(os.urandom(1), "big") + 1),
+                                ("127.0.0.1", port))
+            gcs.mav.heartbeat_send(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID,
+                                   0, 0, 0)  # so that udpin knows where to send
+            message = gcs.recv_match(blocking=True, timeout=0.1)
+            heard += message is not None and message.get_type() == "HEARTBEAT"
+        out, err = proc.communicate(timeout=60)
+    finally:
+        fuzz.close()
+        gcs.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
+    assert heard > 0
+    assert read_log(log).channels["/uav/1/state"].count == round(10 / PERIOD_S)
