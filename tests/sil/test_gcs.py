@@ -189,7 +189,7 @@ def test_garbage_into_a_gcs_endpoint_changes_nothing(tmp_path: Path) -> None:
                                    0, 0, 0)  # so that udpin knows where to send
             message = gcs.recv_match(blocking=True, timeout=0.1)
             heard += message is not None and message.get_type() == "HEARTBEAT"
-        out, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=60)
     finally:
         fuzz.close()
         gcs.close()
