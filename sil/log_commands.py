@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from sil.logread import LogContents, LogError, read_log
+from sil.report import format_number
 
 __all__ = ["add_log_commands", "cmd_compare", "cmd_info", "cmd_plot", "cmd_replay"]
 
@@ -261,11 +262,12 @@ def _print_info(summary: Any, info: dict[str, Any]) -> None:
         table.add_column(column, justify="right")
     for row in info["uavs_metrics"]:
         table.add_row(
-            str(row["uav"]), f"{row['rms_tracking_m']:.3f}", f"{row['rms_formation_m']:.3f}",
+            str(row["uav"]), format_number(row["rms_tracking_m"], ".3f"),
+            format_number(row["rms_formation_m"], ".3f"),
             f"{row['peak_roll_rad']:.3f} / {row['peak_pitch_rad']:.3f}",
             f"{row['peak_thrust_n']:.2f}", f"{max(row['peak_u2'], row['peak_u3']):.3f}",
             f"{row['peak_u4']:.4f}", str(row["qp_failures"]),
-            f"{row['mean_solve_us']:.0f}", f"{row['p99_solve_us']:.0f}",
+            format_number(row["mean_solve_us"], ".0f"), format_number(row["p99_solve_us"], ".0f"),
         )
     console.print(table)
 

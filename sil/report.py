@@ -11,7 +11,13 @@ from rich.table import Table
 from controller.types import ANGLES
 from sil.closed_loop import FlightResult
 
-__all__ = ["flight_metrics", "make_console", "print_analysis", "print_flight_summary"]
+__all__ = [
+    "flight_metrics",
+    "format_number",
+    "make_console",
+    "print_analysis",
+    "print_flight_summary",
+]
 
 
 def make_console() -> Console:
@@ -64,8 +70,8 @@ def print_flight_summary(result: FlightResult, console: Console | None = None) -
     for row in flight_metrics(result):
         table.add_row(
             str(row["uav"]),
-            f"{row['rms_tracking_m']:.3f}",
-            f"{row['rms_formation_m']:.3f}",
+            format_number(row["rms_tracking_m"], ".3f"),
+            format_number(row["rms_formation_m"], ".3f"),
             f"{row['peak_roll_rad']:.3f} / {row['peak_pitch_rad']:.3f}",
             f"{row['peak_thrust_n']:.2f}",
             f"{max(row['peak_u2'], row['peak_u3']):.3f}",
@@ -77,6 +83,11 @@ def print_flight_summary(result: FlightResult, console: Console | None = None) -
         console.print(f"completed {result.time_s[-1] + result.tuning.translational_period_s:.2f} s")
     else:
         console.print(f"[bold red]stopped early:[/] {result.stop_reason}")
+
+
+def format_number(value: float, spec: str) -> str:
+    """``value`` formatted, or "-" when it is not a number (no reference: no tracking error)."""
+    return "-" if value != value else format(value, spec)
 
 
 def print_analysis(report: dict[str, Any], console: Console | None = None) -> None:
