@@ -53,7 +53,7 @@ from controller.scenario import Scenario
 from controller.trajectory import PiecewiseLinear, Trajectory
 from controller.types import AttitudeTarget
 from sil.lockstep import ControllerCore
-from sil.messages import VehicleState
+from sil.messages import MavlinkFrame, VehicleState, message_class
 from sil.protocol import bundle_payload, event_payload, split_bundle, state_payload
 from sil.runspec import RunSpec
 from sil.transport import Keys
@@ -323,8 +323,6 @@ class Pilot:
             states[self.uav] = state
             publications = core.on_tick(k, states)
             frame_payload = publications[-1].payload
-            from sil.messages import MavlinkFrame
-
             self.stream.write(bytes(MavlinkFrame.FromString(frame_payload).frame))
             tick = tick_offset + k
             parts = [(f"uav/{self.uav}/state", tick,
@@ -402,8 +400,6 @@ def _finite(*values: float) -> bool:
 
 def _retick(topic: str, payload: bytes, tick: int) -> bytes:
     """The payload with its ``tick`` field set to the log's tick (phases count from 0)."""
-    from sil.messages import message_class
-
     leaf = topic.rsplit("/", 1)[1]
     name = {"diag": "ControllerDiagnostics", "timing": "Timing", "heartbeat": "Heartbeat",
             "attitude_target": "MavlinkFrame"}[leaf]
