@@ -110,7 +110,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
                                   lambda q: q.reply(str(q.key_expr), spec.to_json().encode())),
         session.declare_subscriber(keys.all_controllers, on_bundle),
     ]
-    log = open_run_log(log_path, spec, run_metadata(["sil", *sys.argv[1:]]))
+    metadata = run_metadata(["sil", *sys.argv[1:]])
+    metadata["run"]["flown_by"] = "sil fly"  # external vehicles: sil replay --verify does not apply
+    log = open_run_log(log_path, spec, metadata)
     launcher = Launcher()
     interrupted = False
     pilots = [

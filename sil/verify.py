@@ -100,6 +100,10 @@ def verify_log(
         spec = RunSpec.from_json(log.metadata["spec"]["json"])
     except (KeyError, TypeError, ValueError) as exc:
         raise LogError(f"{log.path} has no readable run configuration: {exc}") from None
+    if log.metadata.get("run", {}).get("flown_by") == "sil fly":
+        raise LogError(f"{log.path} was flown by sil fly on external vehicles: its commands "
+                       "follow real-time telemetry through take-off and landing, so only sil "
+                       "run logs can be verified")
     n = spec.n_uavs
     scenario, tuning = spec.scenario(), spec.tuning_object()
     states: dict[int, np.ndarray] = {}

@@ -213,6 +213,8 @@ def test_sil_fly_flies_case1_on_our_mavlink_vehicles(procs: Processes, tmp_path:
     assert formation.max() < 0.1
     final_z = summary.flight.states[-1, :, 2]
     assert np.all(final_z < 0.1 + 0.3), final_z  # landed
+    verify = procs.run("verify", "replay", "--verify", str(log))
+    assert verify.popen.returncode == 2 and "flown by sil fly" in verify.stderr()
 
 
 def test_sil_run_with_vehicle_links_records_what_companions_fly(procs: Processes,
