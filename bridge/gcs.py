@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import socket
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -38,6 +37,7 @@ from bridge.frames import (
     flu_to_frd,
     ned_euler_from_quaternion,
 )
+from bridge.mavlink_link import LinkError, parse_endpoint
 
 __all__ = [
     "GUIDED_MODE",
@@ -125,10 +125,11 @@ class GcsTelemetry:
         self.home = home or Home()
         self.links = []
         for endpoint in endpoints:
-            problem = _endpoint_problem(endpoint)
-            if problem:
+            try:
+                parse_endpoint(endpoint, ("udpout", "udpin", "tcp", "tcpin"))
+            except LinkError as exc:
                 self.close()
-                raise GcsError(f"GCS endpoint {endpoint!r}: {problem}")
+                raise GcsError(f"GCS endpoint: {exc}") from None
             try:
                 self.links.append(mavutil.mavlink_connection(endpoint, autoreconnect=True))
             except Exception as exc:  # socket errors, bad host names
@@ -191,20 +192,6 @@ class GcsTelemetry:
             with contextlib.suppress(OSError):
                 link.close()
         self.links = []
-
-
-def _endpoint_problem(endpoint: str) -> str:
-    """Why ``kind:host:port`` cannot be used ("" if it can)."""
-    parts = endpoint.split(":")
-    if len(parts) != 3 or parts[0] not in ("udpout", "udpin", "tcp", "tcpin"):
-        return "expected udpout:, udpin:, tcp: or tcpin:HOST:PORT"
-    if not parts[2].isdigit() or not 0 < int(parts[2]) < 65536:
-        return f"bad port {parts[2]!r}"
-    try:
-        socket.getaddrinfo(parts[1], int(parts[2]))
-    except OSError as exc:
-        return f"unknown host {parts[1]!r} ({exc.strerror or exc})"
-    return ""
 
 
 def status_messages(failsafe: bool, armed: bool = True, custom_mode: int = GUIDED_MODE

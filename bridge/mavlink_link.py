@@ -28,14 +28,27 @@ class LinkError(ValueError):
     """An endpoint that cannot be used."""
 
 
-def parse_endpoint(endpoint: str) -> tuple[str, str, int]:
-    """``(kind, host, port)`` of ``tcp:HOST:PORT`` or ``tcpin:HOST:PORT``."""
+def parse_endpoint(endpoint: str, kinds: tuple[str, ...] = ("tcp", "tcpin")
+                   ) -> tuple[str, str, int]:
+    """``(kind, host, port)`` of a pymavlink-style ``KIND:HOST:PORT`` endpoint.
+
+    Raises
+    ------
+    LinkError
+        Another kind, a malformed port, or a host name that does not resolve (one line).
+    """
     parts = endpoint.split(":")
-    if len(parts) != 3 or parts[0] not in ("tcp", "tcpin") or not parts[2].isdigit():
-        raise LinkError(f"MAVLink endpoint {endpoint!r}: expected tcp:HOST:PORT or tcpin:HOST:PORT")
+    if len(parts) != 3 or parts[0] not in kinds or not parts[2].isdigit():
+        expected = " or ".join(f"{kind}:HOST:PORT" for kind in kinds)
+        raise LinkError(f"MAVLink endpoint {endpoint!r}: expected {expected}")
     port = int(parts[2])
     if not 0 < port < 65536:
         raise LinkError(f"MAVLink endpoint {endpoint!r}: bad port {port}")
+    try:
+        socket.getaddrinfo(parts[1], port)
+    except OSError as exc:
+        raise LinkError(f"MAVLink endpoint {endpoint!r}: unknown host {parts[1]!r} "
+                        f"({exc.strerror or exc})") from None
     return parts[0], parts[1], port
 
 

@@ -408,10 +408,13 @@ def cmd_world(args: argparse.Namespace) -> int:
 
 
 def _check_vehicle_base(base: str) -> None:
-    parts = base.split(":")
-    if len(parts) != 3 or parts[0] != "tcp" or not parts[2].isdigit():
-        raise UsageError(f"--mavlink takes tcp:HOST:PORT (UAV i on PORT + 10 (i - 1)), "
-                         f"got {base!r}")
+    from bridge.mavlink_link import LinkError
+    from sil.vehicle_links import vehicle_endpoint
+
+    try:
+        vehicle_endpoint(base, 1)
+    except LinkError as exc:
+        raise UsageError(f"--mavlink / --vehicle-links: {exc}") from None
 
 
 def cmd_controller(args: argparse.Namespace) -> int:

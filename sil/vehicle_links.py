@@ -30,7 +30,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.gcs import Home, attitude_target_message, state_messages, status_messages
-from bridge.mavlink_link import MavlinkStream
+from bridge.mavlink_link import MavlinkStream, parse_endpoint
 
 __all__ = ["GUIDED_MODES", "VehicleLink", "vehicle_endpoint"]
 
@@ -52,9 +52,15 @@ _STREAMS = {
 
 
 def vehicle_endpoint(base: str, uav: int) -> str:
-    """UAV ``uav``'s endpoint: ``tcpin:HOST:PORT + 10 (uav - 1)`` from ``tcp:HOST:PORT``."""
-    _, host, port = base.split(":")
-    return f"tcpin:{host}:{int(port) + 10 * (uav - 1)}"
+    """UAV ``uav``'s endpoint: ``tcpin:HOST:PORT + 10 (uav - 1)`` from ``tcp:HOST:PORT``.
+
+    Raises
+    ------
+    bridge.mavlink_link.LinkError
+        ``base`` is not ``tcp:HOST:PORT``.
+    """
+    _, host, port = parse_endpoint(base, ("tcp",))
+    return f"tcpin:{host}:{port + 10 * (uav - 1)}"
 
 
 class VehicleLink:
