@@ -45,7 +45,6 @@ __all__ = [
     "GcsTelemetry",
     "Home",
     "attitude_target_message",
-    "ned_euler",
     "state_messages",
     "status_messages",
 ]
@@ -95,10 +94,6 @@ class Home:
         return lat, lon
 
 
-#: ZYX Euler angles of an FRD-in-NED quaternion (:func:`bridge.frames.ned_euler_from_quaternion`).
-ned_euler = ned_euler_from_quaternion
-
-
 class GcsTelemetry:
     """MAVLink telemetry of N simulated UAVs to one or more ground-station endpoints.
 
@@ -141,7 +136,6 @@ class GcsTelemetry:
         ]
         self._every = max(1, round(1.0 / (rate_hz * period_s)))
         self._heartbeat_every = max(1, round(1.0 / period_s))
-        self.sent = 0
 
     def send(self, tick: int, time_s: float, states: np.ndarray, failsafe: Sequence[bool],
              targets: Sequence[bytes | None]) -> None:
@@ -173,7 +167,6 @@ class GcsTelemetry:
                 for link in self.links:
                     with contextlib.suppress(OSError):  # a GCS that went away: the run goes on
                         link.write(data)
-                self.sent += 1
 
     def _listen(self) -> None:
         """Read (and ignore) what ground stations sent: ``udpin`` learns where to send from it,
@@ -219,7 +212,7 @@ def state_messages(boot_ms: int, state: np.ndarray, home: Home) -> list[object]:
     """ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED and GLOBAL_POSITION_INT of a state."""
     phi, theta, psi = (float(v) for v in state[6:9])
     q = euler_to_quaternion_ned_frd(phi, theta, psi)
-    roll, pitch, yaw = ned_euler(q)
+    roll, pitch, yaw = ned_euler_from_quaternion(q)
     p, q_rate, r = (float(v) for v in flu_to_frd(
         euler_rates_to_body_rates(phi, theta, state[9:12])
     ))

@@ -40,7 +40,6 @@ class GcsBridge:
         self._pending: dict[int, tuple[float, np.ndarray, list[bool], set[int]]] = {}
         self._lock = threading.Lock()
         self._subscribers: list[zenoh.Subscriber] = []
-        self.ticks = 0
 
     def feed(self, parts: Iterable[tuple[str, int, bytes]]) -> None:
         """Take ``(topic, tick, payload)`` parts; telemetry goes out when a tick is complete."""
@@ -48,7 +47,7 @@ class GcsBridge:
             for topic, _, payload in parts:
                 if topic == "states":
                     k, time_s, states, failsafe = decode_state_batch(payload)
-                    self._send(k, time_s, states, list(failsafe))
+                    self.telemetry.send(k, time_s, states, list(failsafe), self._targets)
                     continue
                 match = _TARGET.fullmatch(topic)
                 if match:
@@ -71,13 +70,9 @@ class GcsBridge:
         entry[3].add(uav)
         if len(entry[3]) == self.n_uavs:
             del self._pending[tick]
-            self._send(tick, entry[0], entry[1], entry[2])
+            self.telemetry.send(tick, entry[0], entry[1], entry[2], self._targets)
         for old in [k for k in self._pending if k < tick - 8]:
             del self._pending[old]  # a UAV's state that never came (filtered out, lost)
-
-    def _send(self, tick: int, time_s: float, states: np.ndarray, failsafe: list[bool]) -> None:
-        self.telemetry.send(tick, time_s, states, failsafe, self._targets)
-        self.ticks += 1
 
     def subscribe(self, session: zenoh.Session, keys: Keys) -> None:
         """Follow the run ``keys`` on ``session`` (the world's and the controllers' bundles)."""

@@ -190,6 +190,23 @@ def plot_flight(summary: Any, out_dir: Path) -> list[Path]:
 COMPARISON_FIGURES = ("compare_tracking.png", "compare_formation.png", "compare_xyz.png")
 
 
+def _overlay(summaries: list[tuple[str, Any]], series: Any, ylabel: str, title: str,
+             marks: list[float], path: Path) -> Path:
+    """One panel: ``series(flight)`` of every run against time, dotted lines at ``marks``."""
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    for k, (label, summary) in enumerate(summaries):
+        ax.plot(summary.flight.time_s, series(summary.flight), color=_colour(k), lw=1.2,
+                label=label)
+    for mark in marks:
+        ax.axvline(mark, color="grey", ls=":", lw=1)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
 def plot_comparison(summaries: list[tuple[str, Any]], out_dir: Path) -> list[Path]:
     """Overlaid figures of several flights (``sil compare --plot``).
 
@@ -198,31 +215,16 @@ def plot_comparison(summaries: list[tuple[str, Any]], out_dir: Path) -> list[Pat
     summaries : list of (label, sil.loginfo.LogSummary)
     out_dir : Path
     """
-    written = []
-    fig, ax = plt.subplots(figsize=(10, 4.5))
-    for k, (label, s) in enumerate(summaries):
-        ax.plot(s.flight.time_s, s.flight.tracking_error().max(axis=1), color=_colour(k),
-                lw=1.2, label=label)
-    for impulse in summaries[0][1].flight.scenario.impulses:
-        ax.axvline(impulse.start_s, color="grey", ls=":", lw=1)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("max over UAVs of |p - R| [m]")
-    ax.set_title("Tracking error (dotted: impulses)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    written.append(_save(fig, out_dir / COMPARISON_FIGURES[0]))
-
-    fig, ax = plt.subplots(figsize=(10, 4.5))
-    for k, (label, s) in enumerate(summaries):
-        ax.plot(s.flight.time_s, s.flight.formation_error().max(axis=1), color=_colour(k),
-                lw=1.2, label=label)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("max over UAVs of formation error [m]")
-    ax.set_title("Formation error: RMS over neighbours of |(x_i - x_j) - p_ij|")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    written.append(_save(fig, out_dir / COMPARISON_FIGURES[1]))
-
+    impulses = [impulse.start_s for impulse in summaries[0][1].flight.scenario.impulses]
+    written = [
+        _overlay(summaries, lambda f: f.tracking_error().max(axis=1),
+                 "max over UAVs of |p - R| [m]", "Tracking error (dotted: impulses)", impulses,
+                 out_dir / COMPARISON_FIGURES[0]),
+        _overlay(summaries, lambda f: f.formation_error().max(axis=1),
+                 "max over UAVs of formation error [m]",
+                 "Formation error: RMS over neighbours of |(x_i - x_j) - p_ij|", [],
+                 out_dir / COMPARISON_FIGURES[1]),
+    ]
     fig, axes = plt.subplots(3, 1, figsize=(10, 9), sharex=True)
     for a, ax in enumerate(axes):
         ref = summaries[0][1].flight

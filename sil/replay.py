@@ -132,7 +132,6 @@ class Replayer:
     def serve(
         self,
         stop: threading.Event,
-        on_tick: Callable[[int], None] | None = None,
         tap: Callable[[list[tuple[str, int, bytes]]], None] | None = None,
     ) -> ReplayStats:
         """Publish everything (paced) in log order, unless ``stop`` is set.
@@ -163,8 +162,6 @@ class Replayer:
                 stats.messages += len(parts)
             stats.ticks += 1
             stats.last_time_s = time_ns / 1e9
-            if on_tick is not None:
-                on_tick(tick)
         return stats
 
     def _ticks(self) -> Iterator[tuple[int, list[tuple[str, list[tuple[str, int, bytes]]]]]]:

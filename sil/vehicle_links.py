@@ -95,7 +95,6 @@ class VehicleLink:
         self.stream = MavlinkStream(endpoint, uav, 1)
         self.drops = self.stream.drops
         self.armed, self.mode = False, _STABILIZE
-        self.accepted = 0
         self._on_arm, self._on_command = on_arm, on_command
         self._start_height = start_height_m
         self._height = start_height_m
@@ -183,7 +182,6 @@ class VehicleLink:
         else:
             frame = bytes(m.get_msgbuf())
             self._last_frame = frame
-            self.accepted += 1
             self._on_command(self.uav, frame)
 
     # ------------------------------------------------------------------ outgoing

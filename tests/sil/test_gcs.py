@@ -20,7 +20,8 @@ from pymavlink.dialects.v20 import common as mavlink2
 from sil_processes import ROOT, SIL
 
 from bridge.frames import enu_to_ned, euler_to_quaternion_ned_frd
-from bridge.gcs import GUIDED_MODE, Home, ned_euler
+from bridge.frames import ned_euler_from_quaternion as ned_euler
+from bridge.gcs import GUIDED_MODE, Home
 from sil.logread import read_log
 from sil.protocol import decode_state
 from sil.transport import free_loopback_port
