@@ -84,8 +84,11 @@ class LogSummary:
         return rows
 
 
-def summarize_log(path: str | Path) -> LogSummary:
+def summarize_log(path: str | Path, scenario_only: bool = True) -> LogSummary:
     """Read a flight log and everything :class:`LogSummary` needs.
+
+    ``scenario_only``: for a ``sil fly`` log, the scenario phase only (see
+    :func:`sil.summary.flight_from_contents`).
 
     Raises
     ------
@@ -93,7 +96,7 @@ def summarize_log(path: str | Path) -> LogSummary:
         Not a readable formation-sil flight log.
     """
     log = read_log(path)
-    flight, _ = flight_from_contents(log)
+    flight, _ = flight_from_contents(log, scenario_only)
     spec = RunSpec.from_json(log.metadata["spec"]["json"])
     n = spec.n_uavs
     events: list[RunEvent] = []

@@ -28,8 +28,15 @@ def flight_from_log(path: Path) -> tuple[FlightResult, list[str]]:
     return flight_from_contents(read_log(path))
 
 
-def flight_from_contents(log: LogContents) -> tuple[FlightResult, list[str]]:
-    """As :func:`flight_from_log`, for a log already opened with :func:`read_log`."""
+def flight_from_contents(
+    log: LogContents, scenario_only: bool = True
+) -> tuple[FlightResult, list[str]]:
+    """As :func:`flight_from_log`, for a log already opened with :func:`read_log`.
+
+    A ``sil fly`` log also holds take-off and landing.  With ``scenario_only`` (the default)
+    the flight is its scenario phase, from the common "flying" tick to the first "landing",
+    with times counted from the scenario's start; otherwise every tick.
+    """
     try:
         spec = RunSpec.from_json(log.metadata["spec"]["json"])
     except (KeyError, TypeError, ValueError) as exc:
@@ -43,6 +50,7 @@ def flight_from_contents(log: LogContents) -> tuple[FlightResult, list[str]]:
     targets: dict[int, np.ndarray] = {}
     diags: dict[int, list[TickDiagnostics | None]] = {}
     events: list[str] = []
+    phase: dict[str, list[int]] = {"flying": [], "landing": []}
     stop_reason = ""
     completed = False
     topics = [f"uav/{i}/{leaf}" for i in range(1, n + 1) for leaf in ("state", "diag", "inputs")]
@@ -53,6 +61,8 @@ def flight_from_contents(log: LogContents) -> tuple[FlightResult, list[str]]:
             event = RunEvent.FromString(message.data)
             who = f"UAV {event.uav}: " if event.uav else ""
             events.append(f"t = {event.time_s:.2f} s  {event.kind}  {who}{event.text}")
+            if event.kind in phase:
+                phase[event.kind].append(round(event.time_s / tuning.translational_period_s))
             if event.kind == "stopped":
                 stop_reason = event.text
             if event.kind == "end":
@@ -92,10 +102,16 @@ def flight_from_contents(log: LogContents) -> tuple[FlightResult, list[str]]:
     # every UAV's state (a pilot that fell behind skips ticks).
     ticks = (sorted(t for t in states if t in peaks) if peaks
              else sorted(t for t in states if present[t] == n))
+    start = 0
+    flown_by_pilots = log.metadata.get("run", {}).get("flown_by") == "sil fly"
+    if scenario_only and flown_by_pilots and phase["flying"]:
+        start = max(phase["flying"])
+        end = min(phase["landing"], default=ticks[-1] + 1 if ticks else start)
+        ticks = [t for t in ticks if start <= t < end]
     empty = TickDiagnostics("no command", False, 0, 0, 0.0)
     result = FlightResult(
         scenario, tuning, spec.controller,
-        np.array(ticks, dtype=float) * tuning.translational_period_s,
+        (np.array(ticks, dtype=float) - start) * tuning.translational_period_s,
         np.array([states[t] for t in ticks]).reshape(len(ticks), n, 12),
         np.array([refs.get(t, np.full((n, 3), np.nan)) for t in ticks]).reshape(len(ticks), n, 3),
         np.array([targets.get(t, np.zeros((n, len(TARGET_FIELDS)))) for t in ticks]).reshape(

@@ -185,7 +185,7 @@ def test_sil_fly_flies_case1_on_our_mavlink_vehicles(procs: Processes, tmp_path:
     assert fly.popen.returncode == 0, fly.stderr()
     world.signal(2)  # type: ignore[attr-defined]
     world.wait(30)  # type: ignore[attr-defined]
-    summary = summarize_log(log)
+    summary = summarize_log(log, scenario_only=False)
     kinds = [(e.kind, e.uav) for e in summary.events]
     for uav in range(1, n_uavs + 1):
         for kind in ("connected", "armed", "takeoff", "flying", "landing", "disarmed"):
@@ -211,6 +211,12 @@ def test_sil_fly_flies_case1_on_our_mavlink_vehicles(procs: Processes, tmp_path:
         lockstep.stdout().strip().splitlines()[-1])["uavs"]]
     np.testing.assert_allclose(rms, expected, atol=0.05)
     assert formation.max() < 0.1
+    # What sil fly and sil info report is that scenario phase, on the scenario's clock.
+    scenario = summarize_log(log)
+    assert len(scenario.flight.time_s) == round(40.0 / PERIOD_S)
+    assert scenario.flight.time_s[0] == 0.0
+    np.testing.assert_allclose([u["rms_tracking_m"] for u in scenario.uav_metrics()], rms,
+                               rtol=1e-12)
     final_z = summary.flight.states[-1, :, 2]
     assert np.all(final_z < 0.1 + 0.3), final_z  # landed
     verify = procs.run("verify", "replay", "--verify", str(log))
@@ -344,7 +350,7 @@ def test_ctrl_c_makes_sil_fly_land_and_disarm(procs: Processes, tmp_path: Path) 
     assert fly.wait(90) == 130, fly.stderr()  # type: ignore[attr-defined]
     world.signal(2)  # type: ignore[attr-defined]
     world.wait(30)  # type: ignore[attr-defined]
-    summary = summarize_log(log)
+    summary = summarize_log(log, scenario_only=False)
     assert not summary.log.truncated
     kinds = [(e.kind, e.uav) for e in summary.events]
     for uav in (1, 2):
