@@ -7,6 +7,8 @@ Measured in one run, on this machine:
   subscriber of the run's clock;
 - the same flight in one process (``fly_in_process`` with the same log writing);
 - the real-time factor (simulated / wall flight time), and the distributed/in-process ratio;
+- what a lockstep tick waits for, in one process without logging: the world's step and one
+  controller's tick (medians);
 - a scaling table for N = 3, 6, 12, 24 UAVs: time per tick and resident memory per controller
   process.
 
@@ -167,6 +169,40 @@ def in_process(n_uavs: int, case: int, duration_s: float | None, log_dir: Path) 
     }
 
 
+def compute_per_tick(n_uavs: int, case: int, duration_s: float | None) -> dict[str, float]:
+    """Medians [ms] of the two computations a lockstep tick waits for, in one process and
+    without logging: the world's step (attitude loops and FMUs) and one controller's tick."""
+    import numpy as np
+
+    from controller.tunings import get_tuning
+    from sil.lockstep import ControllerCore, WorldCore
+    from sil.protocol import decode_state_batch
+    from sil.scenarios import load_case
+
+    scenario, tuning = load_case(case), get_tuning("default")
+    world = WorldCore(scenario, tuning, n_uavs, "impc", "osqp", None, 3.0, duration_s)
+    try:
+        cores = [ControllerCore(i + 1, n_uavs, scenario, tuning, "impc") for i in range(n_uavs)]
+        step_s: list[float] = []
+        controller_s: list[float] = []
+        while not world.finished:
+            k = world.tick
+            _, _, states, _ = decode_state_batch(world.state_batch())
+            commands = {}
+            for core in cores:
+                started = time.perf_counter()
+                out = core.on_tick(k, {j: states[j - 1] for j in core.sources})
+                controller_s.append(time.perf_counter() - started)
+                commands[core.uav] = out[-1].payload
+            started = time.perf_counter()
+            world.step(commands)
+            step_s.append(time.perf_counter() - started)
+    finally:
+        world.close()
+    return {"world_step_ms": 1e3 * float(np.median(step_s)),
+            "controller_ms": 1e3 * float(np.median(controller_s))}
+
+
 def run(scaling: Sequence[int] = (3, 6, 12, 24), scaling_duration_s: float = 20.0) -> dict:
     """Measure everything; returns the figures and the target checks."""
     from fmu.build import ensure_fmu
@@ -176,6 +212,7 @@ def run(scaling: Sequence[int] = (3, 6, 12, 24), scaling_duration_s: float = 20.
         log_dir = Path(tmp)
         main = distributed(3, 2, None, log_dir)
         reference = in_process(3, 2, None, log_dir)
+        compute = compute_per_tick(3, 2, None)
         table = [main] + [distributed(n, 2, scaling_duration_s, log_dir) for n in scaling if n != 3]
     ratio = main["flight_s"] / reference["flight_s"]
     largest = max(table, key=lambda row: row["n_uavs"])
@@ -189,8 +226,8 @@ def run(scaling: Sequence[int] = (3, 6, 12, 24), scaling_duration_s: float = 20.
             "realtime_factor"
         ] >= TARGET_REALTIME_FACTOR_24,
     }
-    return {"main": main, "in_process": reference, "ratio": ratio, "table": table,
-            "checks": checks}
+    return {"main": main, "in_process": reference, "compute": compute, "ratio": ratio,
+            "table": table, "checks": checks}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -209,6 +246,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"  in-process:  flight {r['flight_s']:.2f} s, {r['realtime_factor']:.1f}x real time, "
           f"{r['tick_ms']:.3f} ms per tick")
     print(f"  distributed / in-process flight time: {figures['ratio']:.2f}")
+    c = figures["compute"]
+    print(f"  compute per tick (one process, no log, medians): world step "
+          f"{c['world_step_ms']:.3f} ms, one controller {c['controller_ms']:.3f} ms")
     print()
     print(f" UAVs  ticks  ms/tick  x real time  controller RSS MiB   "
           f"(flight {args.scaling_duration:g} s for N != 3)")

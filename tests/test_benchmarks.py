@@ -29,3 +29,8 @@ def test_run_benchmark_times_a_short_distributed_flight(tmp_path: Path) -> None:
     assert row["ticks"] >= 2 and row["flight_s"] > 0.0
     assert math.isfinite(row["realtime_factor"]) and row["realtime_factor"] > 0.0
     assert row["controller_rss_mib"] > 0.0
+
+
+def test_run_benchmark_splits_the_compute_of_a_tick() -> None:
+    row = bench_run.compute_per_tick(2, 1, 2.0)
+    assert row["world_step_ms"] > 0.0 and row["controller_ms"] > 0.0
