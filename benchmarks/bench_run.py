@@ -143,7 +143,7 @@ def in_process(n_uavs: int, case: int, duration_s: float | None, log_dir: Path) 
 
     args = argparse.Namespace(
         scenario=None, case=case, uavs=n_uavs, controller="impc", tuning="default",
-        solver="osqp", duration=duration_s, realtime=None,
+        solver="active-set", duration=duration_s, realtime=None,
     )
     spec = build_spec(args, f"bench-inprocess-{n_uavs}")
     log = open_run_log(log_dir / f"inprocess-{n_uavs}.mcap", spec, {})
@@ -180,7 +180,7 @@ def compute_per_tick(n_uavs: int, case: int, duration_s: float | None) -> dict[s
     from sil.scenarios import load_case
 
     scenario, tuning = load_case(case), get_tuning("default")
-    world = WorldCore(scenario, tuning, n_uavs, "impc", "osqp", None, 3.0, duration_s)
+    world = WorldCore(scenario, tuning, n_uavs, "impc", "active-set", None, 3.0, duration_s)
     try:
         cores = [ControllerCore(i + 1, n_uavs, scenario, tuning, "impc") for i in range(n_uavs)]
         step_s: list[float] = []

@@ -75,7 +75,7 @@ class AttitudeController:
         RS tuning (``period_s`` is ``T_R``).
     limits : AttitudeLimits
         RS bounds.
-    solver : {"osqp", "hildreth"}
+    solver : {"active-set", "osqp", "hildreth"}
         QP backend.
     """
 
@@ -84,7 +84,7 @@ class AttitudeController:
         params: QuadrotorParams,
         tuning: MpcTuning,
         limits: AttitudeLimits,
-        solver: SolverName = "osqp",
+        solver: SolverName = "active-set",
     ) -> None:
         self.params = params
         self.limits = limits
@@ -147,10 +147,12 @@ class AttitudeControllerBank:
         tuning: MpcTuning,
         limits: AttitudeLimits,
         n: int,
-        solver: SolverName = "osqp",
+        solver: SolverName = "active-set",
     ) -> None:
         self.controllers = [AttitudeController(params, tuning, limits, solver) for _ in range(n)]
         mpc = self.controllers[0].mpc
+        #: The native kernel is stateless, so one controller's serves every vehicle.
+        self._native = mpc if mpc.kernel is not None else None
         self._fast = mpc.fast_path_matrices()
         self._C_t = mpc.model.plant.C.T.copy()
         self._n_out = mpc.model.plant.n_outputs
@@ -180,6 +182,13 @@ class AttitudeControllerBank:
             ref[i, -2] = target.pitch_rad
             ref[i, -1] = target.yaw_rad
         error = np.hstack((x - self._x_prev, x @ self._C_t)) - ref
+        if self._native is not None:  # every tick of every vehicle in one native call
+            du, solved = self._native.moves_batch(
+                np.hstack((error, self._u, x, self._x_prev)), self._u
+            )
+            self._u = np.clip(self._u + du, self._lo, self._hi)
+            self._x_prev = x
+            return self._u.copy(), solved
         fused_t, theta0, n_z, n_in = self._fast
         r = np.hstack((error, self._u, x, self._x_prev)) @ fused_t
         du = r[:, n_z : n_z + n_in].copy()

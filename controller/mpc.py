@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
+from controller.dense_qp import FAILED, RELAXED, MpcKernel, fits
 from controller.models import AugmentedModel
 from controller.qp import (
     ActiveSetKkt,
@@ -183,8 +184,11 @@ class IncrementalMpc:
         Horizons, weights and, for IMPC, ``tau`` and ``beta``.
     limits : MpcLimits
         Input, input-increment and predicted-state bounds.
-    solver : {"osqp", "hildreth"}
-        QP backend for ticks where a constraint is active.
+    solver : {"active-set", "osqp", "hildreth"}
+        QP backend for ticks where a constraint is active.  ``"active-set"`` runs the whole tick
+        in C (:class:`~controller.dense_qp.MpcKernel`), or OSQP for a QP beyond its size (more
+        than 16 variables); the others run in Python around OSQP or Hildreth's procedure, with
+        a warm-started active set.
     """
 
     def __init__(
@@ -192,7 +196,7 @@ class IncrementalMpc:
         model: AugmentedModel,
         tuning: MpcTuning,
         limits: MpcLimits,
-        solver: SolverName = "osqp",
+        solver: SolverName = "active-set",
     ) -> None:
         self.model = model
         self.tuning = tuning
@@ -232,6 +236,8 @@ class IncrementalMpc:
         self.K_receding = -self._K_full[:m]  # dU(k) = -K_receding X_bar(k)
 
         self._build_constraints(n, m, n_aug, Np, Nc, F, Phi)
+        if solver == "active-set" and not fits(*self.Gamma.shape[::-1]):
+            solver = "osqp"  # beyond the dense solver's size (long control horizons)
         self._solver: QpSolver | None = (
             make_solver(solver, self.H, self.Gamma) if self.Gamma.shape[0] else None
         )
@@ -255,6 +261,15 @@ class IncrementalMpc:
         low = np.hstack((self.Gamma @ self._K_full, -self._theta_affine))
         self._fused = np.vstack((top, mid, low)).reshape(-1, n_e + self._theta_affine.shape[1])
         self._kkt_relaxed = ActiveSetKkt(self.H, self.Gamma[self.input_rows])
+        #: The native tick (``solver="active-set"``), else None.
+        self.kernel: MpcKernel | None = (
+            MpcKernel(
+                self.H, self.Gamma, self._fused, self._theta0, n_e, len(self.input_rows),
+                FEASIBILITY_TOL,
+            )
+            if solver == "active-set"
+            else None
+        )
 
     # ------------------------------------------------------------------ construction
     def _build_constraints(
@@ -343,6 +358,9 @@ class IncrementalMpc:
         MpcSolution
             Never raises and never contains NaN for finite arguments.
         """
+        if self.kernel is not None:
+            row = self.kernel.tick(np.concatenate((error_state, u_base, x, x_prev)))
+            return self._from_kernel(row, u_base)
         # One product gives q, the unconstrained optimum dU* and Gamma dU* - (Theta - theta0).
         r = self._fused @ np.concatenate((error_state, u_base, x, x_prev))
         nz = self._n_z
@@ -407,6 +425,43 @@ class IncrementalMpc:
                 return MpcSolution(du, status, False, iterations, (), self._cost(relaxed.z, q))
         du = self._saturate(dU[:m], u_base)
         return MpcSolution(du, status + "; saturated", False, iterations)
+
+    def _from_kernel(self, row: np.ndarray, u_base: np.ndarray) -> MpcSolution:
+        """An :class:`MpcSolution` from a native tick's output row (``MpcKernel.tick``)."""
+        m, nz = self.model.n_inputs, self._n_z
+        status, iterations = int(row[nz + 1]), int(row[nz + 2])
+        active = tuple(int(a) for a in row[nz + 4 : nz + 4 + int(row[nz + 3])])
+        cost = float(row[nz])
+        if status == 0:
+            return MpcSolution(row[:m].copy(), "unconstrained", True, 0, (), cost)
+        if status == 1:
+            return MpcSolution(row[:m].copy(), "solved", True, iterations, active, cost)
+        du = self._saturate(row[:m], u_base)
+        if status == RELAXED:
+            return MpcSolution(
+                du, "infeasible: primal infeasible; state constraints relaxed", False,
+                iterations, (), cost,
+            )
+        assert status == FAILED
+        return MpcSolution(du, "infeasible: primal infeasible; saturated", False, iterations)
+
+    def moves_batch(self, V: np.ndarray, u_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """First moves and solved flags of ``k`` native ticks (``solver="active-set"``).
+
+        Parameters
+        ----------
+        V : ndarray of shape (k, n_e)
+            Rows ``[X_bar; u_base; x; x_prev]``.
+        u_base : ndarray of shape (k, n_inputs)
+            The ``u_base`` of each row (a failed tick saturates around it).
+        """
+        assert self.kernel is not None, "moves_batch needs solver='active-set'"
+        du, status = self.kernel.first_moves(V, self.model.n_inputs)
+        failed = status >= RELAXED
+        if failed.any():
+            for i in np.flatnonzero(failed):
+                du[i] = self._saturate(du[i], u_base[i])
+        return du, ~failed
 
     def fast_path_matrices(self) -> tuple[np.ndarray, np.ndarray, int, int]:
         """What a batch of controllers needs for the unconstrained step of :meth:`solve`.

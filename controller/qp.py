@@ -1,18 +1,21 @@
 """Quadratic programs of the form ``min 1/2 z' H z + q' z  s.t.  Gamma z <= Theta``.
 
-Two backends behind one :class:`QpSolver` protocol, both following OSQP's life cycle: the
+Three backends behind one :class:`QpSolver` protocol, all following OSQP's life cycle: the
 constant data (``H``, ``Gamma``) is given once, each solve passes the vectors ``q`` and
 ``Theta``.
 
-- :class:`OsqpSolver` (default): OSQP, factorised once, warm-started.
+- ``"active-set"`` (default, :class:`controller.dense_qp.ActiveSetSolver`): the dual active-set
+  method of Goldfarb and Idnani in C, exact; made for the few-variable dense QPs of an MPC with a
+  short control horizon (3 variables here), where it takes a few microseconds.
+- :class:`OsqpSolver`: OSQP, factorised once, warm-started.
 - :class:`HildrethSolver`: Hildreth's dual coordinate-ascent procedure, the method the paper uses
   (eq. 17, after Wang, *Model Predictive Control System Design and Implementation Using MATLAB*).
 
-Both finish with the same exact step (:func:`polish`): the active set their iterate points to
-is solved as an equality-constrained QP (the KKT system) and accepted only if it satisfies every
-KKT condition.  The result is then the QP's optimum to rounding, whichever backend found the active
-set, so the two agree to ~1e-12 rather than to an iterative tolerance, and a run does not depend
-on how many iterations a solver happened to take.
+The two iterative ones finish with the same exact step (:func:`polish`): the active set their
+iterate points to is solved as an equality-constrained QP (the KKT system) and accepted only if it
+satisfies every KKT condition.  The result is then the QP's optimum to rounding, whichever backend
+found the active set, so all three agree to ~1e-12 rather than to an iterative tolerance, and a
+run does not depend on how many iterations a solver happened to take.
 
 Neither raises inside a control loop: a problem it cannot solve is reported in ``status`` with
 ``solved = False``.
@@ -21,14 +24,17 @@ Neither raises inside a control loop: a problem it cannot solve is reported in `
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, Protocol
+from typing import Protocol
 
 import numpy as np
 import osqp
 import scipy.linalg
 import scipy.sparse as sp
 
+from controller.types import SOLVER_NAMES, SolverName
+
 __all__ = [
+    "SOLVER_NAMES",
     "ActiveSetKkt",
     "HildrethSolver",
     "OsqpSolver",
@@ -42,7 +48,7 @@ __all__ = [
     "polish_from",
 ]
 
-SolverName = Literal["osqp", "hildreth"]
+
 
 _KKT_TOL = 1e-9
 
@@ -410,9 +416,13 @@ class HildrethSolver:
 
 
 def make_solver(name: SolverName, H: np.ndarray, Gamma: np.ndarray) -> QpSolver:
-    """Build the backend called ``name`` (``"osqp"`` or ``"hildreth"``)."""
+    """Build the backend called ``name`` (``"active-set"``, ``"osqp"`` or ``"hildreth"``)."""
+    if name == "active-set":
+        from controller.dense_qp import ActiveSetSolver
+
+        return ActiveSetSolver(H, Gamma)
     if name == "osqp":
         return OsqpSolver(H, Gamma)
     if name == "hildreth":
         return HildrethSolver(H, Gamma)
-    raise ValueError(f"unknown QP solver {name!r}: use 'osqp' or 'hildreth'")
+    raise ValueError(f"unknown QP solver {name!r}: use 'active-set', 'osqp' or 'hildreth'")

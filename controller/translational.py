@@ -82,7 +82,7 @@ class TranslationalController:
         TS tuning (``period_s`` is ``T_T``).
     limits : TranslationalLimits
         TS bounds.
-    solver : {"osqp", "hildreth"}
+    solver : {"active-set", "osqp", "hildreth"}
         QP backend.
     """
 
@@ -91,7 +91,7 @@ class TranslationalController:
         params: QuadrotorParams,
         tuning: MpcTuning,
         limits: TranslationalLimits,
-        solver: SolverName = "osqp",
+        solver: SolverName = "active-set",
     ) -> None:
         self.params = params
         self.limits = limits

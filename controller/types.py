@@ -8,6 +8,7 @@ as the plant FMU and DESIGN.md section 2 use them.  Conversions to MAVLink's NED
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -15,13 +16,20 @@ __all__ = [
     "ANGLES",
     "ANGLE_RATES",
     "POSITION",
+    "SOLVER_NAMES",
     "STATE_NAMES",
     "VELOCITY",
     "AttitudeTarget",
     "ReferenceSample",
+    "SolverName",
     "rotational_state",
     "translational_state",
 ]
+
+#: A QP backend (``controller.qp``).
+SolverName = Literal["active-set", "osqp", "hildreth"]
+#: The QP backends, the default first.
+SOLVER_NAMES: tuple[SolverName, ...] = ("active-set", "osqp", "hildreth")
 
 #: Order of the 12-element vehicle state (the plant FMU's outputs).
 STATE_NAMES = (

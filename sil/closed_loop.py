@@ -96,7 +96,7 @@ def fly_in_process(
     tuning: Tuning,
     n_uavs: int = 3,
     controller: ControllerKind = "impc",
-    solver: SolverName = "osqp",
+    solver: SolverName = "active-set",
     fmu_path: Path | None = None,
     duration_s: float | None = None,
     sink: LogSink | None = None,
@@ -111,7 +111,7 @@ def fly_in_process(
     n_uavs : int
         Formation size (followers beyond the scenario's get offsets from its shape).
     controller : {"impc", "rmpc", "smc"}
-    solver : {"osqp", "hildreth"}
+    solver : {"active-set", "osqp", "hildreth"}
     fmu_path : Path, optional
         Plant FMU (built on first use when omitted).
     duration_s : float, optional

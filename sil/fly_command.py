@@ -18,6 +18,8 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from controller.types import SOLVER_NAMES
+
 __all__ = ["add_fly_commands", "cmd_fly", "cmd_pilot"]
 
 
@@ -34,7 +36,7 @@ def add_fly_commands(sub: Any, positive_float: Any) -> None:
                      help="one vehicle per endpoint, UAV 1 first (repeatable)")
     fly.add_argument("--controller", choices=("impc", "rmpc", "smc"), default="impc")
     fly.add_argument("--tuning", choices=("default", "paper"), default="default")
-    fly.add_argument("--solver", choices=("osqp", "hildreth"), default="osqp")
+    fly.add_argument("--solver", choices=SOLVER_NAMES, default=SOLVER_NAMES[0])
     fly.add_argument("--duration", type=positive_float, default=None,
                      help="override the scenario's duration [s]")
     fly.add_argument("--thrust-mode", choices=THRUST_MODES, default="thrust",

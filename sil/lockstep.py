@@ -71,7 +71,7 @@ class ControllerCore:
         scenario: Scenario,
         tuning: Tuning,
         kind: ControllerKind,
-        solver: SolverName = "osqp",
+        solver: SolverName = "active-set",
     ) -> None:
         self.uav = uav
         self.companion = Companion(uav - 1, n_uavs, scenario, tuning, kind, solver)
@@ -154,7 +154,7 @@ class WorldCore:
         tuning: Tuning,
         n_uavs: int,
         kind: ControllerKind,
-        solver: SolverName = "osqp",
+        solver: SolverName = "active-set",
         fmu_path: Path | None = None,
         command_timeout_s: float = 3.0,
         duration_s: float | None = None,

@@ -49,11 +49,12 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
-from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from bridge.attitude_target import AttitudeTargetCodec, CodecError
 from bridge.frames import euler_rates_to_body_rates, flu_to_frd
+from sil.mcap_writer import MessageWriter
 from sil.messages import message_class
 
 __all__ = [
@@ -448,7 +449,7 @@ class FlightRecorder:
             reason = exc.strerror or type(exc).__name__
             raise RecordingError(f"cannot write the flight log {self.path}: {reason}") from exc
         self._stream = _ChunkFlushingStream(self._file)
-        self._writer = Writer(
+        self._writer = MessageWriter(
             self._stream,  # type: ignore[arg-type]
             chunk_size=chunk_size,
             compression=_COMPRESSION[compression],

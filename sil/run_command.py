@@ -13,6 +13,7 @@ import sys
 import threading
 from pathlib import Path
 
+from controller.types import SOLVER_NAMES
 from sil.runspec import RunSpec
 from sil.scenarios import SCENARIO_DIR, load_case, load_scenario_file
 
@@ -77,8 +78,9 @@ def add_run_arguments(parser: argparse.ArgumentParser, positive_int, positive_fl
                         help="formation controller (default: %(default)s)")
     parser.add_argument("--tuning", choices=("default", "paper"), default="default",
                         help="controller tuning (default: %(default)s)")
-    parser.add_argument("--solver", choices=("osqp", "hildreth"), default="osqp",
-                        help="QP solver (default: %(default)s)")
+    parser.add_argument("--solver", choices=SOLVER_NAMES, default=SOLVER_NAMES[0],
+                        help="QP solver: the exact dense active-set method in C, OSQP, or "
+                        "Hildreth's procedure as in the paper (default: %(default)s)")
     parser.add_argument("--duration", type=positive_float, default=None,
                         help="override the scenario's duration [s]")
     parser.add_argument("--formation", choices=("triangle", "ring", "line", "grid"),
@@ -238,6 +240,7 @@ def _run_inprocess(spec: RunSpec, log_path: Path, metadata: dict, args: argparse
 
 def _progress(connect: str, spec: RunSpec, zenoh_config: Path | None, stop: threading.Event):
     """A thread that shows the world's clock as a progress bar on stderr."""
+    import zenoh
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -249,30 +252,36 @@ def _progress(connect: str, spec: RunSpec, zenoh_config: Path | None, stop: thre
     duration = spec.duration_s or scenario.duration_s
 
     def run() -> None:
+        console = Console(stderr=True)
+        if not console.is_terminal:  # nobody sees a bar: do not receive the world's bundles
+            return
         try:
             session = open_session("client", connect=[connect], config_file=zenoh_config)
         except Exception:  # progress is cosmetic: never fail the run for it
             return
-        console = Console(stderr=True)
         with Progress(
             TextColumn("[bold]{task.description}"), BarColumn(),
             TextColumn("{task.completed:.1f}/{task.total:.0f} s"), TimeElapsedColumn(),
-            console=console, transient=True, disable=not console.is_terminal,
+            console=console, transient=True,
         ) as progress:
             task = progress.add_task(f"{scenario.name} x{spec.n_uavs}",
                                      total=duration if math.isfinite(duration) else None)
-
-            def on_world(sample) -> None:
+            # The latest bundle only, kept on Zenoh's side and read 10 times a second: the bar
+            # costs this process no Python work per tick.
+            subscriber = session.declare_subscriber(
+                Keys(spec.run_id).world, zenoh.handlers.RingChannel(1)
+            )
+            while not stop.wait(0.1):
+                sample = subscriber.try_recv()
+                if sample is None:
+                    continue
                 try:
                     parts = split_bundle(bytes(sample.payload))
                 except Exception:  # not a bundle: nothing to show
-                    return
+                    continue
                 for topic, _, payload in parts:
                     if topic == "clock":
                         progress.update(task, completed=Clock.FromString(payload).time_s)
-
-            subscriber = session.declare_subscriber(Keys(spec.run_id).world, on_world)
-            stop.wait()
             subscriber.undeclare()
         session.close()
 

@@ -100,7 +100,7 @@ class Companion:
     scenario : Scenario
     tuning : Tuning
     kind : {"impc", "rmpc", "smc"}
-    solver : {"osqp", "hildreth"}
+    solver : {"active-set", "osqp", "hildreth"}
     """
 
     def __init__(
@@ -110,7 +110,7 @@ class Companion:
         scenario: Scenario,
         tuning: Tuning,
         kind: ControllerKind,
-        solver: SolverName = "osqp",
+        solver: SolverName = "active-set",
     ) -> None:
         if kind not in CONTROLLER_KINDS:
             raise ValueError(f"unknown controller {kind!r}: use impc, rmpc or smc")
@@ -189,7 +189,7 @@ class Fleet:
         scenario: Scenario,
         tuning: Tuning,
         kind: ControllerKind,
-        solver: SolverName = "osqp",
+        solver: SolverName = "active-set",
     ) -> None:
         self.plants, self.scenario, self.tuning = plants, scenario, tuning
         n = len(plants)

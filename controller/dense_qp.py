@@ -1,0 +1,186 @@
+"""The dense active-set QP solver and the native MPC tick (``controller/_dense_qp.c``).
+
+``min 1/2 z' H z + q' z  s.t.  Gamma z <= theta`` is solved exactly by the dual active-set method
+of Goldfarb and Idnani (the method of quadprog): no tolerance to tune, a handful of iterations for
+the few-variable QPs of an incremental MPC with a short control horizon, and an infeasible QP is
+recognised as such.  :class:`MpcKernel` runs a whole :meth:`IncrementalMpc.solve` tick in C, for
+one controller or for a batch of controllers sharing their matrices (a world's attitude loops).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller import _dense_qp
+from controller.qp import QpResult
+
+__all__ = ["MAX_ROWS", "MAX_VARIABLES", "ActiveSetSolver", "KernelTicks", "MpcKernel", "fits"]
+
+#: Size limits of the native solver (``MAX_VARS`` and ``MAX_ROWS`` in ``_dense_qp.c``).
+MAX_VARIABLES, MAX_ROWS = 16, 1024
+
+#: Status codes of a native tick (column ``n + 1`` of its output row).
+UNCONSTRAINED, SOLVED, RELAXED, FAILED = 0, 1, 2, 3
+_QP_STATUS = {0: "solved", 1: "primal infeasible", 2: "max iterations"}
+
+
+def fits(n_variables: int, n_rows: int) -> bool:
+    """Whether a QP of this size is within the native solver's limits."""
+    return 1 <= n_variables <= MAX_VARIABLES and n_rows <= MAX_ROWS
+
+
+def _j0(H: np.ndarray) -> np.ndarray:
+    """``L^-T`` with ``H = L L'`` (the solver's starting basis)."""
+    L = np.linalg.cholesky(H)
+    return np.ascontiguousarray(np.linalg.inv(L).T)
+
+
+def _problem(
+    H: np.ndarray,
+    Gamma: np.ndarray,
+    fused: np.ndarray,
+    theta0: np.ndarray,
+    n_aug: int,
+    n_input_rows: int,
+    feasibility_tol: float,
+) -> object:
+    n = H.shape[0]
+    rows = Gamma.shape[0]
+    n_e = fused.shape[1] if fused.size else 0
+    c = np.ascontiguousarray
+    return _dense_qp.make_problem(
+        n, rows, n_e, n_aug, n_input_rows, float(feasibility_tol), c(H, dtype=float),
+        _j0(H), c(Gamma, dtype=float).reshape(rows, n), c(fused, dtype=float),
+        c(theta0, dtype=float),
+    )
+
+
+@dataclass(frozen=True)
+class KernelTicks:
+    """Results of a batch of native ticks, one row per controller.
+
+    Attributes
+    ----------
+    z : ndarray of shape (k, n)
+        The move sequence (``dU``) of each tick.
+    cost : ndarray of shape (k,)
+        ``1/2 z' H z + q' z``.
+    status : ndarray of shape (k,)
+        :data:`UNCONSTRAINED`, :data:`SOLVED`, :data:`RELAXED` (the QP was infeasible and ``z``
+        solves it with the input rows only) or :data:`FAILED` (``z`` is the unconstrained move).
+    iterations : ndarray of shape (k,)
+        Active-set iterations.
+    active : list of tuple of int
+        Active constraint rows of each tick, increasing.
+    """
+
+    z: np.ndarray
+    cost: np.ndarray
+    status: np.ndarray
+    iterations: np.ndarray
+    active: list[tuple[int, ...]]
+
+
+class MpcKernel:
+    """The tick of one :class:`~controller.mpc.IncrementalMpc`, in C.
+
+    Parameters
+    ----------
+    H, Gamma : ndarray
+        The QP's Hessian and constraint matrix.
+    fused : ndarray of shape (2 n + rows, n_e)
+        ``[q; dU*; Gamma dU* - Theta_affine v]`` as a function of ``v = [X_bar; u_base; x;
+        x_prev]``; its last block holds ``-Theta_affine`` in the columns after ``n_aug``.
+    theta0 : ndarray of shape (rows,)
+        Constant part of ``Theta``.
+    n_aug : int
+        Length of ``X_bar``.
+    n_input_rows : int
+        Leading rows of ``Gamma`` that bound inputs and increments only (the relaxation used
+        when the QP is infeasible).
+    feasibility_tol : float
+        The unconstrained move is the answer when no margin exceeds this.
+    """
+
+    def __init__(
+        self,
+        H: np.ndarray,
+        Gamma: np.ndarray,
+        fused: np.ndarray,
+        theta0: np.ndarray,
+        n_aug: int,
+        n_input_rows: int,
+        feasibility_tol: float,
+    ) -> None:
+        self.n = H.shape[0]
+        self.n_e = fused.shape[1]
+        self._problem = _problem(H, Gamma, fused, theta0, n_aug, n_input_rows, feasibility_tol)
+        self._out1 = np.empty((1, 2 * self.n + 4))
+        self._outs: dict[int, np.ndarray] = {}
+
+    def tick(self, v: np.ndarray) -> np.ndarray:
+        """One tick for ``v`` (shape ``(n_e,)``): the output row
+        ``[z (n), cost, status, iterations, n_active, active rows (n, -1 padded)]``."""
+        _dense_qp.tick_batch(self._problem, np.ascontiguousarray(v, dtype=float), self._out1)
+        return self._out1[0].copy()
+
+    def tick_batch(self, V: np.ndarray) -> KernelTicks:
+        """One tick per row of ``V`` (shape ``(k, n_e)``)."""
+        V = np.ascontiguousarray(V, dtype=float)
+        out = np.empty((V.shape[0], 2 * self.n + 4))
+        _dense_qp.tick_batch(self._problem, V, out)
+        return self.unpack(out)
+
+    def first_moves(self, V: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+        """The lean form of :meth:`tick_batch`: ``(z[:, :m], status)`` of each row of ``V``."""
+        out = self._outs.get(V.shape[0])
+        if out is None:
+            out = self._outs[V.shape[0]] = np.empty((V.shape[0], 2 * self.n + 4))
+        _dense_qp.tick_batch(self._problem, np.ascontiguousarray(V, dtype=float), out)
+        return out[:, :m].copy(), out[:, self.n + 1].astype(np.intp)
+
+    def unpack(self, out: np.ndarray) -> KernelTicks:
+        """:class:`KernelTicks` from output rows."""
+        n = self.n
+        counts = out[:, n + 3].astype(int)
+        active = [
+            tuple(int(a) for a in row[n + 4 : n + 4 + c])
+            for row, c in zip(out, counts, strict=True)
+        ]
+        return KernelTicks(
+            out[:, :n].copy(), out[:, n].copy(), out[:, n + 1].astype(int),
+            out[:, n + 2].astype(int), active,
+        )
+
+
+class ActiveSetSolver:
+    """The Goldfarb-Idnani solver behind :class:`~controller.qp.QpSolver`.
+
+    Parameters
+    ----------
+    H : ndarray of shape (n, n)
+        Positive definite Hessian (at most 16 variables).
+    Gamma : ndarray of shape (m, n)
+        Constraint matrix (at most 1024 rows).
+    """
+
+    name = "active-set"
+
+    def __init__(self, H: np.ndarray, Gamma: np.ndarray) -> None:
+        self._n, self._m = H.shape[0], Gamma.shape[0]
+        self._problem = _problem(
+            H, Gamma, np.zeros((0, 0)), np.zeros(self._m), 0, 0, 0.0
+        )
+        self._out = np.empty(2 * self._n + 4)
+
+    def solve(self, q: np.ndarray, theta: np.ndarray) -> QpResult:
+        """Minimise ``1/2 z' H z + q' z`` subject to ``Gamma z <= theta``."""
+        q = np.ascontiguousarray(q, dtype=float)
+        theta = np.ascontiguousarray(theta, dtype=float)
+        _dense_qp.solve_qp(self._problem, q, theta, self._m, self._out)
+        n, out = self._n, self._out
+        code = int(out[n + 1])
+        z = out[:n].copy()
+        return QpResult(z, code == 0, _QP_STATUS[code], int(out[n + 2]))
