@@ -15,9 +15,11 @@ in-process reference run (it encodes and decodes the same bytes).
 from __future__ import annotations
 
 import math
+import struct
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
+from pymavlink.generator.mavcrc import x25crc
 
 from bridge.frames import (
     body_rates_to_euler_rates,
@@ -37,6 +39,12 @@ __all__ = [
 
 TYPE_MASK_ATTITUDE_RATES_THRUST = 0
 AUTOPILOT_COMPONENT = 1
+
+
+_MSG = mavlink2.MAVLink_set_attitude_target_message
+_FULL_PAYLOAD = _MSG.unpacker.size  # MAVLink 2 trims trailing zeros; unpack the padded payload
+_HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, msgid 24 bit
+_CRC_EXTRA = bytes((_MSG.crc_extra,))
 
 
 class CodecError(ValueError):
@@ -107,28 +115,61 @@ class AttitudeTargetCodec:
 
     def decode(self, data: bytes) -> DecodedAttitudeTarget:
         """Parse one frame; raises :class:`CodecError` on anything else."""
-        try:
-            message = self._parser.decode(bytearray(data))
-        except Exception as exc:  # pymavlink raises MAVError and struct errors
-            raise CodecError(f"not a valid MAVLink frame: {exc}") from None
-        if message.get_type() != "SET_ATTITUDE_TARGET":
-            raise CodecError(f"expected SET_ATTITUDE_TARGET, got {message.get_type()}")
-        q = message.q
-        norm = math.sqrt(sum(v * v for v in q))
+        fields = _unsigned_frame_fields(data)
+        if fields is None:  # anything but a plain unsigned SET_ATTITUDE_TARGET: pymavlink's view
+            try:
+                message = self._parser.decode(bytearray(data))
+            except Exception as exc:  # pymavlink raises MAVError and struct errors
+                raise CodecError(f"not a valid MAVLink frame: {exc}") from None
+            if message.get_type() != "SET_ATTITUDE_TARGET":
+                raise CodecError(f"expected SET_ATTITUDE_TARGET, got {message.get_type()}")
+            header = message.get_header()
+            fields = (
+                header.srcSystem, header.srcComponent, message.time_boot_ms, *message.q,
+                message.body_roll_rate, message.body_pitch_rate, message.body_yaw_rate,
+                message.thrust, message.target_system, message.target_component,
+                message.type_mask,
+            )
+        (src_system, src_component, time_boot_ms, qw, qx, qy, qz, p, q_rate, r, thrust,
+         target_system, target_component, type_mask) = fields
+        q = (qw, qx, qy, qz)
+        norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         if not math.isfinite(norm) or abs(norm - 1.0) > 1e-3:
             raise CodecError(f"attitude quaternion is not unit length (|q| = {norm:.6f})")
-        p, q_rate, r = message.body_roll_rate, message.body_pitch_rate, message.body_yaw_rate
-        if not all(math.isfinite(v) for v in (p, q_rate, r, message.thrust)):
+        if not all(math.isfinite(v) for v in (p, q_rate, r, thrust)):
             raise CodecError("non-finite body rate or thrust")
         roll, pitch, yaw = quaternion_ned_frd_to_euler(q)
         # FRD -> FLU (bridge.frames.frd_to_flu), then body rates -> Euler-angle rates.
         euler_rates = body_rates_to_euler_rates(roll, pitch, (p, -q_rate, -r))
         target = AttitudeTarget(
             roll, pitch, yaw, float(euler_rates[0]), float(euler_rates[1]),
-            float(euler_rates[2]), float(message.thrust) * self.max_thrust_n, self.max_thrust_n,
+            float(euler_rates[2]), float(thrust) * self.max_thrust_n, self.max_thrust_n,
         )
-        header = message.get_header()
         return DecodedAttitudeTarget(
-            header.srcSystem, header.srcComponent, message.target_system,
-            message.target_component, message.time_boot_ms, message.type_mask, target,
+            src_system, src_component, target_system, target_component, time_boot_ms,
+            type_mask, target,
         )
+
+
+def _unsigned_frame_fields(data: bytes) -> tuple | None:
+    """The fields of an unsigned MAVLink 2 SET_ATTITUDE_TARGET frame with a good checksum
+    (source system and component first, then the payload's fields in wire order), or ``None``
+    for anything else, which pymavlink's parser then judges.
+
+    The hot path of every world and recorder tick: one header unpack, one CRC (X.25 with the
+    message's CRC extra, as pymavlink computes it) and one payload unpack.
+    """
+    if len(data) < 12 or data[0] != 0xFD:
+        return None
+    _, length, incompat, _, _, src_system, src_component, msgid_low, msgid_high = (
+        _HEADER.unpack_from(data)
+    )
+    msgid = msgid_low | (msgid_high << 16)
+    if incompat != 0 or msgid != _MSG.id or length > _FULL_PAYLOAD or len(data) != 12 + length:
+        return None
+    crc = x25crc(data[1 : 10 + length])
+    crc.accumulate(_CRC_EXTRA)
+    if crc.crc != data[10 + length] | (data[11 + length] << 8):
+        return None
+    payload = bytes(data[10 : 10 + length]) + bytes(_FULL_PAYLOAD - length)
+    return (src_system, src_component, *_MSG.unpacker.unpack(payload))
