@@ -142,40 +142,37 @@ ATTITUDE_SCHEMA: dict[str, Any] = {
     },
     "required": ["tick", "uav", "valid"],
 }
-_PAIR_PROPERTIES = {
-    "i": _INTEGER,
-    "j": _INTEGER,
-    "dx_m": {**_NUMBER, "description": "x_j - x_i (ENU)"},
-    "dy_m": {**_NUMBER, "description": "y_j - y_i (ENU)"},
-    "dz_m": {**_NUMBER, "description": "z_j - z_i (ENU)"},
-    "distance_m": {**_NUMBER, "description": "|p_j - p_i|"},
-    "error_x_m": {**_NUMBER, "description": "(p_j - p_i) - (p_j* - p_i*), x"},
-    "error_y_m": _NUMBER,
-    "error_z_m": _NUMBER,
-    "error_m": {**_NUMBER, "description": "|(p_j - p_i) - (p_j* - p_i*)|"},
+_INTEGERS = {"type": "array", "items": _INTEGER}
+_NUMBERS = {"type": "array", "items": _NUMBER}
+_PAIR_COLUMNS = {
+    "i": {**_INTEGERS, "description": "first UAV of each pair (i < j, UAVs numbered from 1)"},
+    "j": {**_INTEGERS, "description": "second UAV of each pair"},
+    "dx_m": {**_NUMBERS, "description": "x_j - x_i (ENU)"},
+    "dy_m": {**_NUMBERS, "description": "y_j - y_i (ENU)"},
+    "dz_m": {**_NUMBERS, "description": "z_j - z_i (ENU)"},
+    "distance_m": {**_NUMBERS, "description": "|p_j - p_i|"},
+    "error_x_m": {**_NUMBERS, "description": "(p_j - p_i) - (p_j* - p_i*), x"},
+    "error_y_m": _NUMBERS,
+    "error_z_m": _NUMBERS,
+    "error_m": {**_NUMBERS, "description": "|(p_j - p_i) - (p_j* - p_i*)|"},
 }
 DISTANCES_SCHEMA: dict[str, Any] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
     "title": "formation_sil.FormationDistances",
-    "description": "Pairwise separations of all UAVs at one tick (i < j, UAVs numbered from 1); "
-    "error fields only when the formation offsets are known.",
+    "description": "Pairwise separations of all UAVs at one tick, one column per quantity and "
+    "one entry per pair (pair k is UAVs i[k] < j[k]; a Foxglove plot path is, for example, "
+    "distance_m[0]); error columns only when the formation offsets are known.",
     "type": "object",
     "properties": {
         "tick": _INTEGER,
         "time_s": _NUMBER,
-        "pairs": {
-            "type": "array",
-            "items": {
-                "type": "object",
-                "properties": _PAIR_PROPERTIES,
-                "required": ["i", "j", "dx_m", "dy_m", "dz_m", "distance_m"],
-            },
-        },
+        **_PAIR_COLUMNS,
         "min_distance_m": _NUMBER,
         "max_error_m": _NUMBER,
         "rms_error_m": _NUMBER,
     },
-    "required": ["tick", "time_s", "pairs", "min_distance_m"],
+    "required": ["tick", "time_s", "i", "j", "dx_m", "dy_m", "dz_m", "distance_m",
+                 "min_distance_m"],
 }
 
 
@@ -208,6 +205,14 @@ def _num(value: float) -> float | None:
     """A JSON number (``None`` for NaN and infinities, which JSON cannot hold)."""
     value = float(value)
     return value if math.isfinite(value) else None
+
+
+def _numbers(values: np.ndarray) -> list[float | None]:
+    """A JSON array of numbers (``None`` for NaN and infinities)."""
+    out = values.tolist()
+    if not np.isfinite(values).all():
+        out = [_num(v) for v in out]
+    return out
 
 
 def _json(obj: Mapping[str, Any]) -> bytes:
@@ -464,7 +469,13 @@ class FlightRecorder:
         self._views = [_UavViews(i, trail_points) for i in range(1, n_uavs + 1)]
         self._tick_positions: dict[int, list[tuple[float, float, float] | None]] = {}
         self._tick_filled: dict[int, int] = {}
-        self._pairs = [(i, j) for i in range(n_uavs) for j in range(i + 1, n_uavs)]
+        first, second = np.triu_indices(n_uavs, k=1)  # pairs i < j, in row order
+        self._pair_index = (first, second)
+        self._pair_names = ((first + 1).tolist(), (second + 1).tolist())
+        self._pair_offsets = (
+            None if offsets is None
+            else np.asarray(self._offsets)[second] - np.asarray(self._offsets)[first]
+        )
         self._raw_classes = {key: message_class(name) for key, name in _RAW_TYPE.items()}
         self._log = Log()
         try:
@@ -683,36 +694,24 @@ class FlightRecorder:
     def _distances_view(
         self, log_time_ns: int, tick: int, positions: list[tuple[float, float, float]]
     ) -> None:
-        pairs = []
-        min_distance = math.inf
-        errors: list[float] = []
-        offsets = self._offsets
-        for i, j in self._pairs:
-            pi, pj = positions[i], positions[j]
-            dx, dy, dz = pj[0] - pi[0], pj[1] - pi[1], pj[2] - pi[2]
-            distance = math.sqrt(dx * dx + dy * dy + dz * dz)
-            min_distance = min(min_distance, distance)
-            pair: dict[str, Any] = {
-                "i": i + 1, "j": j + 1, "dx_m": _num(dx), "dy_m": _num(dy), "dz_m": _num(dz),
-                "distance_m": _num(distance),
-            }
-            if offsets is not None:
-                si, sj = offsets[i], offsets[j]
-                ex = dx - (sj[0] - si[0])
-                ey = dy - (sj[1] - si[1])
-                ez = dz - (sj[2] - si[2])
-                error = math.sqrt(ex * ex + ey * ey + ez * ez)
-                errors.append(error)
-                pair.update(error_x_m=_num(ex), error_y_m=_num(ey), error_z_m=_num(ez),
-                            error_m=_num(error))
-            pairs.append(pair)
+        p = np.array(positions)
+        first, second = self._pair_index
+        delta = p[second] - p[first]
+        distance = np.sqrt(delta[:, 0] ** 2 + delta[:, 1] ** 2 + delta[:, 2] ** 2)
         out: dict[str, Any] = {
-            "tick": tick, "time_s": log_time_ns / _NS, "pairs": pairs,
-            "min_distance_m": _num(min_distance),
+            "tick": tick, "time_s": log_time_ns / _NS, "i": self._pair_names[0],
+            "j": self._pair_names[1], "dx_m": _numbers(delta[:, 0]),
+            "dy_m": _numbers(delta[:, 1]), "dz_m": _numbers(delta[:, 2]),
+            "distance_m": _numbers(distance), "min_distance_m": _num(distance.min()),
         }
-        if errors:
-            out["max_error_m"] = _num(max(errors))
-            out["rms_error_m"] = _num(math.sqrt(sum(e * e for e in errors) / len(errors)))
+        if self._pair_offsets is not None:
+            error = delta - self._pair_offsets
+            size = np.sqrt(error[:, 0] ** 2 + error[:, 1] ** 2 + error[:, 2] ** 2)
+            out.update(
+                error_x_m=_numbers(error[:, 0]), error_y_m=_numbers(error[:, 1]),
+                error_z_m=_numbers(error[:, 2]), error_m=_numbers(size),
+                max_error_m=_num(size.max()), rms_error_m=_num(math.sqrt(np.mean(size**2))),
+            )
         self._add("/formation/distances", "formation_sil.FormationDistances", log_time_ns,
                   _json(out))
 

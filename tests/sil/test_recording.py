@@ -248,13 +248,15 @@ def test_foxglove_views_follow_the_states(flight) -> None:
         d = decode(msg)
         p = np.array([[states[(i, d["tick"])].x, states[(i, d["tick"])].y,
                        states[(i, d["tick"])].z] for i in (1, 2, 3)])
-        for pair in d["pairs"]:
-            i, j = pair["i"] - 1, pair["j"] - 1
-            delta = p[j] - p[i]
-            assert [pair["dx_m"], pair["dy_m"], pair["dz_m"]] == pytest.approx(delta)
-            assert pair["distance_m"] == pytest.approx(np.linalg.norm(delta))
-            error = delta - (OFFSETS[j] - OFFSETS[i])
-            assert pair["error_m"] == pytest.approx(np.linalg.norm(error))
+        assert (d["i"], d["j"]) == ([1, 1, 2], [2, 3, 3])
+        for k, (i, j) in enumerate(zip(d["i"], d["j"], strict=True)):
+            delta = p[j - 1] - p[i - 1]
+            assert [d["dx_m"][k], d["dy_m"][k], d["dz_m"][k]] == pytest.approx(delta)
+            assert d["distance_m"][k] == pytest.approx(np.linalg.norm(delta))
+            error = delta - (OFFSETS[j - 1] - OFFSETS[i - 1])
+            assert d["error_m"][k] == pytest.approx(np.linalg.norm(error))
+        assert d["min_distance_m"] == min(d["distance_m"])
+        assert d["max_error_m"] == max(d["error_m"])
         assert d["time_s"] == msg.log_time_ns / 1e9
 
 
