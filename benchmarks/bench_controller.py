@@ -1,14 +1,14 @@
 """Per-tick cost of the TS and RS controllers of one UAV on a recorded Case 2 flight.
 
-A Case 2 closed loop (3 UAVs, OSQP) is flown once per controller kind and tuning with
+A Case 2 closed loop (3 UAVs, default solver) is flown once per controller kind and tuning with
 :func:`sil.closed_loop.fly_in_process`; the exact arguments of every
 ``TranslationalController.step`` (state, reference, consensus force) and
 ``AttitudeController.step`` (state at the attitude rate, target) call of UAV 1 are recorded.
 Fresh controllers (IMPC or RMPC) are then driven along that sequence and each call is timed
-with ``time.perf_counter_ns``: OSQP over the whole flight, Hildreth (whose infeasible QPs take
-up to 5000 sweeps) on a random sample of ticks. Run with
-``python -m benchmarks.bench_controller``; the exit status is 0 when TS + RS median is within
-the target for the default tuning with OSQP.
+with ``time.perf_counter_ns``: the native active-set solver and OSQP over the whole flight,
+Hildreth (whose infeasible QPs take up to 5000 sweeps) on a random sample of ticks. Run with
+``sil bench controller``; the exit status is 0 when TS + RS median is within the target for the
+default tuning with the default (active-set) solver.
 """
 
 from __future__ import annotations
@@ -258,16 +258,16 @@ def _stats(times_ns: np.ndarray, needs_qp: np.ndarray) -> dict[str, float]:
 def run(
     tunings: Sequence[str] = ("default", "paper"),
     kinds: Sequence[str] = ("impc", "rmpc"),
-    solvers: Sequence[SolverName] = ("osqp", "hildreth"),
+    solvers: Sequence[SolverName] = ("active-set", "osqp", "hildreth"),
     repeats: int = 3,
     budget_s: float = 5.0,
     hildreth_tunings: Sequence[str] = ("default",),
 ) -> list[dict[str, Any]]:
     """Measure the TS and RS per-tick cost for each tuning, controller kind and QP solver.
 
-    OSQP controllers are replayed along the whole recorded flight (``repeats`` times, per-tick
-    minimum kept). Hildreth controllers are timed on a random sample of ticks, with the
-    per-tick memory taken from an OSQP replay (see :func:`_replay_sampled`), within
+    Active-set and OSQP controllers are replayed along the whole recorded flight (``repeats``
+    times, per-tick minimum kept). Hildreth controllers are timed on a random sample of ticks,
+    with the per-tick memory taken from an OSQP replay (see :func:`_replay_sampled`), within
     ``budget_s`` per subsystem: an infeasible QP costs Hildreth up to 5000 sweeps.
 
     Parameters
@@ -277,9 +277,9 @@ def run(
     kinds
         Controller kinds (``"impc"``, ``"rmpc"``).
     solvers
-        QP backends (``"osqp"``, ``"hildreth"``).
+        QP backends (``"active-set"``, ``"osqp"``, ``"hildreth"``).
     repeats
-        OSQP replays per configuration.
+        Active-set and OSQP replays per configuration.
     budget_s
         Wall-clock budget of each sampled (Hildreth) measurement, per subsystem.
     hildreth_tunings
@@ -304,7 +304,7 @@ def run(
             ts_tuning = tuning.translational(kind)  # type: ignore[arg-type]
             rs_tuning = tuning.rotational(kind)  # type: ignore[arg-type]
             for solver in solvers:
-                if solver != "osqp" and tuning_name not in hildreth_tunings:
+                if solver == "hildreth" and tuning_name not in hildreth_tunings:
                     continue
                 make_ts = functools.partial(
                     TranslationalController, scenario.nominal, ts_tuning, ts_limits, solver
@@ -312,7 +312,7 @@ def run(
                 make_rs = functools.partial(
                     AttitudeController, scenario.nominal, rs_tuning, rs_limits, solver
                 )
-                if solver == "osqp":
+                if solver != "hildreth":
                     ts = _stats(*_replay(make_ts, rec.ts_calls, repeats))
                     rs = _stats(*_replay(make_rs, rec.rs_calls, repeats))
                 else:
@@ -339,7 +339,7 @@ def run(
                     "paper_ts_ms": paper_ts,
                     "paper_rs_ms": paper_rs,
                     "target_median_us": TARGET_MEDIAN_US,
-                    "gated": tuning_name == "default" and solver == "osqp",
+                    "gated": tuning_name == "default" and solver == "active-set",
                     "ok": total <= TARGET_MEDIAN_US,
                 }
                 results.append(row)
@@ -365,27 +365,27 @@ def format_table(results: Sequence[dict[str, Any]]) -> str:
         The tables.
     """
     header = (
-        f"{'tuning':<8}{'kind':<5}{'solver':<9}{'part':<3}{'ticks':>10}{'med us':>9}"
+        f"{'tuning':<8}{'kind':<5}{'solver':<11}{'part':<5}{'ticks':>8}{'med us':>9}"
         f"{'p99 us':>9}{'QP %':>7}{'QP med us':>11}"
     )
     lines = [header, "-" * len(header)]
     for r in results:
         for part in ("ts", "rs"):
-            lead = f"{r['tuning']:<8}{r['kind']:<5}{r['solver']:<9}" if part == "ts" else " " * 22
+            lead = f"{r['tuning']:<8}{r['kind']:<5}{r['solver']:<11}" if part == "ts" else " " * 24
             lines.append(
-                f"{lead}{part.upper():<3}{_ticks(r, part):>10}{r[f'{part}_median_us']:>9.1f}"
+                f"{lead}{part.upper():<5}{_ticks(r, part):>8}{r[f'{part}_median_us']:>9.1f}"
                 f"{r[f'{part}_p99_us']:>9.1f}{100 * r[f'{part}_qp_fraction']:>7.1f}"
                 f"{r[f'{part}_qp_median_us']:>11.1f}"
             )
     header2 = (
-        f"{'tuning':<8}{'kind':<5}{'solver':<9}{'TS+RS med us':>13}{'paper TS ms':>12}"
+        f"{'tuning':<8}{'kind':<5}{'solver':<11}{'TS+RS med us':>13}{'paper TS ms':>12}"
         f"{'paper RS ms':>12}{'TS ratio':>10}{'RS ratio':>10}{'target':>8}  result"
     )
     lines += ["", header2, "-" * len(header2)]
     for r in results:
         verdict = ("OK" if r["ok"] else "FAIL") if r["gated"] else "-"
         lines.append(
-            f"{r['tuning']:<8}{r['kind']:<5}{r['solver']:<9}{r['sum_median_us']:>13.1f}"
+            f"{r['tuning']:<8}{r['kind']:<5}{r['solver']:<11}{r['sum_median_us']:>13.1f}"
             f"{r['paper_ts_ms']:>12.1f}{r['paper_rs_ms']:>12.1f}"
             f"{1e3 * r['paper_ts_ms'] / r['ts_median_us']:>10.0f}"
             f"{1e3 * r['paper_rs_ms'] / r['rs_median_us']:>10.0f}"
@@ -400,19 +400,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     Parameters
     ----------
     argv
-        Command-line arguments (``--tunings default paper --solvers osqp hildreth``).
+        Command-line arguments (``--tunings default paper --solvers active-set osqp hildreth``).
 
     Returns
     -------
     int
-        0 if TS + RS median is within the target for the default tuning with OSQP (every
-        controller kind measured), 1 otherwise.
+        0 if TS + RS median is within the target for the default tuning with the default
+        solver (active-set; every controller kind measured), 1 otherwise.
     """
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tunings", nargs="+", default=["default", "paper"])
     parser.add_argument("--kinds", nargs="+", default=["impc", "rmpc"])
-    parser.add_argument("--solvers", nargs="+", default=["osqp", "hildreth"])
-    parser.add_argument("--repeats", type=int, default=3, help="OSQP replays")
+    parser.add_argument("--solvers", nargs="+", default=["active-set", "osqp", "hildreth"])
+    parser.add_argument("--repeats", type=int, default=3, help="active-set and OSQP replays")
     parser.add_argument("--budget", type=float, default=5.0, help="s per Hildreth sample")
     parser.add_argument("--hildreth-tunings", nargs="+", default=["default"])
     args = parser.parse_args(argv)
@@ -421,7 +421,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.tunings, args.kinds, args.solvers, args.repeats, args.budget, args.hildreth_tunings
     )
     print(
-        "TS / RS per-tick cost of UAV 1 along a recorded Case 2 flight. OSQP: whole flight, "
+        "TS / RS per-tick cost of UAV 1 along a recorded Case 2 flight. active-set, OSQP: "
+        "whole flight, "
         f"per-tick min of {args.repeats} replays;\nHildreth: random ticks (n/N) within "
         f"{args.budget:.0f} s, state from the OSQP replay. QP % = ticks with status != "
         "unconstrained."
@@ -434,7 +435,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"flights stopped early: {', '.join(incomplete)}")
     print(
         f"ratio = paper period / our median; target: TS + RS median <= {TARGET_MEDIAN_US:.0f} us "
-        f"(default, osqp); {time.perf_counter() - t0:.1f} s"
+        f"(default, active-set); {time.perf_counter() - t0:.1f} s"
     )
     gated = [r for r in results if r["gated"]]
     return 0 if gated and all(r["ok"] for r in gated) else 1

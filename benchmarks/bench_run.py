@@ -9,6 +9,8 @@ Measured in one run, on this machine:
 - the real-time factor (simulated / wall flight time), and the distributed/in-process ratio;
 - what a lockstep tick waits for, in one process without logging: the world's step and one
   controller's tick (medians);
+- the CPU each process of the distributed run spends per tick (from ``/proc``): what the two
+  cores have to fit into one tick;
 - a scaling table for N = 3, 6, 12, 24 UAVs: time per tick and resident memory per controller
   process.
 
@@ -46,8 +48,9 @@ def _rss_kib(pid: int) -> int:
     return 0
 
 
-def _controller_pids(run_id: str) -> list[int]:
-    pids = []
+def _run_pids(run_id: str) -> dict[str, list[int]]:
+    """The processes of run ``run_id`` by role (``world``, ``record``, ``controller``)."""
+    roles: dict[str, list[int]] = {"world": [], "record": [], "controller": []}
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
@@ -55,9 +58,29 @@ def _controller_pids(run_id: str) -> list[int]:
             cmdline = (entry / "cmdline").read_bytes().split(b"\0")
         except OSError:
             continue
-        if b"controller" in cmdline and run_id.encode() in cmdline:
-            pids.append(int(entry.name))
-    return pids
+        if run_id.encode() not in cmdline or b"sil.cli" not in cmdline:
+            continue
+        for role, pids in roles.items():
+            if role.encode() in cmdline:
+                pids.append(int(entry.name))
+    return roles
+
+
+def _controller_pids(run_id: str) -> list[int]:
+    return _run_pids(run_id)["controller"]
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far (0 when it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _cpu_by_role(pids: dict[str, list[int]]) -> dict[str, float]:
+    return {role: sum(_cpu_s(pid) for pid in group) for role, group in pids.items()}
 
 
 def distributed(n_uavs: int, case: int, duration_s: float | None, log_dir: Path) -> dict[str, Any]:
@@ -77,6 +100,8 @@ def distributed(n_uavs: int, case: int, duration_s: float | None, log_dir: Path)
         command += ["--duration", repr(duration_s)]
     clock_times: list[tuple[float, float]] = []
     memory: list[int] = []
+    # (ticks seen, CPU seconds by role) when the processes were found and at the newest tick
+    cpu: dict[str, tuple[int, dict[str, float]]] = {}
     started = time.perf_counter()
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
@@ -98,13 +123,18 @@ def distributed(n_uavs: int, case: int, duration_s: float | None, log_dir: Path)
                     clock_times.append((arrived, Clock.FromString(payload).time_s))
 
         subscriber = session.declare_subscriber(Keys(run_id).world, on_world)
+        pids: dict[str, list[int]] = {}
         while process.poll() is None:
             if clock_times and not memory:
-                pids = _controller_pids(run_id)
-                if len(pids) >= n_uavs:
+                found = _run_pids(run_id)
+                if len(found["controller"]) >= n_uavs:
+                    pids = found
+                    cpu["first"] = (len(clock_times), _cpu_by_role(pids))
                     time.sleep(0.3)
-                    memory.extend(_rss_kib(pid) for pid in pids)
-            time.sleep(0.05)
+                    memory.extend(_rss_kib(pid) for pid in pids["controller"])
+            elif pids and len(clock_times) > cpu.get("last", cpu["first"])[0]:
+                cpu["last"] = (len(clock_times), _cpu_by_role(pids))
+            time.sleep(0.02)
         subscriber.undeclare()
         session.close()
 
@@ -132,7 +162,16 @@ def distributed(n_uavs: int, case: int, duration_s: float | None, log_dir: Path)
         "tick_ms": 1e3 * flight / max(ticks - 1, 1),
         "realtime_factor": simulated / flight if flight > 0 else float("inf"),
         "controller_rss_mib": (sum(memory) / len(memory) / 1024.0) if memory else float("nan"),
+        "cpu_ms_per_tick": _cpu_per_tick(cpu),
     }
+
+
+def _cpu_per_tick(cpu: dict[str, tuple[int, dict[str, float]]]) -> dict[str, float]:
+    """CPU milliseconds per tick of each role (all its processes) between two samples."""
+    if "first" not in cpu or "last" not in cpu:
+        return {}
+    (n0, first), (n1, last) = cpu["first"], cpu["last"]
+    return {role: 1e3 * (last[role] - first[role]) / (n1 - n0) for role in first}
 
 
 def in_process(n_uavs: int, case: int, duration_s: float | None, log_dir: Path) -> dict[str, Any]:
@@ -249,6 +288,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     c = figures["compute"]
     print(f"  compute per tick (one process, no log, medians): world step "
           f"{c['world_step_ms']:.3f} ms, one controller {c['controller_ms']:.3f} ms")
+    if m["cpu_ms_per_tick"]:
+        roles = m["cpu_ms_per_tick"]
+        print(f"  CPU per tick of the distributed run (2 cores): world {roles['world']:.2f} ms, "
+              f"recorder {roles['record']:.2f} ms, controllers {roles['controller']:.2f} ms "
+              f"({roles['controller'] / m['n_uavs']:.2f} each)")
     print()
     print(f" UAVs  ticks  ms/tick  x real time  controller RSS MiB   "
           f"(flight {args.scaling_duration:g} s for N != 3)")

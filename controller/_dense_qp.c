@@ -270,7 +270,23 @@ static double cost_of(const problem_t *p, const double *q, const double *z) {
     return c;
 }
 
-/* Output record per tick: [z (n), cost, status, iterations, n_active, active (n)]. */
+/* The output record: [z (n), cost, status, iterations, n_active, active rows increasing (n)]. */
+static void write_record(const problem_t *p, const double *q, const double *z, int status,
+                         int iterations, int *active, int n_active, double *out) {
+    const int n = p->n;
+    for (int i = 1; i < n_active; ++i) {
+        int a = active[i], k = i - 1;
+        while (k >= 0 && active[k] > a) { active[k + 1] = active[k]; --k; }
+        active[k + 1] = a;
+    }
+    memcpy(out, z, sizeof(double) * n);
+    out[n] = cost_of(p, q, z);
+    out[n + 1] = status;
+    out[n + 2] = iterations;
+    out[n + 3] = n_active;
+    for (int i = 0; i < n; ++i) out[n + 4 + i] = i < n_active ? active[i] : -1.0;
+}
+
 static void mpc_tick(const problem_t *p, const double *v, double *out) {
     const int n = p->n, rows = p->rows;
     double r[2 * MAX_VARS + MAX_ROWS], theta[MAX_ROWS], z[MAX_VARS];
@@ -312,18 +328,7 @@ static void mpc_tick(const problem_t *p, const double *v, double *out) {
             }
         }
     }
-    /* active rows in increasing order */
-    for (int i = 1; i < n_active; ++i) {
-        int a = active[i], k = i - 1;
-        while (k >= 0 && active[k] > a) { active[k + 1] = active[k]; --k; }
-        active[k + 1] = a;
-    }
-    memcpy(out, z, sizeof(double) * n);
-    out[n] = cost_of(p, q, z);
-    out[n + 1] = status;
-    out[n + 2] = iterations;
-    out[n + 3] = n_active;
-    for (int i = 0; i < n; ++i) out[n + 4 + i] = i < n_active ? active[i] : -1.0;
+    write_record(p, q, z, status, iterations, active, n_active, out);
 }
 
 /* ------------------------------------------------------------------ Python glue */
@@ -446,13 +451,7 @@ static PyObject *solve_qp(PyObject *self, PyObject *args) {
     }
     int active[MAX_VARS + 1], n_active = 0, iterations = 0;
     int result = gi_solve(p, rows, qv, theta.buf, z0, z, active, &n_active, &iterations);
-    double *o = out.buf;
-    memcpy(o, z, sizeof(double) * n);
-    o[n] = cost_of(p, qv, z);
-    o[n + 1] = result;
-    o[n + 2] = iterations;
-    o[n + 3] = n_active;
-    for (int i = 0; i < n; ++i) o[n + 4 + i] = i < n_active ? active[i] : -1.0;
+    write_record(p, qv, z, result, iterations, active, n_active, out.buf);
     PyBuffer_Release(&q);
     PyBuffer_Release(&theta);
     PyBuffer_Release(&out);

@@ -16,12 +16,14 @@ def test_fmu_benchmark_measures_ticks() -> None:
 
 def test_controller_benchmark_replays_a_real_flight() -> None:
     rows = bench_controller.run(
-        tunings=("default",), kinds=("impc",), solvers=("osqp",), repeats=1
+        tunings=("default",), kinds=("impc",), solvers=("active-set", "osqp"), repeats=1
     )
-    (row,) = rows
-    assert row["ts_total"] > 0 and row["rs_total"] > 0
-    assert row["ts_median_us"] > 0.0 and row["rs_median_us"] > 0.0
-    assert 0.0 < row["ts_qp_fraction"] < 1.0
+    assert [row["solver"] for row in rows] == ["active-set", "osqp"]
+    for row in rows:
+        assert row["ts_total"] > 0 and row["rs_total"] > 0
+        assert row["ts_median_us"] > 0.0 and row["rs_median_us"] > 0.0
+        assert 0.0 < row["ts_qp_fraction"] < 1.0
+    assert [row["gated"] for row in rows] == [True, False]  # the default solver is the gated one
 
 
 def test_run_benchmark_times_a_short_distributed_flight(tmp_path: Path) -> None:
@@ -29,6 +31,9 @@ def test_run_benchmark_times_a_short_distributed_flight(tmp_path: Path) -> None:
     assert row["ticks"] >= 2 and row["flight_s"] > 0.0
     assert math.isfinite(row["realtime_factor"]) and row["realtime_factor"] > 0.0
     assert row["controller_rss_mib"] > 0.0
+    cpu = row["cpu_ms_per_tick"]
+    assert set(cpu) == {"world", "record", "controller"}
+    assert cpu["world"] > 0.0 and cpu["controller"] > 0.0  # 3 controllers, found and measured
 
 
 def test_run_benchmark_splits_the_compute_of_a_tick() -> None:
