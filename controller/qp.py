@@ -24,12 +24,10 @@ Neither raises inside a control loop: a problem it cannot solve is reported in `
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
-import osqp
 import scipy.linalg
-import scipy.sparse as sp
 
 from controller.types import SOLVER_NAMES, SolverName
 
@@ -262,6 +260,9 @@ class OsqpSolver:
         self._H, self._Gamma = H, Gamma
         self._m = Gamma.shape[0]
         self._kkt = ActiveSetKkt(H, Gamma)
+        import osqp  # here, not at module level: a process that never uses OSQP saves 0.16 s
+
+        self._status = osqp.SolverStatus
         self._solver = osqp.OSQP()
         self._solver.setup(
             _dense_pattern(np.triu(H), upper=True),
@@ -283,13 +284,13 @@ class OsqpSolver:
         result = self._solver.solve(raise_error=False)
         iterations = int(result.info.iter)
         if result.info.status_val not in (
-            osqp.SolverStatus.OSQP_SOLVED,
-            osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
+            self._status.OSQP_SOLVED,
+            self._status.OSQP_SOLVED_INACCURATE,
         ):
             certificate = None
             if result.info.status_val in (
-                osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
-                osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE,
+                self._status.OSQP_PRIMAL_INFEASIBLE,
+                self._status.OSQP_PRIMAL_INFEASIBLE_INACCURATE,
             ):
                 certificate = farkas_certificate(self._Gamma, result.prim_inf_cert)
             return QpResult(
@@ -305,11 +306,13 @@ class OsqpSolver:
         return QpResult(z, True, "solved inaccurate", iterations)
 
 
-def _dense_pattern(M: np.ndarray, upper: bool = False) -> sp.csc_matrix:
+def _dense_pattern(M: np.ndarray, upper: bool = False) -> Any:  # scipy.sparse.csc_matrix
     """A CSC matrix that stores every entry of ``M`` (upper triangle only if ``upper``)."""
     rows, cols = np.indices(M.shape)
     keep = rows <= cols if upper else np.ones(M.shape, dtype=bool)
-    return sp.csc_matrix((M[keep], (rows[keep], cols[keep])), shape=M.shape)
+    import scipy.sparse
+
+    return scipy.sparse.csc_matrix((M[keep], (rows[keep], cols[keep])), shape=M.shape)
 
 
 class HildrethSolver:

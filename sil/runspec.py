@@ -30,7 +30,7 @@ class RunSpec:
     tuning : str
         ``default`` or ``paper``.
     solver : str
-        ``osqp`` or ``hildreth``.
+        ``active-set``, ``osqp`` or ``hildreth`` (``controller.types.SOLVER_NAMES``).
     duration_s : float or None
         Override of the scenario's duration.
     realtime_factor : float or None

@@ -11,10 +11,12 @@ from mcap.writer import CompressionType, Writer
 from sil.mcap_writer import MessageWriter
 
 
-def _write(cls: type[Writer], chunk_size: int) -> bytes:
+def _write(cls: type[Writer], chunk_size: int, fast: bool = True) -> bytes:
     rng = np.random.default_rng(4)
     out = io.BytesIO()
     writer = cls(out, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+    if isinstance(writer, MessageWriter):
+        writer.fast = fast  # False: the package's own add_message (another mcap version)
     writer.start(profile="", library="test")
     schema = writer.register_schema("s", "jsonschema", b"{}")
     channels = [writer.register_channel(f"/c{i}", "json", schema) for i in range(4)]
@@ -33,6 +35,7 @@ def test_same_bytes_as_the_mcap_package_writer() -> None:
     for chunk_size in (1024, 1 << 20):
         fast = _write(MessageWriter, chunk_size)
         assert fast == _write(Writer, chunk_size), chunk_size
+        assert _write(MessageWriter, chunk_size, fast=False) == fast
     probe = MessageWriter(io.BytesIO())
     assert probe.fast  # the fast path is the one exercised above, not the fallback
     messages = list(make_reader(io.BytesIO(fast)).iter_messages(log_time_order=False))
