@@ -152,22 +152,26 @@ def cmd_fly(args: argparse.Namespace) -> int:
             go.put(str(go_tick).encode())
         log.flush_before(newest - 40)  # the pilots are not in lockstep: a margin of 2 s
 
-    previous = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt))
+    # Ctrl-C and SIGTERM are counted, not raised: an exception in the middle of a log write would
+    # leave the MCAP writer half-way through a record, and the file unreadable.
+    signals = [0]
+
+    def on_signal(signum: int, frame: object) -> None:
+        signals[0] += 1
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     statuses: list[int | None] = []
     try:
-        while any(p.alive for p in pilots):
+        while any(p.alive for p in pilots) and not signals[0]:
             drain(0.2)
-        statuses = [launcher.wait(p, 5.0) for p in pilots]
-    except KeyboardInterrupt:
-        interrupted = True
-        launcher.signal_all(signal.SIGINT)
-        stop = threading.Event()
-        while any(p.alive for p in pilots) and not stop.is_set():
-            try:
+        if signals[0]:
+            interrupted = True
+            launcher.signal_all(signal.SIGINT)  # every pilot lands and disarms
+            while any(p.alive for p in pilots) and signals[0] < 2:  # a second one: stop logging
                 drain(0.2)
-            except KeyboardInterrupt:
-                stop.set()
-        statuses = [launcher.wait(p, 60.0) for p in pilots]
+            statuses = [launcher.wait(p, 60.0) for p in pilots]
+        else:
+            statuses = [launcher.wait(p, 5.0) for p in pilots]
     finally:
         while True:
             try:
@@ -188,7 +192,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
             handle.undeclare()
         go.undeclare()
         session.close()
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     if failed:
         for uav in failed:
             print(f"sil fly: pilot {uav} failed", file=sys.stderr)

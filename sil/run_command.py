@@ -218,8 +218,15 @@ def _run_inprocess(spec: RunSpec, log_path: Path, metadata: dict, args: argparse
         raise UsageError("--realtime needs the distributed run (drop --inprocess)")
     gcs = open_gcs_bridge(args, spec)
     log = open_run_log(log_path, spec, metadata)
+    # Ctrl-C and SIGTERM stop the flight between two ticks, never in the middle of a log write
+    # (that would leave the MCAP writer half-way through a record, and the file unreadable).
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set())
+                for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         def sink(tick: int, publications: list) -> None:
+            if stop.is_set():
+                raise KeyboardInterrupt
             for pub in publications:
                 log.add(tick, pub.topic, pub.payload)
             log.flush_before(tick + 1)
@@ -232,6 +239,8 @@ def _run_inprocess(spec: RunSpec, log_path: Path, metadata: dict, args: argparse
             command_timeout_s=args.command_timeout,
         )
     finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         log.close()
         if gcs is not None:
             gcs.close()

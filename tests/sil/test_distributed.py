@@ -586,3 +586,21 @@ def test_paused_controller_enters_failsafe_in_realtime(procs: Processes, run_id:
     assert 1.0 <= failsafe[0].time_s <= paused_tick * PERIOD_S + 0.5 + 0.3, failsafe
     assert any(s.failsafe for s in states_of(log_path, 2))
     assert not any(s.failsafe for s in states_of(log_path, 1))
+
+
+def test_sigint_to_an_in_process_run_stops_between_ticks_with_a_readable_log(
+    procs: Processes, tmp_path: Path
+) -> None:
+    """Ctrl-C lands between two ticks, never inside a log write; repeated at different moments."""
+    for attempt, delay_s in enumerate((2.5, 3.2, 3.9)):
+        log_path = tmp_path / f"inprocess-{attempt}.mcap"
+        # 12 UAVs: a flight of several seconds, so that the signal lands mid-flight
+        run = procs.start(f"sil run {attempt}", "run", "--inprocess", "--case", "2",
+                          "--uavs", "12", "--log", str(log_path), "--json")
+        time.sleep(delay_s)
+        assert run.popen.poll() is None, run.stderr()  # type: ignore[attr-defined]
+        run.signal(signal.SIGINT)
+        assert run.wait(30) == 130, run.stderr()
+        log = read_log(log_path)
+        assert log.truncated is False, attempt
+        assert 0 < log.channels["/clock"].count < round(60 / PERIOD_S)
