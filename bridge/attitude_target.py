@@ -35,6 +35,8 @@ __all__ = [
     "AttitudeTargetCodec",
     "CodecError",
     "DecodedAttitudeTarget",
+    "frame_header",
+    "payload_values",
 ]
 
 TYPE_MASK_ATTITUDE_RATES_THRUST = 0
@@ -151,6 +153,22 @@ class AttitudeTargetCodec:
         )
 
 
+def frame_header(frame: bytes) -> tuple[int, int, int, int, int, int, int, int] | None:
+    """The MAVLink 2 header of ``frame``: ``(magic, length, incompat_flags, compat_flags, seq,
+    sysid, compid, msgid)``, or ``None`` if ``frame`` does not start as a MAVLink 2 frame."""
+    if len(frame) < _HEADER.size + 2 or frame[0] != 0xFD:
+        return None
+    *head, msgid_low, msgid_high = _HEADER.unpack_from(frame)
+    return (*head, msgid_low | (msgid_high << 16))  # type: ignore[return-value]
+
+
+def payload_values(frame: bytes, length: int) -> tuple:
+    """SET_ATTITUDE_TARGET's payload fields in wire order (MAVLink 2 trims trailing zeros: the
+    payload of ``length`` bytes after the header is padded back first)."""
+    payload = bytes(frame[_HEADER.size : _HEADER.size + length]).ljust(_FULL_PAYLOAD, b"\0")
+    return _MSG.unpacker.unpack(payload[:_FULL_PAYLOAD])
+
+
 def _unsigned_frame_fields(data: bytes) -> tuple | None:
     """The fields of an unsigned MAVLink 2 SET_ATTITUDE_TARGET frame with a good checksum
     (source system and component first, then the payload's fields in wire order), or ``None``
@@ -159,17 +177,14 @@ def _unsigned_frame_fields(data: bytes) -> tuple | None:
     The hot path of every world and recorder tick: one header unpack, one CRC (X.25 with the
     message's CRC extra, as pymavlink computes it) and one payload unpack.
     """
-    if len(data) < 12 or data[0] != 0xFD:
+    header = frame_header(data)
+    if header is None:
         return None
-    _, length, incompat, _, _, src_system, src_component, msgid_low, msgid_high = (
-        _HEADER.unpack_from(data)
-    )
-    msgid = msgid_low | (msgid_high << 16)
+    _, length, incompat, _, _, src_system, src_component, msgid = header
     if incompat != 0 or msgid != _MSG.id or length > _FULL_PAYLOAD or len(data) != 12 + length:
         return None
     crc = x25crc(data[1 : 10 + length])
     crc.accumulate(_CRC_EXTRA)
     if crc.crc != data[10 + length] | (data[11 + length] << 8):
         return None
-    payload = bytes(data[10 : 10 + length]) + bytes(_FULL_PAYLOAD - length)
-    return (src_system, src_component, *_MSG.unpacker.unpack(payload))
+    return (src_system, src_component, *payload_values(data, length))

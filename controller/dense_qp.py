@@ -4,19 +4,18 @@
 of Goldfarb and Idnani (the method of quadprog): no tolerance to tune, a handful of iterations for
 the few-variable QPs of an incremental MPC with a short control horizon, and an infeasible QP is
 recognised as such.  :class:`MpcKernel` runs a whole :meth:`IncrementalMpc.solve` tick in C, for
-one controller or for a batch of controllers sharing their matrices (a world's attitude loops).
+one controller (:meth:`MpcKernel.tick`) or for a batch of controllers sharing their matrices, a
+world's attitude loops (:meth:`MpcKernel.first_moves`).
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 
 from controller import _dense_qp
 from controller.qp import QpResult
 
-__all__ = ["MAX_ROWS", "MAX_VARIABLES", "ActiveSetSolver", "KernelTicks", "MpcKernel", "fits"]
+__all__ = ["MAX_ROWS", "MAX_VARIABLES", "ActiveSetSolver", "MpcKernel", "fits"]
 
 #: Size limits of the native solver (``MAX_VARS`` and ``MAX_ROWS`` in ``_dense_qp.c``).
 MAX_VARIABLES, MAX_ROWS = 16, 1024
@@ -55,32 +54,6 @@ def _problem(
         _j0(H), c(Gamma, dtype=float).reshape(rows, n), c(fused, dtype=float),
         c(theta0, dtype=float),
     )
-
-
-@dataclass(frozen=True)
-class KernelTicks:
-    """Results of a batch of native ticks, one row per controller.
-
-    Attributes
-    ----------
-    z : ndarray of shape (k, n)
-        The move sequence (``dU``) of each tick.
-    cost : ndarray of shape (k,)
-        ``1/2 z' H z + q' z``.
-    status : ndarray of shape (k,)
-        :data:`UNCONSTRAINED`, :data:`SOLVED`, :data:`RELAXED` (the QP was infeasible and ``z``
-        solves it with the input rows only) or :data:`FAILED` (``z`` is the unconstrained move).
-    iterations : ndarray of shape (k,)
-        Active-set iterations.
-    active : list of tuple of int
-        Active constraint rows of each tick, increasing.
-    """
-
-    z: np.ndarray
-    cost: np.ndarray
-    status: np.ndarray
-    iterations: np.ndarray
-    active: list[tuple[int, ...]]
 
 
 class MpcKernel:
@@ -126,33 +99,14 @@ class MpcKernel:
         _dense_qp.tick_batch(self._problem, np.ascontiguousarray(v, dtype=float), self._out1)
         return self._out1[0].copy()
 
-    def tick_batch(self, V: np.ndarray) -> KernelTicks:
-        """One tick per row of ``V`` (shape ``(k, n_e)``)."""
-        V = np.ascontiguousarray(V, dtype=float)
-        out = np.empty((V.shape[0], 2 * self.n + 4))
-        _dense_qp.tick_batch(self._problem, V, out)
-        return self.unpack(out)
-
     def first_moves(self, V: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
-        """The lean form of :meth:`tick_batch`: ``(z[:, :m], status)`` of each row of ``V``."""
+        """One tick per row of ``V`` (shape ``(k, n_e)``): the first ``m`` moves of each and its
+        status."""
         out = self._outs.get(V.shape[0])
         if out is None:
             out = self._outs[V.shape[0]] = np.empty((V.shape[0], 2 * self.n + 4))
         _dense_qp.tick_batch(self._problem, np.ascontiguousarray(V, dtype=float), out)
         return out[:, :m].copy(), out[:, self.n + 1].astype(np.intp)
-
-    def unpack(self, out: np.ndarray) -> KernelTicks:
-        """:class:`KernelTicks` from output rows."""
-        n = self.n
-        counts = out[:, n + 3].astype(int)
-        active = [
-            tuple(int(a) for a in row[n + 4 : n + 4 + c])
-            for row, c in zip(out, counts, strict=True)
-        ]
-        return KernelTicks(
-            out[:, :n].copy(), out[:, n].copy(), out[:, n + 1].astype(int),
-            out[:, n + 2].astype(int), active,
-        )
 
 
 class ActiveSetSolver:

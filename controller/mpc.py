@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from controller.dense_qp import FAILED, RELAXED, MpcKernel, fits
+from controller.dense_qp import FAILED, RELAXED, SOLVED, UNCONSTRAINED, MpcKernel, fits
 from controller.models import AugmentedModel
 from controller.qp import (
     ActiveSetKkt,
@@ -432,9 +432,9 @@ class IncrementalMpc:
         status, iterations = int(row[nz + 1]), int(row[nz + 2])
         active = tuple(int(a) for a in row[nz + 4 : nz + 4 + int(row[nz + 3])])
         cost = float(row[nz])
-        if status == 0:
+        if status == UNCONSTRAINED:
             return MpcSolution(row[:m].copy(), "unconstrained", True, 0, (), cost)
-        if status == 1:
+        if status == SOLVED:
             return MpcSolution(row[:m].copy(), "solved", True, iterations, active, cost)
         du = self._saturate(row[:m], u_base)
         if status == RELAXED:

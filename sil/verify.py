@@ -12,7 +12,6 @@ A difference is named by UAV, tick and field: a MAVLink header field (``seq``,
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +19,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from bridge.attitude_target import frame_header, payload_values
 from sil.lockstep import ControllerCore
 from sil.logread import LogContents, LogError
 from sil.messages import MavlinkFrame
@@ -29,7 +29,7 @@ from sil.runspec import RunSpec
 __all__ = ["Difference", "VerifyReport", "frame_difference", "verify_log"]
 
 _MESSAGE = mavlink2.MAVLink_set_attitude_target_message
-_HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sysid, compid, msgid
+_HEADER_SIZE = 10  # MAVLink 2: magic, len, incompat, compat, seq, sysid, compid, 3-byte msgid
 _HEADER_FIELDS = ("magic", "length", "incompat_flags", "compat_flags", "seq", "sysid", "compid")
 
 
@@ -174,19 +174,16 @@ def frame_difference(recorded: bytes, reproduced: bytes) -> tuple[str, object, o
 
 def _fields(frame: bytes) -> dict[str, object] | None:
     """Header, payload and checksum fields of a MAVLink 2 frame (no CRC check), or ``None``."""
-    if len(frame) < _HEADER.size + 2 or frame[0] != 0xFD:
+    header = frame_header(frame)
+    if header is None:
         return None
-    magic, length, incompat, compat, seq, sysid, compid, msgid_lo, msgid_hi = _HEADER.unpack_from(
-        frame
-    )
-    msgid = msgid_lo | (msgid_hi << 16)
-    out: dict[str, object] = dict(zip(_HEADER_FIELDS, (magic, length, incompat, compat, seq,
-                                                        sysid, compid), strict=True))
+    *head, msgid = header
+    length = head[1]
+    out: dict[str, object] = dict(zip(_HEADER_FIELDS, head, strict=True))
     out["msgid"] = msgid
-    if msgid != _MESSAGE.id or len(frame) < _HEADER.size + length + 2:
+    if msgid != _MESSAGE.id or len(frame) < _HEADER_SIZE + length + 2:
         return out
-    payload = frame[_HEADER.size:_HEADER.size + length].ljust(_MESSAGE.unpacker.size, b"\0")
-    values = _MESSAGE.unpacker.unpack(payload[:_MESSAGE.unpacker.size])
+    values = payload_values(frame, length)
     index = 0
     for name, count in zip(_MESSAGE.ordered_fieldnames, _MESSAGE.array_lengths, strict=True):
         if count:
@@ -196,7 +193,7 @@ def _fields(frame: bytes) -> dict[str, object] | None:
         else:
             out[name] = values[index]
             index += 1
-    out["checksum"] = frame[_HEADER.size + length:_HEADER.size + length + 2].hex()
+    out["checksum"] = frame[_HEADER_SIZE + length:_HEADER_SIZE + length + 2].hex()
     return out
 
 
