@@ -12,7 +12,10 @@ Measured in one run, on this machine:
 - the CPU each process of the distributed run spends per tick (from ``/proc``): what the two
   cores have to fit into one tick;
 - a scaling table for N = 3, 6, 12, 24 UAVs: time per tick and resident memory per controller
-  process.
+  process;
+- what bounds a tick on this machine: a bare Zenoh round trip between two processes (on any
+  core, and both on one core: :mod:`benchmarks.transport_floor`), and the lockstep loop alone
+  (world and 1 or 3 controllers, no recorder, no supervisor).
 
 Targets (2-core machine): Case 2 with 3 UAVs at >= 50x real time excluding start-up, distributed
 within 3x of in-process, start-up <= 3 s, 24 UAVs at >= 5x real time.
@@ -28,9 +31,11 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
+
+from benchmarks import transport_floor
 
 TARGET_REALTIME_FACTOR = 50.0
 TARGET_DISTRIBUTED_RATIO = 3.0
@@ -83,11 +88,50 @@ def _cpu_by_role(pids: dict[str, list[int]]) -> dict[str, float]:
     return {role: sum(_cpu_s(pid) for pid in group) for role, group in pids.items()}
 
 
-def distributed(n_uavs: int, case: int, duration_s: float | None, log_dir: Path) -> dict[str, Any]:
-    """Time one ``sil run`` through its clock channel."""
+def _clock_watch(
+    port: int, run_id: str, running: Callable[[], bool], clock_times: list[tuple[float, float]]
+) -> tuple[Any, Any] | None:
+    """Once the world listens on ``port``: a session appending (arrival, simulated time) of each
+    of run ``run_id``'s ticks to ``clock_times``; ``(session, subscriber)``, or None if
+    ``running()`` turned false first."""
     from sil.messages import Clock
     from sil.protocol import split_bundle
-    from sil.transport import Keys, free_loopback_port, open_session
+    from sil.transport import Keys, open_session
+
+    session = None
+    while running() and session is None:
+        try:  # wait until the world listens, then connect (a Zenoh connect would block)
+            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
+            session = open_session("client", connect=[f"tcp/127.0.0.1:{port}"])
+        except Exception:
+            time.sleep(0.01)
+    if session is None:
+        return None
+
+    def on_world(sample: Any) -> None:
+        arrived = time.perf_counter()
+        for topic, _, payload in split_bundle(bytes(sample.payload), nested=False):
+            if topic == "clock":
+                clock_times.append((arrived, Clock.FromString(payload).time_s))
+
+    return session, session.declare_subscriber(Keys(run_id).world, on_world)
+
+
+def _flight(clock_times: list[tuple[float, float]]) -> dict[str, float]:
+    """Flight time, ticks, time per tick and real-time factor from the ticks' arrival times."""
+    (first_wall, first_sim), (last_wall, last_sim) = clock_times[0], clock_times[-1]
+    flight, ticks = last_wall - first_wall, len(clock_times)
+    return {
+        "flight_s": flight,
+        "ticks": ticks,
+        "tick_ms": 1e3 * flight / max(ticks - 1, 1),
+        "realtime_factor": (last_sim - first_sim) / flight if flight > 0 else float("inf"),
+    }
+
+
+def distributed(n_uavs: int, case: int, duration_s: float | None, log_dir: Path) -> dict[str, Any]:
+    """Time one ``sil run`` through its clock channel."""
+    from sil.transport import free_loopback_port
 
     port = free_loopback_port()
     run_id = f"bench-{n_uavs}-{os.getpid()}-{port}"
@@ -106,23 +150,10 @@ def distributed(n_uavs: int, case: int, duration_s: float | None, log_dir: Path)
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
     def watch() -> None:
-        session = None
-        while process.poll() is None and session is None:
-            try:  # wait until the world listens, then connect (a Zenoh connect would block)
-                socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-                session = open_session("client", connect=[f"tcp/127.0.0.1:{port}"])
-            except Exception:
-                time.sleep(0.01)
-        if session is None:
+        watching = _clock_watch(port, run_id, lambda: process.poll() is None, clock_times)
+        if watching is None:
             return
-
-        def on_world(sample: Any) -> None:
-            arrived = time.perf_counter()
-            for topic, _, payload in split_bundle(bytes(sample.payload)):
-                if topic == "clock":
-                    clock_times.append((arrived, Clock.FromString(payload).time_s))
-
-        subscriber = session.declare_subscriber(Keys(run_id).world, on_world)
+        session, subscriber = watching
         pids: dict[str, list[int]] = {}
         while process.poll() is None:
             if clock_times and not memory:
@@ -145,25 +176,59 @@ def distributed(n_uavs: int, case: int, duration_s: float | None, log_dir: Path)
     watcher.join(5)
     if process.returncode != 0 or len(clock_times) < 2:
         raise RuntimeError(f"sil run failed ({process.returncode}): {err.strip()[-300:]}")
+    flight = _flight(clock_times)
     first_wall, first_sim = clock_times[0]
-    last_wall, last_sim = clock_times[-1]
-    ticks = len(clock_times)
-    flight = last_wall - first_wall
-    simulated = last_sim - first_sim
     # The watcher may connect after the first ticks: extrapolate back to tick 0 at the
     # measured rate, so that start-up is not overstated by the ticks it missed.
-    seconds_per_sim_second = flight / simulated if simulated > 0 else 0.0
+    seconds_per_sim_second = 1.0 / flight["realtime_factor"] if flight["flight_s"] > 0 else 0.0
     return {
         "n_uavs": n_uavs,
         "total_s": total,
         "startup_s": first_wall - started - first_sim * seconds_per_sim_second,
-        "flight_s": flight,
-        "ticks": ticks,
-        "tick_ms": 1e3 * flight / max(ticks - 1, 1),
-        "realtime_factor": simulated / flight if flight > 0 else float("inf"),
+        **flight,
         "controller_rss_mib": (sum(memory) / len(memory) / 1024.0) if memory else float("nan"),
         "cpu_ms_per_tick": _cpu_per_tick(cpu),
     }
+
+
+def lockstep_floor(n_uavs: int, case: int, duration_s: float | None) -> dict[str, Any]:
+    """The lockstep loop alone: ``sil world --no-recorder`` and ``n_uavs`` ``sil controller``,
+    no log, no supervisor; timed through the clock channel as :func:`distributed`."""
+    from sil.transport import free_loopback_port
+
+    port = free_loopback_port()
+    run_id = f"bench-floor-{n_uavs}-{os.getpid()}-{port}"
+    endpoint = f"tcp/127.0.0.1:{port}"
+    cli = [sys.executable, "-m", "sil.cli"]
+    world_args = ["world", "--listen", endpoint, "--run-id", run_id, "--uavs", str(n_uavs),
+                  "--case", str(case), "--no-recorder"]
+    if duration_s is not None:
+        world_args += ["--duration", repr(duration_s)]
+    quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    world = subprocess.Popen([*cli, *world_args], **quiet)  # type: ignore[call-overload]
+    controllers: list[subprocess.Popen] = []
+    clock_times: list[tuple[float, float]] = []
+    try:
+        watching = _clock_watch(port, run_id, lambda: world.poll() is None, clock_times)
+        controllers = [
+            subprocess.Popen(  # type: ignore[call-overload]
+                [*cli, "controller", "--uav", str(i), "--connect", endpoint, "--run", run_id],
+                **quiet,
+            )
+            for i in range(1, n_uavs + 1)
+        ]
+        world.wait(timeout=1800)
+        if watching is not None:
+            watching[1].undeclare()
+            watching[0].close()
+    finally:
+        for process in (world, *controllers):
+            if process.poll() is None:
+                process.kill()
+            process.wait()
+    if world.returncode != 0 or len(clock_times) < 2:
+        raise RuntimeError(f"sil world failed ({world.returncode})")
+    return {"n_uavs": n_uavs, **_flight(clock_times)}
 
 
 def _cpu_per_tick(cpu: dict[str, tuple[int, dict[str, float]]]) -> dict[str, float]:
@@ -230,7 +295,7 @@ def compute_per_tick(n_uavs: int, case: int, duration_s: float | None) -> dict[s
             commands = {}
             for core in cores:
                 started = time.perf_counter()
-                out = core.on_tick(k, {j: states[j - 1] for j in core.sources})
+                out = core.on_state_batch(k, states)
                 controller_s.append(time.perf_counter() - started)
                 commands[core.uav] = out[-1].payload
             started = time.perf_counter()
@@ -252,6 +317,10 @@ def run(scaling: Sequence[int] = (3, 6, 12, 24), scaling_duration_s: float = 20.
         main = distributed(3, 2, None, log_dir)
         reference = in_process(3, 2, None, log_dir)
         compute = compute_per_tick(3, 2, None)
+        floor = {
+            "transport": [transport_floor.round_trip(one_core=one) for one in (False, True)],
+            "lockstep": [lockstep_floor(n, 2, None) for n in (1, 3)],
+        }
         table = [main] + [distributed(n, 2, scaling_duration_s, log_dir) for n in scaling if n != 3]
     ratio = main["flight_s"] / reference["flight_s"]
     largest = max(table, key=lambda row: row["n_uavs"])
@@ -265,8 +334,8 @@ def run(scaling: Sequence[int] = (3, 6, 12, 24), scaling_duration_s: float = 20.
             "realtime_factor"
         ] >= TARGET_REALTIME_FACTOR_24,
     }
-    return {"main": main, "in_process": reference, "compute": compute, "ratio": ratio,
-            "table": table, "checks": checks}
+    return {"main": main, "in_process": reference, "compute": compute, "floor": floor,
+            "ratio": ratio, "table": table, "checks": checks}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -293,6 +362,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"  CPU per tick of the distributed run (2 cores): world {roles['world']:.2f} ms, "
               f"recorder {roles['record']:.2f} ms, controllers {roles['controller']:.2f} ms "
               f"({roles['controller'] / m['n_uavs']:.2f} each)")
+    print("  what bounds a tick here:")
+    for one_core, row in zip((False, True), figures["floor"]["transport"], strict=True):
+        print(f"    {transport_floor.describe(row, one_core)}")
+    for row in figures["floor"]["lockstep"]:
+        print(f"    world + {row['n_uavs']} controller(s), no recorder: {row['tick_ms']:.3f} ms "
+              f"per tick, {row['realtime_factor']:.1f}x real time")
     print()
     print(f" UAVs  ticks  ms/tick  x real time  controller RSS MiB   "
           f"(flight {args.scaling_duration:g} s for N != 3)")

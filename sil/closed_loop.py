@@ -146,11 +146,10 @@ def fly_in_process(
             publications = world.publish_tick()
             now = world.states()
             states[k] = now
-            by_uav = {i + 1: now[i] for i in range(n_uavs)}
             commands: dict[int, bytes] = {}
             row: list[TickDiagnostics] = []
             for core in controllers:
-                out = core.on_tick(k, {j: by_uav[j] for j in core.sources})
+                out = core.on_state_batch(k, now)
                 publications.extend(out)
                 commands[core.uav] = out[-1].payload
                 assert core.last_output is not None

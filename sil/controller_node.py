@@ -110,7 +110,7 @@ class ControllerNode:
 
         def on_world(bundle: zenoh.Sample) -> None:
             try:
-                parts = split_bundle(bytes(bundle.payload))
+                parts = split_bundle(bytes(bundle.payload), nested=False)
             except Exception:  # not a bundle (protobuf raises DecodeError): ignored
                 return
             for topic, _, payload in parts:
@@ -129,8 +129,6 @@ class ControllerNode:
         ]
         publisher = session.declare_publisher(keys.controller(self.uav))
         token = session.liveliness().declare_token(keys.alive(f"controller/{self.uav}"))
-        sources = set(core.sources)
-        pending: dict[int, dict[int, object]] = {}
         next_tick = 0
         period = core.period_s
         last_tick = int((spec.duration_s or spec.scenario().duration_s) / period + 1e-9)
@@ -152,22 +150,16 @@ class ControllerNode:
                         return 0
                     continue
                 tick, _, states, _ = decode_state_batch(item)  # type: ignore[arg-type]
-                if tick < next_tick:
-                    continue
-                pending[tick] = {uav: states[uav - 1] for uav in sources}
-                ready = pending.get(next_tick)
-                while ready is not None and len(ready) == len(core.sources):
-                    publications = core.on_tick(next_tick, ready)  # type: ignore[arg-type]
-                    publisher.put(
-                        bundle_payload((pub.topic, next_tick, pub.payload) for pub in publications),
-                        attachment=pack_tick(next_tick, claim),
-                    )
-                    del pending[next_tick]
-                    next_tick += 1
-                    ready = pending.get(next_tick)
-                if ready is None and pending and min(pending) > next_tick:
-                    # Realtime: ticks we never completed are skipped, not waited for.
-                    next_tick = min(pending)
+                if tick < next_tick or states.shape[0] != spec.n_uavs:
+                    continue  # a tick already answered, or not a batch of this run
+                # Lockstep sends tick k + 1 only after our answer to k; in realtime a tick that
+                # never arrived is skipped, not waited for.
+                publications = core.on_state_batch(tick, states)
+                publisher.put(
+                    bundle_payload((pub.topic, tick, pub.payload) for pub in publications),
+                    attachment=pack_tick(tick, claim),
+                )
+                next_tick = tick + 1
         finally:
             token.undeclare()
             for handle in handles:

@@ -12,6 +12,7 @@ __all__ = [
     "POSITION_ENVELOPE_M",
     "TILT_ENVELOPE_RAD",
     "TRACKING_ENVELOPE_M",
+    "fleet_out_of_bounds",
     "state_out_of_bounds",
 ]
 
@@ -42,3 +43,34 @@ def state_out_of_bounds(state: np.ndarray, reference_m: np.ndarray | None = None
     return ""
 
 
+
+
+def fleet_out_of_bounds(
+    states: np.ndarray, references_m: np.ndarray, tracked: np.ndarray
+) -> tuple[int, str]:
+    """The first vehicle outside the envelope and why, else ``(-1, "")``.
+
+    Every vehicle at once (a world checks its whole fleet every tick): the same verdicts as
+    :func:`state_out_of_bounds` on each row, whose reason text it returns.
+
+    Parameters
+    ----------
+    states : ndarray of shape (n, 12)
+    references_m : ndarray of shape (n, 3)
+        Each vehicle's reference position.
+    tracked : ndarray of bool, shape (n,)
+        Whether a vehicle's distance from its reference counts (not in failsafe, say).
+    """
+    error = states[:, POSITION] - references_m
+    suspect = (
+        ~np.isfinite(states).all(axis=1)
+        | (np.abs(states[:, ANGLES][:, :2]).max(axis=1) > TILT_ENVELOPE_RAD)
+        | (np.abs(states[:, POSITION]).max(axis=1) > POSITION_ENVELOPE_M)
+        # A margin below the threshold: rounding never hides a vehicle from the exact test.
+        | (tracked & ((error * error).sum(axis=1) > (TRACKING_ENVELOPE_M - 1e-6) ** 2))
+    )
+    for i in np.flatnonzero(suspect):
+        reason = state_out_of_bounds(states[i], references_m[i] if tracked[i] else None)
+        if reason:
+            return int(i), reason
+    return -1, ""

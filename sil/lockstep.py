@@ -23,7 +23,7 @@ from controller.scenario import Scenario
 from controller.tunings import Tuning
 from controller.types import POSITION, AttitudeTarget
 from fmu.plant import QuadrotorPlant, open_fleet
-from sil.envelope import state_out_of_bounds
+from sil.envelope import fleet_out_of_bounds
 from sil.protocol import (
     CompanionLink,
     clock_payload,
@@ -80,6 +80,7 @@ class ControllerCore:
         self.n_uavs = n_uavs
         #: The UAVs whose states this controller needs (itself and its neighbours), 1-based.
         self.sources = tuple(sorted({uav, *(j + 1 for j in self.companion.neighbours)}))
+        self._source_rows = np.array(self.sources) - 1
         self.last_output: CompanionOutput | None = None
         #: Maps the target before it is encoded (``sil fly --thrust-mode``); None: as computed.
         self.target_map: Callable[[AttitudeTarget, np.ndarray], AttitudeTarget] | None = None
@@ -94,12 +95,25 @@ class ControllerCore:
         positions = np.zeros((self.n_uavs, 3))
         for j, state in states.items():
             positions[j - 1] = state[POSITION]
-        output = self.companion.tick(tick, states[self.uav], positions)
+        return self._publications(tick, states[self.uav], positions, started)
+
+    def on_state_batch(self, tick: int, states: np.ndarray) -> list[Publication]:
+        """:meth:`on_tick` from every UAV's state at ``tick``, shape (n, 12), as the world sends
+        them (only the rows of :attr:`sources` are read)."""
+        started = time.perf_counter_ns()
+        positions = np.zeros((self.n_uavs, 3))
+        positions[self._source_rows] = states[self._source_rows, POSITION]
+        return self._publications(tick, states[self.uav - 1], positions, started)
+
+    def _publications(
+        self, tick: int, own_state: np.ndarray, positions: np.ndarray, started: int
+    ) -> list[Publication]:
+        output = self.companion.tick(tick, own_state, positions)
         self.last_output = output
         t = tick * self.period_s
         sent = output.target
         if self.target_map is not None:
-            sent = self.target_map(sent, states[self.uav])
+            sent = self.target_map(sent, own_state)
         target = self.link.attitude_target(tick, t, sent)
         elapsed_us = (time.perf_counter_ns() - started) / 1e3
         out = [
@@ -177,7 +191,7 @@ class WorldCore:
             parameters.append(p)
         self._plants: list[QuadrotorPlant] = open_fleet(n_uavs, fmu_path, parameters)
         graph = scenario.formation(n_uavs)
-        self._offsets = [graph.reference_offset(i) for i in range(n_uavs)]
+        self._offsets = np.array([graph.reference_offset(i) for i in range(n_uavs)])
         hover = scenario.nominal.hover_thrust_n
         self._failsafe_target = AttitudeTarget.level(hover, scenario.nominal.max_thrust_n)
         try:
@@ -326,17 +340,12 @@ class WorldCore:
                 )
             )
         self.tick += 1
-        for i, slot in enumerate(self._slots):
-            # A vehicle in failsafe hovers instead of tracking: only its physical envelope counts.
-            reference = (
-                None
-                if slot.failsafe or not self.track_reference
-                else self.scenario.trajectory.sample(self.time_s, self._offsets[i]).position_m
-            )
-            reason = state_out_of_bounds(self._fleet.states[i], reference)
-            if reason:
-                result.stop_reason = f"UAV {i + 1}: {reason} at t = {self.time_s:.2f} s"
-                break
+        # A vehicle in failsafe hovers instead of tracking: only its physical envelope counts.
+        tracked = np.array([not slot.failsafe and self.track_reference for slot in self._slots])
+        leader = self.scenario.trajectory.sample(self.time_s).position_m
+        index, reason = fleet_out_of_bounds(self._fleet.states, leader + self._offsets, tracked)
+        if reason:
+            result.stop_reason = f"UAV {index + 1}: {reason} at t = {self.time_s:.2f} s"
         return result
 
     def _accept(

@@ -24,9 +24,11 @@ These are the *topics* (and the log's channels).  On the wire they travel in bun
 message per sender and tick (each message costs far more than its bytes):
 
 ===========================  ====================  =============================================
-``world``                    Bundle                world: the previous step's ``uav/<i>/inputs``,
-                                                   then ``clock`` and ``states`` of the tick; an
-                                                   event as soon as it happens
+``world``                    Bundle                world: the previous step's ``uav/<i>/inputs``
+                                                   and events as one nested bundle (a part of
+                                                   topic ``bundle``), then ``clock`` and
+                                                   ``states`` of the tick; an event as soon as
+                                                   it happens
 ``uav/<i>/tick``             Bundle                controller i: ``attitude_target``, ``diag``,
                                                    ``timing`` (and ``heartbeat`` at 1 Hz)
 ===========================  ====================  =============================================

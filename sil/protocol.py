@@ -28,6 +28,7 @@ from sil.uav import CompanionOutput
 
 __all__ = [
     "HEARTBEAT_PERIOD_S",
+    "NESTED_BUNDLE",
     "CompanionLink",
     "bundle_payload",
     "clock_payload",
@@ -44,6 +45,9 @@ __all__ = [
 ]
 
 HEARTBEAT_PERIOD_S = 1.0
+#: Topic of a bundle part that is itself a bundle (the world's reports of its last step): a
+#: reader that needs only the tick's states skips it whole.
+NESTED_BUNDLE = "bundle"
 
 
 def bundle_payload(parts: Iterable[tuple[str, int, bytes]]) -> bytes:
@@ -55,9 +59,21 @@ def bundle_payload(parts: Iterable[tuple[str, int, bytes]]) -> bytes:
     return bundle.SerializeToString(deterministic=True)
 
 
-def split_bundle(payload: bytes) -> list[tuple[str, int, bytes]]:
-    """``(topic, tick, payload)`` of every part of a bundle, in order (raises on garbage)."""
-    return [(part.topic, int(part.tick), part.payload) for part in Bundle.FromString(payload).parts]
+def split_bundle(payload: bytes, nested: bool = True) -> list[tuple[str, int, bytes]]:
+    """``(topic, tick, payload)`` of every part of a bundle, in order (raises on garbage).
+
+    A :data:`NESTED_BUNDLE` part is replaced by its own parts, unless ``nested`` is False (then
+    it is left out: what a reader of the tick's states does).
+    """
+    out = []
+    for part in Bundle.FromString(payload).parts:
+        topic = part.topic
+        if topic == NESTED_BUNDLE:
+            if nested:
+                out.extend(split_bundle(part.payload, nested=False))
+            continue
+        out.append((topic, int(part.tick), part.payload))
+    return out
 
 
 def state_payload(tick: int, time_s: float, uav: int, state: np.ndarray, failsafe: bool) -> bytes:

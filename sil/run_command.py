@@ -285,7 +285,7 @@ def _progress(connect: str, spec: RunSpec, zenoh_config: Path | None, stop: thre
                 if sample is None:
                     continue
                 try:
-                    parts = split_bundle(bytes(sample.payload))
+                    parts = split_bundle(bytes(sample.payload), nested=False)
                 except Exception:  # not a bundle: nothing to show
                     continue
                 for topic, _, payload in parts:

@@ -130,7 +130,7 @@ def verify_log(
             break  # a gap: the controllers' internal state cannot be rebuilt beyond it
         now = states[tick]
         for core in cores:
-            produced = core.on_tick(tick, {j: now[j - 1] for j in core.sources})[-1].payload
+            produced = core.on_state_batch(tick, now)[-1].payload
             original = recorded.get((core.uav, tick))
             if original is None:
                 report.unrecorded += 1

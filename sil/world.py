@@ -25,7 +25,7 @@ from pathlib import Path
 import zenoh
 
 from sil.lockstep import Publication, WorldCore
-from sil.protocol import bundle_payload, split_bundle
+from sil.protocol import NESTED_BUNDLE, bundle_payload, split_bundle
 from sil.runspec import RunSpec
 from sil.transport import Keys, open_session, pack_tick, unpack_tick
 
@@ -214,12 +214,15 @@ class WorldServer:
         self._carried: list[tuple[int, Publication]] = []
 
         def publish(tick: int, publications: list[Publication]) -> None:
-            # One Zenoh message: what the last step left to send, then these publications.
-            parts = [(t, pub) for t, pub in self._carried] + [(tick, pub) for pub in publications]
-            self._carried = []
+            # One Zenoh message: what the last step left to send (nested: a controller skips it
+            # whole), then these publications.
+            parts = [(pub.topic, tick, pub.payload) for pub in publications]
+            if self._carried:
+                carried = bundle_payload((pub.topic, t, pub.payload) for t, pub in self._carried)
+                parts.insert(0, (NESTED_BUNDLE, tick, carried))
+                self._carried = []
             if parts:
-                payload = bundle_payload((pub.topic, t, pub.payload) for t, pub in parts)
-                publisher.put(payload, attachment=pack_tick(tick))
+                publisher.put(bundle_payload(parts), attachment=pack_tick(tick))
 
         token = session.liveliness().declare_token(keys.alive("world"))
         if ready is not None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 from benchmarks import bench_controller, bench_fmu, bench_run
@@ -39,3 +40,20 @@ def test_run_benchmark_times_a_short_distributed_flight(tmp_path: Path) -> None:
 def test_run_benchmark_splits_the_compute_of_a_tick() -> None:
     row = bench_run.compute_per_tick(2, 1, 2.0)
     assert row["world_step_ms"] > 0.0 and row["controller_ms"] > 0.0
+
+
+def test_run_benchmark_times_the_lockstep_loop_without_a_recorder() -> None:
+    row = bench_run.lockstep_floor(1, 1, 5.0)
+    assert row["n_uavs"] == 1
+    assert row["ticks"] >= 90  # 100 ticks of 50 ms; the watcher may miss the first few
+    assert row["tick_ms"] > 0.0 and math.isfinite(row["realtime_factor"])
+
+
+def test_transport_floor_times_real_round_trips_on_any_core_and_on_one() -> None:
+    from benchmarks import transport_floor
+
+    before = os.sched_getaffinity(0)
+    for one_core in (False, True):
+        row = transport_floor.round_trip(count=200, one_core=one_core)
+        assert row["count"] == 200 and 0.0 < row["round_trip_us"] < 1e6 and row["cpu_us"] > 0.0
+    assert os.sched_getaffinity(0) == before  # the pin is undone
