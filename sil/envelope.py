@@ -43,8 +43,6 @@ def state_out_of_bounds(state: np.ndarray, reference_m: np.ndarray | None = None
     return ""
 
 
-
-
 def fleet_out_of_bounds(
     states: np.ndarray, references_m: np.ndarray, tracked: np.ndarray
 ) -> tuple[int, str]:
