@@ -123,6 +123,7 @@ def _flight(clock_times: list[tuple[float, float]]) -> dict[str, float]:
     flight, ticks = last_wall - first_wall, len(clock_times)
     return {
         "flight_s": flight,
+        "simulated_s": last_sim - first_sim,
         "ticks": ticks,
         "tick_ms": 1e3 * flight / max(ticks - 1, 1),
         "realtime_factor": (last_sim - first_sim) / flight if flight > 0 else float("inf"),
@@ -180,7 +181,9 @@ def distributed(n_uavs: int, case: int, duration_s: float | None, log_dir: Path)
     first_wall, first_sim = clock_times[0]
     # The watcher may connect after the first ticks: extrapolate back to tick 0 at the
     # measured rate, so that start-up is not overstated by the ticks it missed.
-    seconds_per_sim_second = 1.0 / flight["realtime_factor"] if flight["flight_s"] > 0 else 0.0
+    seconds_per_sim_second = (
+        flight["flight_s"] / flight["simulated_s"] if flight["simulated_s"] > 0 else 0.0
+    )
     return {
         "n_uavs": n_uavs,
         "total_s": total,
@@ -369,11 +372,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"    world + {row['n_uavs']} controller(s), no recorder: {row['tick_ms']:.3f} ms "
               f"per tick, {row['realtime_factor']:.1f}x real time")
     print()
-    print(f" UAVs  ticks  ms/tick  x real time  controller RSS MiB   "
-          f"(flight {args.scaling_duration:g} s for N != 3)")
+    print(f" UAVs  ticks  ms/tick  x real time  controller RSS MiB  "
+          f"CPU ms/tick: world  recorder  per controller   (flight {args.scaling_duration:g} s "
+          "for N != 3)")
     for row in figures["table"]:
+        cpu = row["cpu_ms_per_tick"]
+        each = cpu["controller"] / row["n_uavs"] if cpu else 0.0
+        shares = (
+            f"{cpu['world']:>18.2f} {cpu['record']:>9.2f} {each:>15.2f}"
+            if cpu else f"{'(not sampled)':>18}"
+        )
         print(f" {row['n_uavs']:>4} {row['ticks']:>6} {row['tick_ms']:>8.3f} "
-              f"{row['realtime_factor']:>12.1f} {row['controller_rss_mib']:>18.1f}")
+              f"{row['realtime_factor']:>12.1f} {row['controller_rss_mib']:>18.1f} {shares}")
     print()
     for name, ok in figures["checks"].items():
         print(f"  {'OK  ' if ok else 'MISS'} {name}")

@@ -55,13 +55,11 @@ def round_trip(count: int = 2000, one_core: bool = False) -> dict[str, Any]:
 
     With ``one_core`` both processes run on the first core this process may use.
     """
-    from sil.transport import free_loopback_port, open_session
-
     allowed = os.sched_getaffinity(0)
     if one_core:
         _pin_process({min(allowed)})  # the echo process inherits it
     try:
-        return _round_trip(count, free_loopback_port, open_session)
+        return _round_trip(count)
     finally:
         _pin_process(allowed)
 
@@ -72,7 +70,9 @@ def _pin_process(cpus: set[int]) -> None:
         os.sched_setaffinity(int(thread), cpus)
 
 
-def _round_trip(count: int, free_loopback_port: Any, open_session: Any) -> dict[str, Any]:
+def _round_trip(count: int) -> dict[str, Any]:
+    from sil.transport import free_loopback_port, open_session
+
     port = free_loopback_port()
     session = open_session("peer", listen=[f"tcp/127.0.0.1:{port}"])
     inbox: queue.SimpleQueue[bytes] = queue.SimpleQueue()
