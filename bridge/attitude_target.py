@@ -1,4 +1,4 @@
-"""MAVLink 2 SET_ATTITUDE_TARGET: the wire form of :class:`controller.types.AttitudeTarget`.
+"""MAVLink 2 SET_ATTITUDE_TARGET: the wire form of :class:`interfaces.types.AttitudeTarget`.
 
 The message is the one an ArduPilot or PX4 autopilot accepts from a companion computer:
 
@@ -27,7 +27,7 @@ from bridge.frames import (
     euler_to_quaternion_ned_frd,
     quaternion_ned_frd_to_euler,
 )
-from controller.types import AttitudeTarget
+from interfaces.types import AttitudeTarget
 
 __all__ = [
     "AUTOPILOT_COMPONENT",

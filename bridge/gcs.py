@@ -144,7 +144,7 @@ class GcsTelemetry:
         Parameters
         ----------
         states : ndarray of shape (n, 12)
-            Simulator states (ENU / FLU, :mod:`controller.types`).
+            Simulator states (ENU / FLU, :mod:`interfaces.types`).
         failsafe : sequence of bool
         targets : sequence of bytes or None
             Each UAV's last SET_ATTITUDE_TARGET frame (for ATTITUDE_TARGET).

@@ -1,9 +1,8 @@
 """The paper's controllers (IMPC, RMPC, SMC), consensus and QP solvers, as a library.
 
-Importing it first pins the floating-point kernels (:mod:`controller.numerics`), so that a run
-is reproduced bit for bit on another machine.
+Pure algorithms: no I/O, and no import of ``fmu``, ``bridge`` or ``sil``.  Importing it first
+pins the floating-point kernels (:mod:`interfaces.numerics`), so that a run is reproduced bit for
+bit on another machine.
 """
 
-from controller.numerics import pin_math_kernels
-
-pin_math_kernels()
+import interfaces  # noqa: F401  - pins the floating-point kernels before NumPy loads

@@ -1,7 +1,7 @@
 """The RS controller (the vehicle's attitude loop): IMPC/RMPC tracking an attitude target.
 
 It plays the autopilot's role (DESIGN.md section 1): at its own period ``T_R`` it tracks the
-latest :class:`~controller.types.AttitudeTarget` and returns the torque-producing inputs
+latest :class:`~interfaces.types.AttitudeTarget` and returns the torque-producing inputs
 ``[U2, U3, U4]`` (section 3.2, eq. 21).  The target is held constant over the window, as in the
 paper: the reference of the error state is ``X_hat_ref = [0; phi_r, theta_r, psi_r]``.
 """
@@ -14,10 +14,10 @@ import numpy as np
 
 from controller.models import augment, rotational_model
 from controller.mpc import FEASIBILITY_TOL, IncrementalMpc, MpcLimits, MpcSolution
+from controller.mpc_tuning import MpcTuning
 from controller.params import QuadrotorParams
-from controller.qp import SolverName
-from controller.tuning import MpcTuning
-from controller.types import AttitudeTarget, rotational_state
+from controller.qp_problem import SolverName
+from interfaces.types import AttitudeTarget, rotational_state
 
 __all__ = ["AttitudeController", "AttitudeControllerBank", "AttitudeLimits"]
 
@@ -206,4 +206,4 @@ class AttitudeControllerBank:
         return self._u.copy(), solved
 
 
-_RS_COLUMNS = np.array([6, 9, 7, 10, 8, 11])  # controller.types.rotational_state, for (n, 12)
+_RS_COLUMNS = np.array([6, 9, 7, 10, 8, 11])  # interfaces.types.rotational_state, for (n, 12)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from controller import _dense_qp
-from controller.qp import QpResult
+from controller.qp_problem import QpResult
 
 __all__ = ["MAX_ROWS", "MAX_VARIABLES", "ActiveSetSolver", "MpcKernel", "fits"]
 

@@ -30,6 +30,7 @@ import scipy.linalg
 
 from controller.dense_qp import FAILED, RELAXED, SOLVED, UNCONSTRAINED, MpcKernel, fits
 from controller.models import AugmentedModel
+from controller.mpc_tuning import MpcTuning
 from controller.qp import (
     ActiveSetKkt,
     QpResult,
@@ -38,7 +39,6 @@ from controller.qp import (
     is_infeasible,
     make_solver,
 )
-from controller.tuning import MpcTuning
 
 __all__ = [
     "FEASIBILITY_TOL",

@@ -23,13 +23,12 @@ Neither raises inside a control loop: a problem it cannot solve is reported in `
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import scipy.linalg
 
-from controller.types import SOLVER_NAMES, SolverName
+from controller.qp_problem import SOLVER_NAMES, QpResult, QpSolver, SolverName
 
 __all__ = [
     "SOLVER_NAMES",
@@ -49,42 +48,6 @@ __all__ = [
 
 
 _KKT_TOL = 1e-9
-
-
-@dataclass(frozen=True)
-class QpResult:
-    """Outcome of one QP solve.
-
-    Attributes
-    ----------
-    z : ndarray
-        The minimiser (meaningful only when ``solved``).
-    solved : bool
-        True when the solver reports an optimal solution.
-    status : str
-        Solver status, for example ``"solved"``, ``"primal infeasible"``, ``"max iterations"``.
-    iterations : int
-        Iterations the solver spent.
-    certificate : ndarray, optional
-        For an infeasible problem, a Farkas certificate ``r >= 0`` with ``Gamma' r = 0`` and
-        ``theta' r < 0`` (see :func:`is_infeasible`): reusable for any other ``theta``.
-    """
-
-    z: np.ndarray
-    solved: bool
-    status: str
-    iterations: int
-    certificate: np.ndarray | None = None
-
-
-class QpSolver(Protocol):
-    """A QP solver set up once with ``H`` and ``Gamma``."""
-
-    name: str
-
-    def solve(self, q: np.ndarray, theta: np.ndarray) -> QpResult:
-        """Minimise ``1/2 z' H z + q' z`` subject to ``Gamma z <= theta``."""
-        ...
 
 
 class ActiveSetKkt:

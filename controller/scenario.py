@@ -2,7 +2,8 @@
 
 A scenario is read from a mapping (the command line loads it from TOML).  Unknown keys, missing
 keys and out-of-range values raise :class:`ScenarioError` naming the key, for example
-``limits.velocity_max_m_s: must be > 0, got -1``.  See ``sil/scenarios/case1.toml`` for the layout.
+``limits.velocity_max_m_s: must be > 0, got -1``.  See ``sil/run/scenarios/case1.toml`` for
+the layout.
 """
 
 from __future__ import annotations

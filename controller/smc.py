@@ -31,7 +31,7 @@ import numpy as np
 
 from controller.params import QuadrotorParams
 from controller.thrust import AttitudeTargetShaper
-from controller.types import (
+from interfaces.types import (
     ANGLE_RATES,
     ANGLES,
     POSITION,

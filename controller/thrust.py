@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.params import QuadrotorParams
-from controller.types import AttitudeTarget
+from interfaces.types import AttitudeTarget
 
 __all__ = ["AttitudeTargetShaper", "ThrustAttitude", "force_to_thrust_attitude"]
 

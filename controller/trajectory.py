@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.types import ReferenceSample
+from interfaces.types import ReferenceSample
 
 __all__ = ["PiecewiseLinear", "Trajectory"]
 

@@ -21,11 +21,11 @@ import numpy as np
 
 from controller.models import augment, translational_model
 from controller.mpc import IncrementalMpc, MpcLimits, MpcSolution
+from controller.mpc_tuning import MpcTuning
 from controller.params import QuadrotorParams
-from controller.qp import SolverName
+from controller.qp_problem import SolverName
 from controller.thrust import AttitudeTargetShaper
-from controller.tuning import MpcTuning
-from controller.types import AttitudeTarget, ReferenceSample, translational_state
+from interfaces.types import AttitudeTarget, ReferenceSample, translational_state
 
 __all__ = ["TranslationalController", "TranslationalLimits"]
 
@@ -115,7 +115,7 @@ class TranslationalController:
         Parameters
         ----------
         state : ndarray of shape (12,)
-            The vehicle state (``controller.types.STATE_NAMES`` order).
+            The vehicle state (``interfaces.types.STATE_NAMES`` order).
         reference : ReferenceSample
             This vehicle's reference at this tick.
         consensus_force_n : ndarray of shape (3,)

@@ -20,8 +20,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from controller.mpc_tuning import MpcKind, MpcTuning
 from controller.smc import SlidingModeGains
-from controller.tuning import MpcKind, MpcTuning
 
 __all__ = ["TUNING_NAMES", "Tuning", "TuningName", "get_tuning"]
 
@@ -39,7 +39,7 @@ class Tuning:
         ``"paper"`` or ``"default"``.
     translational_period_s, attitude_period_s : float
         ``T_T`` and ``T_R``.
-    ts_*, rs_* : MPC parameters of the TS and RS (see :class:`~controller.tuning.MpcTuning`).
+    ts_*, rs_* : MPC parameters of the TS and RS (see :class:`~controller.mpc_tuning.MpcTuning`).
     limit_tilt_rate : bool
         Bound the TS force increments by the roll/pitch rate limit.
     smc : SlidingModeGains

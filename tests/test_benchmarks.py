@@ -6,7 +6,7 @@ import math
 import os
 from pathlib import Path
 
-from benchmarks import bench_controller, bench_fmu, bench_run
+from sil.bench import bench_controller, bench_fmu, bench_run
 
 
 def test_fmu_benchmark_measures_ticks() -> None:
@@ -50,7 +50,7 @@ def test_run_benchmark_times_the_lockstep_loop_without_a_recorder() -> None:
 
 
 def test_transport_floor_times_real_round_trips_on_any_core_and_on_one() -> None:
-    from benchmarks import transport_floor
+    from sil.bench import transport_floor
 
     before = os.sched_getaffinity(0)
     for one_core in (False, True):

@@ -9,7 +9,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.attitude_target import AttitudeTargetCodec, CodecError
-from controller.types import AttitudeTarget
+from interfaces.types import AttitudeTarget
 
 MAX_THRUST = 11.23
 RNG = np.random.default_rng(3)

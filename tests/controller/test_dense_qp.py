@@ -11,8 +11,8 @@ import pytest
 from controller.attitude import AttitudeController, AttitudeControllerBank
 from controller.dense_qp import ActiveSetSolver, fits
 from controller.qp import OsqpSolver, make_solver
-from controller.types import AttitudeTarget
-from sil.scenarios import load_case
+from interfaces.types import AttitudeTarget
+from sil.run.scenario_files import load_case
 from tests.controller.qp_helpers import kkt_violation, random_feasible_qp
 from tests.controller.test_qp import ts_mpc, ts_qp_inputs
 

@@ -13,8 +13,8 @@ import scipy.linalg
 
 from controller.models import AugmentedModel, augment, rotational_model, translational_model
 from controller.mpc import IncrementalMpc, MpcLimits, dlqr
+from controller.mpc_tuning import MpcTuning
 from controller.params import QuadrotorParams
-from controller.tuning import MpcTuning
 from controller.tunings import get_tuning
 
 PARAMS = QuadrotorParams()

@@ -13,7 +13,7 @@ import pytest
 
 from controller.scenario import Scenario
 from controller.tunings import get_tuning
-from sil.closed_loop import fly_in_process
+from sil.run.closed_loop import fly_in_process
 
 DISTURBANCE = [0.4, -0.1, 0.1, 0.3, 0.3, 0.1]
 HOVER = np.array([0.0, 0.0, 1.0])

@@ -11,13 +11,13 @@ import scipy.linalg
 
 from controller.models import augment, translational_model
 from controller.mpc import IncrementalMpc
+from controller.mpc_tuning import MpcTuning
 from controller.params import QuadrotorParams
 from controller.qp import HildrethSolver, OsqpSolver
 from controller.scenario import Scenario
 from controller.translational import TranslationalLimits
-from controller.tuning import MpcTuning
 from controller.tunings import Tuning
-from controller.types import translational_state
+from interfaces.types import translational_state
 from tests.controller.qp_helpers import kkt_violation, random_feasible_qp
 
 N_PROBLEMS = 50

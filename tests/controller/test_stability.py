@@ -7,8 +7,8 @@ import pytest
 
 from controller.models import augment, rotational_model, translational_model
 from controller.mpc import IncrementalMpc, MpcLimits
+from controller.mpc_tuning import MpcTuning
 from controller.params import QuadrotorParams
-from controller.tuning import MpcTuning
 from controller.tunings import get_tuning
 
 PARAMS = QuadrotorParams()

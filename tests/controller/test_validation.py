@@ -13,9 +13,9 @@ import pytest
 
 from controller.models import LinearModel, augment, translational_model
 from controller.mpc import IncrementalMpc, MpcLimits, dlqr
+from controller.mpc_tuning import MpcTuning
 from controller.params import QuadrotorParams
 from controller.scenario import Scenario, ScenarioError
-from controller.tuning import MpcTuning
 
 BASE = dict(
     kind="impc",

@@ -103,7 +103,7 @@ def test_bad_input_is_one_line_and_exit_2(args: tuple[str, ...]) -> None:
 
 
 def test_bad_scenario_names_the_key(tmp_path: Path) -> None:
-    text = (ROOT / "sil/scenarios/case1.toml").read_text()
+    text = (ROOT / "sil/run/scenarios/case1.toml").read_text()
     bad = tmp_path / "bad.toml"
     bad.write_text(text.replace("velocity_max_m_s = 1.5", "velocity_max_m_s = -1.5"))
     out = sil("run", "--scenario", str(bad), "--inprocess")

@@ -25,10 +25,10 @@ from pymavlink.dialects.v20 import common as mavlink2
 from sil_processes import Proc, Processes, pids_with, unique_run_id, wait_until
 
 from bridge.attitude_target import AttitudeTargetCodec
-from sil.logread import read_log
-from sil.messages import Heartbeat, MavlinkFrame, RunEvent, VehicleState
-from sil.scenarios import SCENARIO_DIR
-from sil.transport import free_loopback_port
+from sil.logs.reader import read_log
+from sil.run.messages import Heartbeat, MavlinkFrame, RunEvent, VehicleState
+from sil.run.scenario_files import SCENARIO_DIR
+from sil.run.transport import free_loopback_port
 
 MAX_THRUST_N = 11.23  # case 2's limits.thrust_max_n
 
@@ -47,9 +47,9 @@ class RunWatcher:
     """
 
     def __init__(self, endpoint: str, run_id: str) -> None:
-        from sil.messages import Clock, RunEvent
-        from sil.protocol import split_bundle
-        from sil.transport import Keys, open_session
+        from sil.run.messages import Clock, RunEvent
+        from sil.run.protocol import split_bundle
+        from sil.run.transport import Keys, open_session
 
         self._lock = threading.Lock()
         self.ticks: list[tuple[int, float]] = []

@@ -22,9 +22,9 @@ from sil_processes import ROOT, SIL
 from bridge.frames import enu_to_ned, euler_to_quaternion_ned_frd
 from bridge.frames import ned_euler_from_quaternion as ned_euler
 from bridge.gcs import GUIDED_MODE, Home
-from sil.logread import read_log
-from sil.protocol import decode_state
-from sil.transport import free_loopback_port
+from sil.logs.reader import read_log
+from sil.run.protocol import decode_state
+from sil.run.transport import free_loopback_port
 
 PERIOD_S = 0.05
 DURATION_S = 5.0

@@ -7,16 +7,16 @@ import numpy as np
 import pytest
 
 from controller.tunings import get_tuning
-from sil.envelope import (
+from sil.run.envelope import (
     POSITION_ENVELOPE_M,
     TILT_ENVELOPE_RAD,
     TRACKING_ENVELOPE_M,
     fleet_out_of_bounds,
     state_out_of_bounds,
 )
-from sil.lockstep import ControllerCore
-from sil.protocol import NESTED_BUNDLE, bundle_payload, split_bundle
-from sil.scenarios import load_case
+from sil.run.lockstep import ControllerCore
+from sil.run.protocol import NESTED_BUNDLE, bundle_payload, split_bundle
+from sil.run.scenario_files import load_case
 
 
 def _first_by_rows(states: np.ndarray, refs: np.ndarray, tracked: np.ndarray) -> tuple[int, str]:

@@ -23,11 +23,11 @@ from pymavlink.dialects.v20 import common as mavlink2
 from pymavlink.generator.mavcrc import x25crc
 from sil_processes import ROOT, SIL, Processes, unique_run_id, wait_until
 
-from sil.logread import read_log
-from sil.messages import MavlinkFrame
-from sil.plots import COMPARISON_FIGURES, FLIGHT_FIGURES
-from sil.protocol import split_bundle
-from sil.transport import Keys, free_loopback_port, open_session
+from sil.logs.plots import COMPARISON_FIGURES, FLIGHT_FIGURES
+from sil.logs.reader import read_log
+from sil.run.messages import MavlinkFrame
+from sil.run.protocol import split_bundle
+from sil.run.transport import Keys, free_loopback_port, open_session
 
 DURATION_S = 15.0
 PERIOD_S = 0.05

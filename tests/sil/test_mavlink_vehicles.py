@@ -17,9 +17,9 @@ from pymavlink.dialects.v20 import common as mavlink2
 from sil_processes import Processes, wait_until
 
 from bridge.mavlink_link import MavlinkStream
-from sil.loginfo import summarize_log
-from sil.pilot import state_from_telemetry
-from sil.transport import free_loopback_port
+from sil.logs.info import summarize_log
+from sil.mavlink.pilot import state_from_telemetry
+from sil.run.transport import free_loopback_port
 
 PERIOD_S = 0.05
 
@@ -287,10 +287,10 @@ class FakeVehicle:
 def test_pilot_drops_bad_telemetry_reports_a_lost_link_and_reconnects(tmp_path: Path) -> None:
     import threading
 
-    from sil.pilot import Pilot
-    from sil.runspec import RunSpec
-    from sil.scenarios import SCENARIO_DIR
-    from sil.transport import open_session
+    from sil.mavlink.pilot import Pilot
+    from sil.run.runspec import RunSpec
+    from sil.run.scenario_files import SCENARIO_DIR
+    from sil.run.transport import open_session
 
     port = free_loopback_port()
     spec = RunSpec(run_id="pilot-robust", scenario_toml=(SCENARIO_DIR / "case1.toml").read_text(),

@@ -8,7 +8,7 @@ import numpy as np
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from sil.mcap_writer import MessageWriter
+from sil.logs.mcap_writer import MessageWriter
 
 
 def _write(cls: type[Writer], chunk_size: int, fast: bool = True) -> bytes:

@@ -19,9 +19,10 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from bridge.attitude_target import AttitudeTargetCodec
 from bridge.frames import quaternion_from_rotation, rotation_from_euler
-from controller.types import AttitudeTarget
-from sil.logread import LogError, LogMessage, decode, read_log
-from sil.messages import (
+from interfaces.types import AttitudeTarget
+from sil.logs.reader import LogError, LogMessage, decode, read_log
+from sil.logs.recording import FlightRecorder, RecordingError, quaternion_xyzw_from_euler
+from sil.run.messages import (
     Clock,
     ControllerDiagnostics,
     Heartbeat,
@@ -31,7 +32,6 @@ from sil.messages import (
     VehicleInputs,
     VehicleState,
 )
-from sil.recording import FlightRecorder, RecordingError, quaternion_xyzw_from_euler
 
 ROOT = Path(__file__).resolve().parents[2]
 N_UAVS, TICKS, DT_NS, MAX_THRUST = 3, 200, 10_000_000, 11.23
@@ -333,7 +333,7 @@ def test_killed_writer_leaves_a_readable_prefix(tmp_path: Path) -> None:
     script = (
         "import os, pickle, sys\n"
         "from pathlib import Path\n"
-        "from sil.recording import FlightRecorder\n"
+        "from sil.logs.recording import FlightRecorder\n"
         "entries = pickle.loads(Path(sys.argv[1]).read_bytes())\n"
         "rec = FlightRecorder(Path(sys.argv[2]), metadata={'run': {'k': 'v'}}, n_uavs=3,\n"
         "                     chunk_size=32 * 1024)\n"

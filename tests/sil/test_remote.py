@@ -21,9 +21,9 @@ import pytest
 import zenoh
 
 from sil.cli import build_parser
-from sil.logread import decode, read_log
-from sil.summary import flight_from_log
-from sil.transport import free_loopback_port
+from sil.logs.reader import decode, read_log
+from sil.logs.summary import flight_from_log
+from sil.run.transport import free_loopback_port
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs" / "zenoh-auth"

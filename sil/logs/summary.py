@@ -1,0 +1,125 @@
+"""A flight's time series read back from its log (the summary of ``sil run`` comes from here)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from sil.logs.reader import LogContents, LogError, decode, read_log
+from sil.logs.recording import METADATA_NAME
+from sil.run.closed_loop import TARGET_FIELDS, FlightResult
+from sil.run.messages import RunEvent
+from sil.run.protocol import decode_state
+from sil.run.runspec import RunSpec
+from sil.run.uav import TickDiagnostics
+
+__all__ = ["flight_from_contents", "flight_from_log"]
+
+
+def flight_from_log(path: Path) -> tuple[FlightResult, list[str]]:
+    """Rebuild a :class:`FlightResult` from a flight log; also return its events as text.
+
+    Raises
+    ------
+    sil.logs.reader.LogError
+        When the file is not a readable flight log.
+    """
+    return flight_from_contents(read_log(path))
+
+
+def flight_from_contents(
+    log: LogContents, scenario_only: bool = True
+) -> tuple[FlightResult, list[str]]:
+    """As :func:`flight_from_log`, for a log already opened with :func:`read_log`.
+
+    A ``sil fly`` log also holds take-off and landing.  With ``scenario_only`` (the default)
+    the flight is its scenario phase, from the common "flying" tick to the first "landing",
+    with times counted from the scenario's start; otherwise every tick.
+    """
+    try:
+        spec = RunSpec.from_json(log.metadata["spec"]["json"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise LogError(f"{log.path} has no readable run configuration: {exc}") from None
+    scenario, tuning = spec.scenario(), spec.tuning_object()
+    n = int(log.metadata[METADATA_NAME]["n_uavs"])
+    states: dict[int, np.ndarray] = {}
+    present: dict[int, int] = {}  # tick -> UAVs whose state it has
+    refs: dict[int, np.ndarray] = {}
+    peaks: dict[int, np.ndarray] = {}
+    targets: dict[int, np.ndarray] = {}
+    diags: dict[int, list[TickDiagnostics | None]] = {}
+    events: list[str] = []
+    phase: dict[str, list[int]] = {"flying": [], "landing": []}
+    stop_reason = ""
+    completed = False
+    topics = [f"uav/{i}/{leaf}" for i in range(1, n + 1) for leaf in ("state", "diag", "inputs")]
+    topics += [f"uav{i}/attitude_target/decoded" for i in range(1, n + 1)]
+    for message in log.messages([*topics, "event"]):
+        parts = message.topic.strip("/").split("/")
+        if parts[0] == "event":
+            event = RunEvent.FromString(message.data)
+            who = f"UAV {event.uav}: " if event.uav else ""
+            events.append(f"t = {event.time_s:.2f} s  {event.kind}  {who}{event.text}")
+            if event.kind in phase:
+                phase[event.kind].append(round(event.time_s / tuning.translational_period_s))
+            if event.kind == "stopped":
+                stop_reason = event.text
+            if event.kind == "end":
+                completed = event.text == "completed"
+                if not completed and not stop_reason:
+                    stop_reason = f"the run ended {event.text}"
+            continue
+        if parts[0] == "uav":
+            uav, leaf = int(parts[1]) - 1, "/".join(parts[2:])
+        else:  # uav<i>/attitude_target/decoded
+            uav, leaf = int(parts[0].removeprefix("uav")) - 1, "/".join(parts[1:])
+        if leaf == "state":
+            tick, _, _, state, _ = decode_state(message.data)
+            states.setdefault(tick, np.zeros((n, 12)))[uav] = state
+            present[tick] = present.get(tick, 0) + 1
+            continue
+        value = decode(message)
+        tick = int(value["tick"] if isinstance(value, dict) else value.tick)
+        if leaf == "diag":
+            refs.setdefault(tick, np.zeros((n, 3)))[uav] = (value.ref_x, value.ref_y, value.ref_z)
+            diags.setdefault(tick, [None] * n)[uav] = TickDiagnostics(
+                value.status, value.solved, value.iterations, value.active_constraints, value.cost
+            )
+        elif leaf == "inputs":
+            peaks.setdefault(tick, np.zeros((n, 4)))[uav] = (
+                value.peak_thrust_n, value.peak_u2, value.peak_u3, value.peak_u4
+            )
+        elif leaf == "attitude_target/decoded" and value.get("valid"):
+            row = targets.setdefault(tick, np.zeros((n, len(TARGET_FIELDS))))
+            row[uav] = [
+                np.radians(value["roll_deg"]), np.radians(value["pitch_deg"]),
+                np.radians(value["yaw_deg"]), np.radians(value["roll_rate_deg_s"]),
+                np.radians(value["pitch_rate_deg_s"]), np.radians(value["yaw_rate_deg_s"]),
+                value["thrust_n"],
+            ]
+    # A flight of external vehicles (sil fly) has no actuator reports: its ticks are those with
+    # every UAV's state (a pilot that fell behind skips ticks).
+    ticks = (sorted(t for t in states if t in peaks) if peaks
+             else sorted(t for t in states if present[t] == n))
+    start = 0
+    flown_by_pilots = log.metadata.get("run", {}).get("flown_by") == "sil fly"
+    if scenario_only and flown_by_pilots and phase["flying"]:
+        start = max(phase["flying"])
+        end = min(phase["landing"], default=ticks[-1] + 1 if ticks else start)
+        ticks = [t for t in ticks if start <= t < end]
+    empty = TickDiagnostics("no command", False, 0, 0, 0.0)
+    result = FlightResult(
+        scenario, tuning, spec.controller,
+        (np.array(ticks, dtype=float) - start) * tuning.translational_period_s,
+        np.array([states[t] for t in ticks]).reshape(len(ticks), n, 12),
+        np.array([refs.get(t, np.full((n, 3), np.nan)) for t in ticks]).reshape(len(ticks), n, 3),
+        np.array([targets.get(t, np.zeros((n, len(TARGET_FIELDS)))) for t in ticks]).reshape(
+            len(ticks), n, len(TARGET_FIELDS)
+        ),
+        np.array([peaks.get(t, np.zeros((n, 4))) for t in ticks]).reshape(len(ticks), n, 4),
+        [[d or empty for d in diags.get(t, [None] * n)] for t in ticks],
+        completed=completed,
+        stop_reason=stop_reason or ("" if completed else "the log ends before the run's end"),
+    )
+    return result, events

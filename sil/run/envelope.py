@@ -1,0 +1,74 @@
+"""The envelope in which the plant model is trusted; a run stops cleanly outside it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from interfaces.types import ANGLES, POSITION
+
+__all__ = [
+    "POSITION_ENVELOPE_M",
+    "TILT_ENVELOPE_RAD",
+    "TRACKING_ENVELOPE_M",
+    "fleet_out_of_bounds",
+    "state_out_of_bounds",
+]
+
+#: Tilt beyond which a run is stopped: the model's Euler angles are singular at pi/2.
+TILT_ENVELOPE_RAD = 0.5 * math.pi * 0.98
+POSITION_ENVELOPE_M = 1000.0
+#: Distance from its reference at which a vehicle is considered to have diverged.
+TRACKING_ENVELOPE_M = 50.0
+
+
+def state_out_of_bounds(state: np.ndarray, reference_m: np.ndarray | None = None) -> str:
+    """A reason when a state has left the envelope the model is valid in, else ``""``.
+
+    With ``reference_m`` a vehicle more than :data:`TRACKING_ENVELOPE_M` from its reference has
+    diverged (the run stops rather than fly on meaninglessly).
+    """
+    if not np.all(np.isfinite(state)):
+        return "non-finite state"
+    tilt = np.max(np.abs(state[ANGLES][:2]))
+    if tilt > TILT_ENVELOPE_RAD:
+        return f"tilt {tilt:.2f} rad beyond {TILT_ENVELOPE_RAD:.2f} rad"
+    if np.max(np.abs(state[POSITION])) > POSITION_ENVELOPE_M:
+        return f"position beyond {POSITION_ENVELOPE_M:.0f} m"
+    if reference_m is not None:
+        error = float(np.linalg.norm(state[POSITION] - reference_m))
+        if error > TRACKING_ENVELOPE_M:
+            return f"diverged: {error:.1f} m from its reference (> {TRACKING_ENVELOPE_M:.0f} m)"
+    return ""
+
+
+def fleet_out_of_bounds(
+    states: np.ndarray, references_m: np.ndarray, tracked: np.ndarray
+) -> tuple[int, str]:
+    """The first vehicle outside the envelope and why, else ``(-1, "")``.
+
+    Every vehicle at once (a world checks its whole fleet every tick): the same verdicts as
+    :func:`state_out_of_bounds` on each row, whose reason text it returns.
+
+    Parameters
+    ----------
+    states : ndarray of shape (n, 12)
+    references_m : ndarray of shape (n, 3)
+        Each vehicle's reference position.
+    tracked : ndarray of bool, shape (n,)
+        Whether a vehicle's distance from its reference counts (not in failsafe, say).
+    """
+    error = states[:, POSITION] - references_m
+    suspect = (
+        ~np.isfinite(states).all(axis=1)
+        | (np.abs(states[:, ANGLES][:, :2]).max(axis=1) > TILT_ENVELOPE_RAD)
+        | (np.abs(states[:, POSITION]).max(axis=1) > POSITION_ENVELOPE_M)
+        # A margin below the threshold: rounding never hides a vehicle from the exact test.
+        | (tracked & ((error * error).sum(axis=1) > (TRACKING_ENVELOPE_M - 1e-6) ** 2))
+    )
+    for i in np.flatnonzero(suspect):
+        reason = state_out_of_bounds(states[i], references_m[i] if tracked[i] else None)
+        if reason:
+            return int(i), reason
+    return -1, ""

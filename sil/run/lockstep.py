@@ -1,0 +1,384 @@
+"""The two sides of a lockstep run, independent of how they talk.
+
+:class:`WorldCore` owns the simulation clock, the N vehicles (attitude loop + plant FMU) and the
+rules for commands (wrong system id, missing or late commands, failsafe).  :class:`ControllerCore`
+is one UAV's companion computer.  They exchange only payload bytes (``sil.run.protocol``): the
+in-process run wires them with function calls, the distributed run with Zenoh — so both produce the
+same bytes, tick for tick.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from bridge.attitude_target import AttitudeTargetCodec, CodecError
+from controller.qp_problem import SolverName
+from controller.scenario import Scenario
+from controller.tunings import Tuning
+from fmu.plant import QuadrotorPlant, open_fleet
+from interfaces.types import POSITION, AttitudeTarget
+from sil.run.envelope import fleet_out_of_bounds
+from sil.run.protocol import (
+    CompanionLink,
+    clock_payload,
+    decode_attitude_target,
+    diagnostics_payload,
+    event_payload,
+    inputs_payload,
+    state_batch_payload,
+    state_payload,
+    timing_payload,
+)
+from sil.run.uav import Companion, CompanionOutput, ControllerKind, Fleet, VehiclePlantError
+
+__all__ = ["ControllerCore", "Publication", "WorldCore"]
+
+
+@dataclass(frozen=True)
+class Publication:
+    """One message to publish: ``topic`` relative to ``sil/<run>/``."""
+
+    topic: str
+    payload: bytes
+
+
+def uav_topic(uav: int, leaf: str) -> str:
+    """``uav/<uav>/<leaf>``."""
+    return f"uav/{uav}/{leaf}"
+
+
+class ControllerCore:
+    """UAV ``uav``'s companion computer (1-based id) as a function of state payloads.
+
+    Parameters
+    ----------
+    uav : int
+        1-based UAV id (also its MAVLink system id).
+    n_uavs, scenario, tuning, kind, solver
+        The run's configuration.
+    """
+
+    def __init__(
+        self,
+        uav: int,
+        n_uavs: int,
+        scenario: Scenario,
+        tuning: Tuning,
+        kind: ControllerKind,
+        solver: SolverName = "active-set",
+    ) -> None:
+        self.uav = uav
+        self.companion = Companion(uav - 1, n_uavs, scenario, tuning, kind, solver)
+        self.link = CompanionLink(uav, scenario.nominal.max_thrust_n, tuning.translational_period_s)
+        self.period_s = tuning.translational_period_s
+        self.n_uavs = n_uavs
+        #: The UAVs whose states this controller needs (itself and its neighbours), 1-based.
+        self.sources = tuple(sorted({uav, *(j + 1 for j in self.companion.neighbours)}))
+        self._source_rows = np.array(self.sources) - 1
+        self.last_output: CompanionOutput | None = None
+        #: Maps the target before it is encoded (``sil fly --thrust-mode``); None: as computed.
+        self.target_map: Callable[[AttitudeTarget, np.ndarray], AttitudeTarget] | None = None
+
+    def on_tick(self, tick: int, states: Mapping[int, np.ndarray]) -> list[Publication]:
+        """Publications for ``tick`` given the states of :attr:`sources` (1-based keys).
+
+        The attitude target comes last (the order in which a bundle carries and a log records
+        them).
+        """
+        started = time.perf_counter_ns()
+        positions = np.zeros((self.n_uavs, 3))
+        for j, state in states.items():
+            positions[j - 1] = state[POSITION]
+        return self._publications(tick, states[self.uav], positions, started)
+
+    def on_state_batch(self, tick: int, states: np.ndarray) -> list[Publication]:
+        """:meth:`on_tick` from every UAV's state at ``tick``, shape (n, 12), as the world sends
+        them (only the rows of :attr:`sources` are read)."""
+        started = time.perf_counter_ns()
+        positions = np.zeros((self.n_uavs, 3))
+        positions[self._source_rows] = states[self._source_rows, POSITION]
+        return self._publications(tick, states[self.uav - 1], positions, started)
+
+    def _publications(
+        self, tick: int, own_state: np.ndarray, positions: np.ndarray, started: int
+    ) -> list[Publication]:
+        output = self.companion.tick(tick, own_state, positions)
+        self.last_output = output
+        t = tick * self.period_s
+        sent = output.target
+        if self.target_map is not None:
+            sent = self.target_map(sent, own_state)
+        target = self.link.attitude_target(tick, t, sent)
+        elapsed_us = (time.perf_counter_ns() - started) / 1e3
+        out = [
+            Publication(uav_topic(self.uav, "diag"), diagnostics_payload(tick, self.uav, output)),
+            Publication(uav_topic(self.uav, "timing"), timing_payload(tick, self.uav, elapsed_us)),
+        ]
+        heartbeat = self.link.heartbeat(tick)
+        if heartbeat is not None:
+            out.append(Publication(uav_topic(self.uav, "heartbeat"), heartbeat))
+        out.append(Publication(uav_topic(self.uav, "attitude_target"), target))
+        return out
+
+
+@dataclass
+class _VehicleSlot:
+    codec: AttitudeTargetCodec
+    target: AttitudeTarget
+    last_command_s: float = 0.0
+    failsafe: bool = False
+    lost: bool = False
+    grounded: bool = False  # disarmed on the ground: not flown, no command timeout
+    peaks: np.ndarray = field(default_factory=lambda: np.zeros(4))
+
+
+@dataclass
+class WorldStep:
+    """What one :meth:`WorldCore.step` produced."""
+
+    publications: list[Publication] = field(default_factory=list)
+    stop_reason: str = ""
+
+
+class WorldCore:
+    """The simulated world: clock, N vehicles, command rules.
+
+    Parameters
+    ----------
+    scenario, tuning, n_uavs, kind, solver
+        The run's configuration (the attitude loop follows ``kind``).
+    fmu_path : Path, optional
+        The plant FMU (built on first use when omitted).
+    command_timeout_s : float
+        Simulated seconds without a valid command after which a vehicle enters failsafe
+        (level attitude, hover thrust), as ArduPilot's GUID_TIMEOUT.
+    duration_s : float, optional
+        Override of the scenario's duration.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        tuning: Tuning,
+        n_uavs: int,
+        kind: ControllerKind,
+        solver: SolverName = "active-set",
+        fmu_path: Path | None = None,
+        command_timeout_s: float = 3.0,
+        duration_s: float | None = None,
+    ) -> None:
+        if n_uavs < 1:
+            raise ValueError(f"a formation needs at least one UAV, got {n_uavs}")
+        self.scenario, self.tuning, self.n_uavs = scenario, tuning, n_uavs
+        self.period_s = tuning.translational_period_s
+        duration = scenario.duration_s if duration_s is None else duration_s
+        self.n_ticks = (
+            math.floor(duration / self.period_s + 1e-9) if math.isfinite(duration) else 2**62
+        )
+        self.command_timeout_s = command_timeout_s
+        initial = scenario.initial_positions(n_uavs)
+        parameters = []
+        for i in range(n_uavs):
+            p = scenario.plant.fmu_parameters()
+            p.update(x0=initial[i, 0], y0=initial[i, 1], z0=initial[i, 2])
+            p["h_internal"] = min(1e-3, tuning.attitude_period_s)
+            parameters.append(p)
+        self._plants: list[QuadrotorPlant] = open_fleet(n_uavs, fmu_path, parameters)
+        graph = scenario.formation(n_uavs)
+        self._offsets = np.array([graph.reference_offset(i) for i in range(n_uavs)])
+        hover = scenario.nominal.hover_thrust_n
+        self._failsafe_target = AttitudeTarget.level(hover, scenario.nominal.max_thrust_n)
+        try:
+            self._fleet = Fleet(self._plants, scenario, tuning, kind, solver)
+            self._slots = [
+                _VehicleSlot(
+                    AttitudeTargetCodec(i + 1, scenario.plant.max_thrust_n),
+                    self._failsafe_target,
+                )
+                for i in range(n_uavs)
+            ]
+        except BaseException:
+            self.close()
+            raise
+        self.tick = 0
+        #: Whether the 50 m tracking envelope applies (not for vehicles flown from outside).
+        self.track_reference = True
+
+    @property
+    def time_s(self) -> float:
+        """Simulation time of the current tick."""
+        return self.tick * self.period_s
+
+    @property
+    def finished(self) -> bool:
+        """All ticks flown."""
+        return self.tick >= self.n_ticks
+
+    def states(self) -> np.ndarray:
+        """Current states, shape (N, 12)."""
+        return self._fleet.states.copy()
+
+    def publish_tick(self) -> list[Publication]:
+        """The clock and every UAV's state at the current tick."""
+        t = self.time_s
+        out = [self.clock()]
+        for i, slot in enumerate(self._slots):
+            out.append(
+                Publication(
+                    uav_topic(i + 1, "state"),
+                    state_payload(self.tick, t, i + 1, self._fleet.states[i], slot.failsafe),
+                )
+            )
+        return out
+
+    def clock(self) -> Publication:
+        """The clock message of the current tick."""
+        return Publication("clock", clock_payload(self.tick, self.time_s))
+
+    def state_batch(self) -> bytes:
+        """Every UAV's state at the current tick in one payload (what goes on the wire)."""
+        return state_batch_payload(
+            self.tick, self.time_s, self._fleet.states, [slot.failsafe for slot in self._slots]
+        )
+
+    def event(self, kind: str, text: str, uav: int = 0) -> Publication:
+        """A run event at the current time."""
+        return Publication("event", event_payload(self.time_s, kind, text, uav))
+
+    def mark_lost(self, uav: int, reason: str) -> Publication | None:
+        """UAV ``uav``'s controller is gone: failsafe from now on. ``None`` if already known."""
+        slot = self._slots[uav - 1]
+        if slot.lost:
+            return None
+        slot.lost = True
+        slot.failsafe = True
+        slot.target = self._failsafe_target
+        return self.event("controller_lost", reason, uav)
+
+    def set_grounded(self, uav: int, grounded: bool) -> None:
+        """Hold UAV ``uav`` where it is (disarmed on the ground), or release it (armed).
+
+        A released vehicle flies the failsafe target (level, hover thrust) until its first
+        command, and its command timeout starts now.
+        """
+        slot = self._slots[uav - 1]
+        slot.grounded = grounded
+        slot.target = self._failsafe_target
+        slot.last_command_s = self.time_s
+        slot.failsafe = False
+
+    def is_failsafe(self, uav: int) -> bool:
+        """Whether UAV ``uav`` flies the failsafe target now."""
+        return self._slots[uav - 1].failsafe
+
+    def is_grounded(self, uav: int) -> bool:
+        """Whether UAV ``uav`` is held on the ground."""
+        return self._slots[uav - 1].grounded
+
+    def is_lost(self, uav: int) -> bool:
+        """Whether UAV ``uav``'s controller has been declared lost."""
+        return self._slots[uav - 1].lost
+
+    def step(self, commands: Mapping[int, bytes]) -> WorldStep:
+        """Apply this tick's commands (1-based UAV -> attitude-target payload) and fly one period.
+
+        A UAV without a (valid) command keeps its last target; past ``command_timeout_s`` it
+        flies the failsafe target.  The step ends with the actuator report of every UAV.
+        """
+        result = WorldStep()
+        t = self.time_s
+        for i, slot in enumerate(self._slots):
+            uav = i + 1
+            payload = commands.get(uav)
+            if payload is not None and not slot.lost:
+                accepted = self._accept(uav, slot, payload, result)
+                if accepted is not None:
+                    if slot.failsafe:
+                        result.publications.append(
+                            self.event("failsafe_exit", "commands resumed", uav)
+                        )
+                    slot.target, slot.last_command_s, slot.failsafe = accepted, t, False
+            if slot.grounded:
+                continue
+            if not slot.failsafe and t - slot.last_command_s >= self.command_timeout_s:
+                slot.failsafe, slot.target = True, self._failsafe_target
+                result.publications.append(
+                    self.event(
+                        "failsafe",
+                        f"no command for {t - slot.last_command_s:.2f} s: level, hover thrust",
+                        uav,
+                    )
+                )
+        held = {
+            i: (self._plants[i].snapshot(), self._fleet.states[i].copy())
+            for i, slot in enumerate(self._slots) if slot.grounded
+        }
+        try:
+            peaks = self._fleet.fly([slot.target for slot in self._slots], t)
+            for i, (blob, state) in held.items():  # on the ground: nothing moved
+                self._plants[i].restore(blob)
+                self._fleet.states[i] = state
+                peaks[i] = 0.0
+        except VehiclePlantError as exc:
+            result.stop_reason = f"UAV {exc.index + 1}: plant error at t = {t:.2f} s: {exc}"
+            return result
+        for i, slot in enumerate(self._slots):
+            slot.peaks = peaks[i].copy()
+            result.publications.append(
+                Publication(
+                    uav_topic(i + 1, "inputs"),
+                    inputs_payload(
+                        self.tick, i + 1, slot.peaks, int(self._fleet.attitude_failures[i]),
+                        slot.failsafe,
+                    ),
+                )
+            )
+        self.tick += 1
+        # A vehicle in failsafe hovers instead of tracking: only its physical envelope counts.
+        tracked = np.array([not slot.failsafe and self.track_reference for slot in self._slots])
+        leader = self.scenario.trajectory.sample(self.time_s).position_m
+        index, reason = fleet_out_of_bounds(self._fleet.states, leader + self._offsets, tracked)
+        if reason:
+            result.stop_reason = f"UAV {index + 1}: {reason} at t = {self.time_s:.2f} s"
+        return result
+
+    def _accept(
+        self, uav: int, slot: _VehicleSlot, payload: bytes, result: WorldStep
+    ) -> AttitudeTarget | None:
+        try:
+            tick, sender, decoded = decode_attitude_target(payload, slot.codec)
+        except (CodecError, ValueError) as exc:
+            result.publications.append(self.event("command_rejected", str(exc), uav))
+            return None
+        problem = ""
+        if decoded.target_system != uav or sender != uav:  # type: ignore[attr-defined]
+            problem = f"addressed to system {decoded.target_system}"  # type: ignore[attr-defined]
+        elif tick > self.tick:
+            problem = f"command for future tick {tick}"
+        if problem:
+            result.publications.append(self.event("command_rejected", problem, uav))
+            return None
+        return decoded.target  # type: ignore[attr-defined]
+
+    def applied_target(self, uav: int) -> AttitudeTarget:
+        """The target UAV ``uav`` flew in the last step (as decoded from the wire)."""
+        return self._slots[uav - 1].target
+
+    def last_peaks(self, uav: int) -> np.ndarray:
+        """Peak ``|U1..U4|`` of UAV ``uav`` over the last step."""
+        return self._slots[uav - 1].peaks
+
+    def attitude_qp_failures(self) -> int:
+        """Attitude-loop QPs that could not be solved, over all vehicles."""
+        return int(self._fleet.attitude_failures.sum())
+
+    def close(self) -> None:
+        """Free the plant instances."""
+        for plant in self._plants:
+            plant.close()

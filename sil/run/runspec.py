@@ -1,0 +1,79 @@
+"""What every process of a run must agree on, passed from the world to whoever joins."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from dataclasses import asdict, dataclass, replace
+
+from controller.scenario import Scenario
+from controller.tunings import Tuning, get_tuning
+
+__all__ = ["RunSpec"]
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """The configuration of one run.
+
+    Attributes
+    ----------
+    run_id : str
+        Namespaces the key expressions, ``sil/<run_id>/...``.
+    scenario_toml : str
+        The scenario file's text (controllers elsewhere build the same scenario from it).
+    scenario_source : str
+        Where it came from (``case2`` or a path), for people.
+    n_uavs : int
+    controller : str
+        ``impc``, ``rmpc`` or ``smc``.
+    tuning : str
+        ``default`` or ``paper``.
+    solver : str
+        ``active-set``, ``osqp`` or ``hildreth`` (``interfaces.types.SOLVER_NAMES``).
+    duration_s : float or None
+        Override of the scenario's duration.
+    realtime_factor : float or None
+        ``None`` for lockstep.
+    formation_shape, formation_size_m, topology : optional
+        Overrides of the scenario's formation (``--formation``, ``--formation-size``,
+        ``--topology``).
+    """
+
+    run_id: str
+    scenario_toml: str
+    scenario_source: str
+    n_uavs: int
+    controller: str
+    tuning: str
+    solver: str
+    duration_s: float | None = None
+    realtime_factor: float | None = None
+    formation_shape: str | None = None
+    formation_size_m: float | None = None
+    topology: str | None = None
+
+    def scenario(self) -> Scenario:
+        """The scenario, parsed and validated, with the formation overrides applied."""
+        scenario = Scenario.from_mapping(tomllib.loads(self.scenario_toml))
+        overrides: dict[str, object] = {}
+        if self.formation_shape is not None:
+            overrides["shape"] = self.formation_shape
+        if self.formation_size_m is not None:
+            overrides["size_m"] = self.formation_size_m
+        if self.topology is not None:
+            overrides["topology"] = self.topology
+        return replace(scenario, **overrides) if overrides else scenario
+
+    def tuning_object(self) -> Tuning:
+        """The tuning."""
+        return get_tuning(self.tuning)
+
+    def to_json(self) -> str:
+        """Serialised form (sorted keys: the same spec gives the same bytes)."""
+        return json.dumps(asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str | bytes) -> RunSpec:
+        """Parse :meth:`to_json` output."""
+        return cls(**json.loads(text))

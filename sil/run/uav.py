@@ -1,0 +1,255 @@
+"""The two halves of one simulated UAV, shared by the in-process and the distributed runs.
+
+- :class:`Companion` is the companion computer: the TS controller (IMPC, RMPC or the SMC outer
+  loop) plus the consensus term, turning states into an :class:`AttitudeTarget` each TS tick.
+- :class:`Vehicle` is the autopilot plus airframe: the attitude loop (the RS of the chosen
+  controller) at its own rate driving one plant FMU.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from controller.attitude import AttitudeControllerBank
+from controller.mpc import MpcSolution
+from controller.qp_problem import SolverName
+from controller.scenario import Scenario
+from controller.smc import SlidingModeAttitude, SlidingModePosition
+from controller.translational import TranslationalController, TranslationalLimits
+from controller.tunings import Tuning
+from fmu.plant import PlantError, QuadrotorPlant
+from interfaces.types import POSITION, AttitudeTarget
+
+__all__ = [
+    "CONTROLLER_KINDS",
+    "Companion",
+    "CompanionOutput",
+    "ControllerKind",
+    "Fleet",
+    "TickDiagnostics",
+    "VehiclePlantError",
+    "translational_limits",
+]
+
+ControllerKind = Literal["impc", "rmpc", "smc"]
+CONTROLLER_KINDS: tuple[ControllerKind, ...] = ("impc", "rmpc", "smc")
+
+CONTROL_INPUTS = ("thrust", "torque_roll", "torque_pitch", "torque_yaw")
+DISTURBANCE_INPUTS = ("dist_roll", "dist_pitch", "dist_yaw", "dist_x", "dist_y", "dist_z")
+
+
+@dataclass(frozen=True)
+class CompanionOutput:
+    """What a companion produces at one tick."""
+
+    target: AttitudeTarget
+    diagnostics: TickDiagnostics
+    reference_m: np.ndarray
+    consensus_n: np.ndarray
+
+
+@dataclass(frozen=True)
+class TickDiagnostics:
+    """What one controller reports about one tick (empty QP fields for the SMC)."""
+
+    status: str
+    solved: bool
+    iterations: int
+    active_constraints: int
+    cost: float
+
+    @classmethod
+    def of(cls, solution: MpcSolution | None) -> TickDiagnostics:
+        """From an MPC solution (``None``: a controller without a QP)."""
+        if solution is None:
+            return cls("no qp", True, 0, 0, 0.0)
+        return cls(
+            solution.status, solution.solved, solution.iterations, len(solution.active),
+            solution.cost,
+        )
+
+
+def translational_limits(scenario: Scenario, tuning: Tuning) -> TranslationalLimits:
+    """The TS bounds of a scenario under a tuning (rate-limited force increments if asked)."""
+    step = np.inf
+    if tuning.limit_tilt_rate:
+        step = (
+            scenario.nominal.hover_thrust_n
+            * scenario.limits.roll_pitch_rate_max_rad_s
+            * tuning.translational_period_s
+        )
+    return TranslationalLimits(
+        velocity_max_m_s=scenario.limits.velocity_max_m_s,
+        max_tilt_rad=scenario.limits.command_tilt_max_rad,
+        force_step_max_n=(step, step, np.inf),
+    )
+
+
+class Companion:
+    """TS controller of UAV ``index`` (0-based) in a formation of ``n_uavs``.
+
+    Parameters
+    ----------
+    index : int
+        The UAV (0 is the leader, UAV 1).
+    n_uavs : int
+        Formation size.
+    scenario : Scenario
+    tuning : Tuning
+    kind : {"impc", "rmpc", "smc"}
+    solver : {"active-set", "osqp", "hildreth"}
+    """
+
+    def __init__(
+        self,
+        index: int,
+        n_uavs: int,
+        scenario: Scenario,
+        tuning: Tuning,
+        kind: ControllerKind,
+        solver: SolverName = "active-set",
+    ) -> None:
+        if kind not in CONTROLLER_KINDS:
+            raise ValueError(f"unknown controller {kind!r}: use impc, rmpc or smc")
+        self.index, self.scenario, self.tuning, self.kind = index, scenario, tuning, kind
+        self.graph = scenario.formation(n_uavs)
+        self.offset_m = self.graph.reference_offset(index)
+        self.neighbours = self.graph.neighbours(index)
+        limits = translational_limits(scenario, tuning)
+        self._mpc: TranslationalController | None = None
+        self._smc: SlidingModePosition | None = None
+        if kind == "smc":
+            self._smc = SlidingModePosition(
+                scenario.nominal, tuning.smc, tuning.translational_period_s, limits.max_tilt_rad
+            )
+        else:
+            self._mpc = TranslationalController(
+                scenario.nominal, tuning.translational(kind), limits, solver
+            )
+
+    def reference(self, t: float) -> np.ndarray:
+        """This UAV's reference position at ``t``."""
+        return self.scenario.trajectory.sample(t, self.offset_m).position_m
+
+    def tick(self, k: int, own_state: np.ndarray, positions_m: np.ndarray) -> CompanionOutput:
+        """One TS tick ``k``.
+
+        Parameters
+        ----------
+        k : int
+            Tick number (``t = k T_T``).
+        own_state : ndarray of shape (12,)
+            This UAV's state.
+        positions_m : ndarray of shape (n, 3)
+            Positions of all UAVs at tick ``k`` (only the neighbours' rows are read).
+        """
+        t = k * self.tuning.translational_period_s
+        reference = self.scenario.trajectory.sample(t, self.offset_m)
+        positions = positions_m.copy()
+        positions[self.index] = own_state[POSITION]
+        u_c = self.graph.consensus_force(self.index, positions)
+        if self._smc is not None:
+            target = self._smc.step(own_state, reference, u_c)
+            diagnostics = TickDiagnostics.of(None)
+        else:
+            assert self._mpc is not None
+            target, solution = self._mpc.step(own_state, reference, u_c)
+            diagnostics = TickDiagnostics.of(solution)
+        return CompanionOutput(target, diagnostics, reference.position_m, u_c)
+
+
+class VehiclePlantError(PlantError):
+    """A plant FMU failed; ``index`` is the (0-based) vehicle."""
+
+    def __init__(self, index: int, error: PlantError) -> None:
+        super().__init__(str(error))
+        self.index = index
+
+
+class Fleet:
+    """The autopilots and airframes of a world: attitude loops plus plant FMUs.
+
+    The attitude loops of the MPC controllers step together (:class:`AttitudeControllerBank`);
+    the SMC's inner loops one by one.
+
+    Parameters
+    ----------
+    plants : list of QuadrotorPlant
+        One plant instance per vehicle (started at its initial position).
+    scenario, tuning, kind, solver
+        As for :class:`Companion`.
+    """
+
+    def __init__(
+        self,
+        plants: list[QuadrotorPlant],
+        scenario: Scenario,
+        tuning: Tuning,
+        kind: ControllerKind,
+        solver: SolverName = "active-set",
+    ) -> None:
+        self.plants, self.scenario, self.tuning = plants, scenario, tuning
+        n = len(plants)
+        limits = scenario.limits.attitude_limits()
+        self._bank: AttitudeControllerBank | None = None
+        self._smc: list[SlidingModeAttitude] = []
+        if kind == "smc":
+            self._smc = [
+                SlidingModeAttitude(scenario.nominal, tuning.smc, limits.mpc_limits().input_max)
+                for _ in range(n)
+            ]
+        else:
+            self._bank = AttitudeControllerBank(
+                scenario.nominal, tuning.rotational(kind), limits, n, solver
+            )
+        self._controls = [plant.bind_inputs(CONTROL_INPUTS) for plant in plants]
+        self._disturbance_ports = [plant.bind_inputs(DISTURBANCE_INPUTS) for plant in plants]
+        self.states = np.array([plant.read_outputs() for plant in plants])
+        self._inputs = np.zeros((n, 4))
+        self._last_disturbance: np.ndarray | None = None
+        #: Attitude-loop QPs that could not be solved, per vehicle.
+        self.attitude_failures = np.zeros(n, dtype=int)
+
+    def fly(self, targets: list[AttitudeTarget], t0: float) -> np.ndarray:
+        """Track each vehicle's target for one TS period from ``t0``.
+
+        Returns the peak ``|U1..U4|`` of each vehicle over the period, shape (n, 4).
+
+        Raises
+        ------
+        VehiclePlantError
+            When a plant FMU fails (its index is in the exception).
+        """
+        dt = self.tuning.attitude_period_s
+        peaks = np.zeros_like(self._inputs)
+        thrust = np.array([target.thrust_n for target in targets])
+        for j in range(self.tuning.attitude_steps_per_tick):
+            disturbance = self.scenario.disturbance_at(t0 + j * dt + 0.5 * dt)
+            if self._last_disturbance is None or not np.array_equal(
+                disturbance, self._last_disturbance
+            ):
+                for port in self._disturbance_ports:
+                    port.set(disturbance)
+                self._last_disturbance = disturbance
+            if self._bank is not None:
+                torques, solved = self._bank.step(self.states, targets)
+                self.attitude_failures += ~solved
+            else:
+                torques = np.array(
+                    [smc.step(state, target)
+                     for smc, state, target in zip(self._smc, self.states, targets, strict=True)]
+                )
+            self._inputs[:, 0] = thrust
+            self._inputs[:, 1:] = torques
+            for i, plant in enumerate(self.plants):
+                self._controls[i].set(self._inputs[i])
+                try:
+                    plant.step(dt)
+                except PlantError as exc:
+                    raise VehiclePlantError(i, exc) from exc
+                plant.read_outputs(self.states[i])
+            np.maximum(peaks, np.abs(self._inputs), out=peaks)
+        return peaks

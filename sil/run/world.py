@@ -1,0 +1,398 @@
+"""The world process: N vehicles, the simulation clock, the Zenoh hub (``sil world``).
+
+Lockstep (default): at tick ``k`` the world publishes every UAV's state stamped with ``k``, waits
+for every live controller's SET_ATTITUDE_TARGET for ``k``, then steps.  A controller that does
+not answer within ``tick_timeout_s`` of wall time, or whose liveliness token disappears, is
+declared lost: its vehicle flies the failsafe target from then on, the others fly on (or the run
+stops with ``fail_fast``).  ``realtime_factor`` paces the same loop to the wall clock: a late
+command means the vehicle keeps its last target, and past ``command_timeout_s`` of simulated time
+it enters failsafe.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zenoh
+
+from sil.run.lockstep import Publication, WorldCore
+from sil.run.protocol import NESTED_BUNDLE, bundle_payload, split_bundle
+from sil.run.runspec import RunSpec
+from sil.run.transport import Keys, open_session, pack_tick, unpack_tick
+
+__all__ = ["WorldOptions", "WorldServer"]
+
+
+@dataclass(frozen=True)
+class WorldOptions:
+    """How the world runs (everything that is not the run's configuration)."""
+
+    listen: tuple[str, ...]
+    zenoh_config: Path | None = None
+    command_timeout_s: float = 3.0
+    tick_timeout_s: float = 10.0
+    startup_timeout_s: float = 60.0
+    fail_fast: bool = False
+    wait_for_recorder: bool = True
+    fmu_path: Path | None = None
+    #: Further liveliness roles (e.g. ``gcs``) that must be present before the first tick.
+    wait_for: tuple[str, ...] = ()
+    #: ``tcp:HOST:PORT``: every UAV is a MAVLink vehicle on PORT + 10 (i - 1) instead of a
+    #: Zenoh controller's (:mod:`bridge.vehicle_links`); the run is paced to the wall clock.
+    mavlink: str | None = None
+
+
+@dataclass
+class _Claims:
+    granted: dict[int, bytes] = field(default_factory=dict)
+    alive: set[int] = field(default_factory=set)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+class WorldServer:
+    """Serve one run as the hub of its Zenoh sessions.
+
+    Parameters
+    ----------
+    spec : RunSpec
+        The run's configuration (given to every controller that claims a UAV).
+    options : WorldOptions
+        Endpoints, timeouts, fault policy.
+    say : callable
+        Where one-line status messages go (default: stderr).
+    """
+
+    def __init__(
+        self,
+        spec: RunSpec,
+        options: WorldOptions,
+        say: Callable[[str], None] | None = None,
+    ) -> None:
+        self.spec, self.options = spec, options
+        self.keys = Keys(spec.run_id)
+        self._say = say or (lambda text: print(text, file=sys.stderr, flush=True))
+        self._inbox: queue.SimpleQueue[tuple[str, object]] = queue.SimpleQueue()
+        self._claims = _Claims()
+        self._stop = threading.Event()
+        self._failed = ""  # set (with the reason) when --fail-fast ends the run
+        self._recorder_alive = threading.Event()
+        self._recorder_done = threading.Event()
+        self._roles: set[str] = set()
+        self._links: list = []
+        self.core = WorldCore(
+            spec.scenario(), spec.tuning_object(), spec.n_uavs, spec.controller,  # type: ignore[arg-type]
+            spec.solver, options.fmu_path, options.command_timeout_s,  # type: ignore[arg-type]
+            spec.duration_s,
+        )
+
+    # ------------------------------------------------------------------ zenoh callbacks
+    def _on_claim(self, query: zenoh.Query) -> None:
+        key = str(query.key_expr)
+        try:
+            uav = int(key.rsplit("/", 1)[1])
+        except ValueError:
+            query.reply_err(b"bad claim key")
+            return
+        reply: dict[str, object]
+        with self._claims.lock:
+            if not 1 <= uav <= self.spec.n_uavs:
+                reply = {"granted": False, "reason": f"no UAV {uav} in this run"}
+            elif uav in self._claims.granted:
+                reply = {"granted": False, "reason": f"UAV {uav} already has a controller"}
+            else:
+                claim = os.urandom(16)
+                self._claims.granted[uav] = claim
+                reply = {"granted": True, "claim": claim.hex(), "spec": self.spec.to_json()}
+        if not reply["granted"]:
+            self._inbox.put(("refused", (uav, str(reply["reason"]))))
+        query.reply(key, json.dumps(reply).encode())
+
+    def _on_info(self, query: zenoh.Query) -> None:
+        query.reply(str(query.key_expr), self.spec.to_json().encode())
+
+    def _on_command(self, sample: zenoh.Sample) -> None:
+        try:
+            uav = int(str(sample.key_expr).split("/")[-2])
+            parts = split_bundle(bytes(sample.payload))
+        except Exception:  # a bad key or not a bundle (protobuf raises DecodeError): ignored
+            return
+        tick, claim = unpack_tick(bytes(sample.attachment) if sample.attachment else None)
+        target = f"uav/{uav}/attitude_target"
+        for topic, _, payload in parts:
+            if topic == target:
+                self._inbox.put(("command", (uav, tick, claim, payload)))
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        role = self.keys.relative(str(sample.key_expr)).removeprefix("alive/")
+        present = sample.kind == zenoh.SampleKind.PUT
+        if role == "recorder":
+            (self._recorder_alive if present else self._recorder_done).set()
+            return
+        if not role.startswith("controller/"):
+            with self._claims.lock:
+                (self._roles.add if present else self._roles.discard)(role)
+            return
+        if role.startswith("controller/"):
+            try:
+                uav = int(role.split("/")[1])
+            except ValueError:
+                return
+            with self._claims.lock:
+                (self._claims.alive.add if present else self._claims.alive.discard)(uav)
+            if not present:
+                self._inbox.put(("lost", (uav, "controller process gone (liveliness lost)")))
+
+    # ------------------------------------------------------------------ main loop
+    def request_stop(self) -> None:
+        """Ask the loop to end after the current tick (Ctrl-C, SIGTERM)."""
+        self._stop.set()
+        self._inbox.put(("stop", None))
+
+    def serve(self, ready: Callable[[], None] | None = None) -> int:
+        """Run to the end; returns the exit status (0 completed, 1 stopped, 130 interrupted)."""
+        keys, spec = self.keys, self.spec
+        session = open_session("peer", listen=list(self.options.listen),
+                               config_file=self.options.zenoh_config)
+        try:
+            self._open_vehicle_links()
+            return self._serve(session, keys, spec, ready)
+        finally:
+            for link in self._links:
+                link.close()
+            self.core.close()
+            session.close()
+
+    def _open_vehicle_links(self) -> None:
+        """``--mavlink``: each UAV listens as a MAVLink vehicle, its claim held by its link."""
+        if self.options.mavlink is None:
+            return
+        from bridge.vehicle_links import VehicleLink, vehicle_endpoint
+        from sil.run.messages import MavlinkFrame
+
+        core = self.core
+        core.track_reference = False
+        heights = core.states()[:, 2]
+
+        def on_arm(uav: int, armed: bool) -> None:
+            self._inbox.put(("arm", (uav, armed)))
+
+        def on_command(uav: int, frame: bytes) -> None:
+            tick = core.tick
+            payload = MavlinkFrame(tick=tick, uav=uav, frame=frame).SerializeToString()
+            self._inbox.put(("command", (uav, tick, self._claims.granted[uav], payload)))
+
+        for uav in range(1, self.spec.n_uavs + 1):
+            core.set_grounded(uav, True)
+            with self._claims.lock:
+                self._claims.granted[uav] = os.urandom(16)
+            self._links.append(VehicleLink(
+                uav, vehicle_endpoint(self.options.mavlink, uav), core.period_s,
+                float(heights[uav - 1]), on_arm, on_command,
+            ))
+
+    def _serve(
+        self, session: zenoh.Session, keys: Keys, spec: RunSpec, ready: Callable[[], None] | None
+    ) -> int:
+        handles = [
+            session.declare_queryable(f"{keys.root}/claim/*", self._on_claim),
+            session.declare_queryable(f"{keys.root}/info", self._on_info),
+            session.declare_subscriber(keys.all_controllers, self._on_command),
+            session.liveliness().declare_subscriber(
+                f"{keys.root}/alive/**", self._on_alive, history=True
+            ),
+        ]
+        publisher = session.declare_publisher(keys.world)
+        self._carried: list[tuple[int, Publication]] = []
+
+        def publish(tick: int, publications: list[Publication]) -> None:
+            # One Zenoh message: what the last step left to send (nested: a controller skips it
+            # whole), then these publications.
+            parts = [(pub.topic, tick, pub.payload) for pub in publications]
+            if self._carried:
+                carried = bundle_payload((pub.topic, t, pub.payload) for t, pub in self._carried)
+                parts.insert(0, (NESTED_BUNDLE, tick, carried))
+                self._carried = []
+            if parts:
+                publisher.put(bundle_payload(parts), attachment=pack_tick(tick))
+
+        token = session.liveliness().declare_token(keys.alive("world"))
+        if ready is not None:
+            ready()
+        status = 0
+        try:
+            if not self._wait_for_everyone(publish):
+                return 130 if self._stop.is_set() else 2
+            status = self._loop(publish)
+            return status
+        finally:
+            self._finish(publish, status)
+            token.undeclare()
+            for handle in handles:
+                handle.undeclare()
+
+    def _wait_for_everyone(self, publish: Callable[[int, list[Publication]], None]) -> bool:
+        deadline = time.monotonic() + self.options.startup_timeout_s
+        needed = set() if self.options.mavlink else set(range(1, self.spec.n_uavs + 1))
+        early: list[Publication] = []  # events before the recorder listens: held until it does
+
+        def hold(tick: int, publications: list[Publication]) -> None:
+            early.extend(publications)
+
+        while time.monotonic() < deadline and not self._stop.is_set():
+            with self._claims.lock:
+                ready = needed <= (self._claims.alive & set(self._claims.granted))
+                ready = ready and set(self.options.wait_for) <= self._roles
+            if ready and (not self.options.wait_for_recorder or self._recorder_alive.is_set()):
+                publish(0, early)
+                return True
+            for kind, item in self._drain(timeout=0.05):
+                if kind == "refused":
+                    self._handle(kind, item, 0, {}, {}, hold)
+        if not self._stop.is_set():
+            with self._claims.lock:
+                missing = sorted(needed - self._claims.alive)
+            with self._claims.lock:
+                absent = sorted(set(self.options.wait_for) - self._roles)
+            what = (f"controllers for UAV {missing}" if missing
+                    else f"the {', '.join(absent)} bridge" if absent else "the recorder")
+            self._say(f"sil world: error: {what} did not join within "
+                      f"{self.options.startup_timeout_s:g} s")
+        return False
+
+    def _drain(self, timeout: float) -> list[tuple[str, object]]:
+        items = []
+        try:
+            items.append(self._inbox.get(timeout=timeout))
+            while True:
+                items.append(self._inbox.get_nowait())
+        except queue.Empty:
+            pass
+        return items
+
+    def _loop(self, publish: Callable[[int, list[Publication]], None]) -> int:
+        core, opts = self.core, self.options
+        factor = self.spec.realtime_factor
+        period = core.period_s
+        started = time.monotonic()
+        self._pending_events: list[Publication] = []
+        latest: dict[int, tuple[int, bytes]] = {}
+        while not core.finished:
+            k = core.tick
+            # One message carries every UAV's state (O(N) messages per tick, not O(N^2)); the
+            # recorder logs it as one state channel per UAV, as the in-process run does.
+            publish(k, [core.clock(), Publication("states", core.state_batch())])
+            commands: dict[int, bytes] = {}
+            if factor is None:
+                deadline = time.monotonic() + opts.tick_timeout_s
+            else:
+                deadline = started + (k + 1) * period / factor
+            while not self._stop.is_set() and not self._failed:
+                expected = {u for u in range(1, self.spec.n_uavs + 1) if not core.is_lost(u)}
+                if factor is None and expected <= set(commands):
+                    break
+                now = time.monotonic()
+                if now >= deadline:
+                    break
+                for kind, item in self._drain(timeout=min(0.05, deadline - now)):
+                    self._handle(kind, item, k, commands, latest, publish)
+            if self._failed:
+                publish(k, [core.event("stopped", self._failed)])
+                return 1
+            if self._stop.is_set():
+                return 130
+            if factor is None:
+                for uav in sorted(expected - set(commands)):
+                    event = core.mark_lost(uav, f"no command for tick {k} within "
+                                                f"{opts.tick_timeout_s:g} s (hung)")
+                    if event is not None:
+                        self._say(f"sil world: UAV {uav}: controller hung at tick {k}")
+                        publish(k, [event])
+                        if opts.fail_fast:
+                            publish(k, [core.event("stopped", "fail-fast: a controller failed")])
+                            return 1
+            else:
+                for uav, (_, payload) in latest.items():
+                    commands.setdefault(uav, payload)
+                latest.clear()
+            step = core.step(commands)
+            # The step's reports travel with the next tick's states (one message per tick).
+            self._carried = [(k, pub) for pub in step.publications]
+            if self._links:
+                states = core.states()
+                for i, link in enumerate(self._links):
+                    link.send_tick(core.tick, core.time_s, states[i], core.is_failsafe(i + 1))
+            if step.stop_reason:
+                self._say(f"sil world: stopped: {step.stop_reason}")
+                publish(k, [core.event("stopped", step.stop_reason)])
+                return 1
+        return 0
+
+    def _handle(
+        self,
+        kind: str,
+        item: object,
+        k: int,
+        commands: dict[int, bytes],
+        latest: dict[int, tuple[int, bytes]],
+        publish: Callable[[int, list[Publication]], None],
+    ) -> None:
+        core = self.core
+        if kind == "command":
+            uav, tick, claim, payload = item  # type: ignore[misc]
+            with self._claims.lock:
+                owner = self._claims.granted.get(uav)
+            if owner is None or claim != owner:
+                publish(k, [core.event("command_refused", "command without this UAV's claim", uav)])
+                return
+            if tick == k:
+                commands[uav] = payload
+            elif tick < k and self.spec.realtime_factor is not None:
+                latest[uav] = (tick, payload)  # late: the newest one is used at the next step
+        elif kind == "lost":
+            uav, reason = item  # type: ignore[misc]
+            if core.finished:
+                return
+            event = core.mark_lost(uav, reason)
+            if event is not None:
+                self._say(f"sil world: UAV {uav}: {reason}")
+                publish(k, [event])
+                if self.options.fail_fast:
+                    self._failed = f"fail-fast: UAV {uav}: {reason}"
+        elif kind == "arm":
+            uav, armed = item  # type: ignore[misc]
+            core.set_grounded(uav, not armed)
+            publish(k, [core.event("armed" if armed else "disarmed", "MAVLink vehicle link", uav)])
+        elif kind == "refused":
+            uav, reason = item  # type: ignore[misc]
+            self._say(f"sil world: refused a second controller: {reason}")
+            publish(k, [core.event("claim_refused", reason, uav)])
+
+    def _finish(self, publish: Callable[[int, list[Publication]], None], status: int) -> None:
+        for link in self._links:
+            if link.drops:
+                counts = ", ".join(f"{why} {n}" for why, n in sorted(link.drops.items()))
+                self._say(f"sil world: UAV {link.uav} MAVLink link dropped: {counts}")
+                publish(self.core.tick, [self.core.event("link_drops", counts, link.uav)])
+        text = {0: "completed", 1: "stopped", 130: "interrupted"}.get(status, "failed")
+        publish(self.core.tick, [self.core.event("end", text)])
+        if self._recorder_alive.is_set():
+            self._recorder_done.wait(timeout=30.0)
+
+
+def install_stop_handlers(server: WorldServer) -> None:
+    """SIGINT and SIGTERM end the run cleanly (the log is finalised)."""
+
+    def handler(signum: int, frame: object) -> None:
+        server.request_stop()
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
