@@ -23,6 +23,7 @@ __all__ = [
     "FmuBuildError",
     "build_fmu",
     "cache_root",
+    "cached_fmu_path",
     "ensure_fmu",
     "fmi_headers_dir",
     "fmu_sources_dir",
@@ -193,6 +194,11 @@ def _write_zip(stage: Path, target: Path) -> None:
             zf.writestr(info, path.read_bytes())
 
 
+def cached_fmu_path(cache_dir: Path | None = None) -> Path:
+    """Where the FMU of the current sources is (or will be) cached: ``<cache>/fmu/<hash>/``."""
+    return cache_root(cache_dir) / "fmu" / source_hash() / _FMU_NAME
+
+
 def build_fmu(force: bool = False, cache_dir: Path | None = None) -> Path:
     """Build the Quadrotor FMU (or return the cached one).
 
@@ -220,8 +226,8 @@ def build_fmu(force: bool = False, cache_dir: Path | None = None) -> Path:
         If no C compiler is available or compilation fails (the message contains the
         compiler's stderr).
     """
-    target_dir = cache_root(cache_dir) / "fmu" / source_hash()
-    target = target_dir / _FMU_NAME
+    target = cached_fmu_path(cache_dir)
+    target_dir = target.parent
     if target.is_file() and not force:
         return target
 

@@ -409,7 +409,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         0 if TS + RS median is within the target for the default tuning with the default
         solver (active-set; every controller kind measured), 1 otherwise.
     """
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="sil bench controller",
+                                     description=__doc__.splitlines()[0])
     parser.add_argument("--tunings", nargs="+", default=["default", "paper"])
     parser.add_argument("--kinds", nargs="+", default=["impc", "rmpc"])
     parser.add_argument("--solvers", nargs="+", default=["active-set", "osqp", "hildreth"])

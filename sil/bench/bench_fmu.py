@@ -142,7 +142,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     int
         0 if every median is within the target, 1 otherwise.
     """
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="sil bench fmu", description=__doc__.splitlines()[0])
     parser.add_argument("--uavs", type=int, nargs="+", default=[1, 24])
     parser.add_argument("--ticks", type=int, default=5000)
     args = parser.parse_args(argv)

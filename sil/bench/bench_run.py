@@ -244,15 +244,13 @@ def _cpu_per_tick(cpu: dict[str, tuple[int, dict[str, float]]]) -> dict[str, flo
 
 def in_process(n_uavs: int, case: int, duration_s: float | None, log_dir: Path) -> dict[str, Any]:
     """Time the same flight in this process, with the same log writing."""
-    from sil.cli.run import build_spec
     from sil.logs.recorder_node import open_run_log
     from sil.run.closed_loop import fly_in_process
+    from sil.run.runspec import RunSpec
 
-    args = argparse.Namespace(
-        scenario=None, case=case, uavs=n_uavs, controller="impc", tuning="default",
-        solver="active-set", duration=duration_s, realtime=None,
-    )
-    spec = build_spec(args, f"bench-inprocess-{n_uavs}")
+    spec = RunSpec.create(case=case, n_uavs=n_uavs, controller="impc", tuning="default",
+                          solver="active-set", run_id=f"bench-inprocess-{n_uavs}",
+                          duration_s=duration_s)
     log = open_run_log(log_dir / f"inprocess-{n_uavs}.mcap", spec, {})
 
     def sink(tick: int, publications: list) -> None:
@@ -310,19 +308,23 @@ def compute_per_tick(n_uavs: int, case: int, duration_s: float | None) -> dict[s
             "controller_ms": 1e3 * float(np.median(controller_s))}
 
 
-def run(scaling: Sequence[int] = (3, 6, 12, 24), scaling_duration_s: float = 20.0) -> dict:
-    """Measure everything; returns the figures and the target checks."""
+def run(scaling: Sequence[int] = (3, 6, 12, 24), scaling_duration_s: float = 20.0,
+        duration_s: float | None = None) -> dict:
+    """Measure everything; returns the figures and the target checks.
+
+    ``duration_s`` shortens the main flight (Case 2's 60 s by default); ``scaling_duration_s``
+    is the flight of the scaling runs."""
     from fmu.build import ensure_fmu
 
     ensure_fmu()
     with tempfile.TemporaryDirectory() as tmp:
         log_dir = Path(tmp)
-        main = distributed(3, 2, None, log_dir)
-        reference = in_process(3, 2, None, log_dir)
-        compute = compute_per_tick(3, 2, None)
+        main = distributed(3, 2, duration_s, log_dir)
+        reference = in_process(3, 2, duration_s, log_dir)
+        compute = compute_per_tick(3, 2, duration_s)
         floor = {
             "transport": [transport_floor.round_trip(one_core=one) for one in (False, True)],
-            "lockstep": [lockstep_floor(n, 2, None) for n in (1, 3)],
+            "lockstep": [lockstep_floor(n, 2, duration_s) for n in (1, 3)],
         }
         table = [main] + [distributed(n, 2, scaling_duration_s, log_dir) for n in scaling if n != 3]
     ratio = main["flight_s"] / reference["flight_s"]
@@ -343,14 +345,18 @@ def run(scaling: Sequence[int] = (3, 6, 12, 24), scaling_duration_s: float = 20.
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Print the figures; 0 when every target is met, 1 otherwise."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--scaling", type=int, nargs="*", default=[3, 6, 12, 24])
-    parser.add_argument("--scaling-duration", type=float, default=20.0,
-                        help="simulated seconds of the scaling runs (default 20)")
+    parser = argparse.ArgumentParser(prog="sil bench run", description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=None, metavar="S",
+                        help="simulated seconds of the main flight (default: Case 2's 60)")
+    parser.add_argument("--scaling", type=int, nargs="*", default=[3, 6, 12, 24], metavar="N",
+                        help="formation sizes of the scaling table (default: 3 6 12 24)")
+    parser.add_argument("--scaling-duration", type=float, default=20.0, metavar="S",
+                        help="simulated seconds of the scaling runs (default: 20)")
     args = parser.parse_args(argv)
-    figures = run(args.scaling, args.scaling_duration)
+    figures = run(args.scaling, args.scaling_duration, args.duration)
     m, r = figures["main"], figures["in_process"]
-    print("sil run --uavs 3 --case 2 (lockstep, 60 s of flight)")
+    flown = args.duration if args.duration is not None else 60.0
+    print(f"sil run --uavs 3 --case 2 (lockstep, {flown:g} s of flight)")
     print(f"  distributed: total {m['total_s']:.2f} s = start-up {m['startup_s']:.2f} s "
           f"+ flight {m['flight_s']:.2f} s + shutdown/summary; "
           f"{m['realtime_factor']:.1f}x real time, {m['tick_ms']:.3f} ms per tick")

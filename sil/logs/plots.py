@@ -207,6 +207,18 @@ def _overlay(summaries: list[tuple[str, Any]], series: Any, ylabel: str, title: 
     return _save(fig, path)
 
 
+def comparison_title(summaries: list[tuple[str, Any]]) -> str:
+    """What the compared runs flew: their cases and tunings, said once when shared."""
+    def one(summary: Any) -> str:
+        return f"{summary.flight.scenario.name}, tuning {summary.spec.tuning}"
+
+    flown = [one(s) for _, s in summaries]
+    if len(set(flown)) == 1:
+        return f"{flown[0]}: " + " vs ".join(label for label, _ in summaries)
+    return " vs ".join(f"{label} ({what})" for (label, _), what in
+                       zip(summaries, flown, strict=True))
+
+
 def plot_comparison(summaries: list[tuple[str, Any]], out_dir: Path) -> list[Path]:
     """Overlaid figures of several flights (``sil compare --plot``).
 
@@ -215,14 +227,17 @@ def plot_comparison(summaries: list[tuple[str, Any]], out_dir: Path) -> list[Pat
     summaries : list of (label, sil.logs.info.LogSummary)
     out_dir : Path
     """
-    impulses = [impulse.start_s for impulse in summaries[0][1].flight.scenario.impulses]
+    impulses = sorted({impulse.start_s for _, s in summaries
+                       for impulse in s.flight.scenario.impulses})
+    runs = comparison_title(summaries)
+    marks = " (dotted: impulses)" if impulses else ""
     written = [
         _overlay(summaries, lambda f: f.tracking_error().max(axis=1),
-                 "max over UAVs of |p - R| [m]", "Tracking error (dotted: impulses)", impulses,
+                 "max over UAVs of |p - R| [m]", f"Tracking error{marks}\n{runs}", impulses,
                  out_dir / COMPARISON_FIGURES[0]),
         _overlay(summaries, lambda f: f.formation_error().max(axis=1),
                  "max over UAVs of formation error [m]",
-                 "Formation error: RMS over neighbours of |(x_i - x_j) - p_ij|", [],
+                 f"Formation error: RMS over neighbours of |(x_i - x_j) - p_ij|\n{runs}", [],
                  out_dir / COMPARISON_FIGURES[1]),
     ]
     fig, axes = plt.subplots(3, 1, figsize=(10, 9), sharex=True)
@@ -235,7 +250,7 @@ def plot_comparison(summaries: list[tuple[str, Any]], out_dir: Path) -> list[Pat
                     label=label)
         ax.set_ylabel(f"UAV 1 {_AXES[a]} [m]")
         ax.grid(True, alpha=0.3)
-    axes[0].set_title("UAV 1 position per axis")
+    axes[0].set_title(f"UAV 1 position per axis\n{runs}")
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel("time [s]")
     written.append(_save(fig, out_dir / COMPARISON_FIGURES[2]))

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import datetime as _dt
 import json
+import secrets
 import tomllib
 from dataclasses import asdict, dataclass, replace
+from pathlib import Path
 
 from controller.scenario import Scenario
 from controller.tunings import Tuning, get_tuning
+from sil.run.scenario_files import SCENARIO_DIR, load_case, load_scenario_file
 
 __all__ = ["RunSpec"]
 
@@ -52,6 +56,48 @@ class RunSpec:
     formation_shape: str | None = None
     formation_size_m: float | None = None
     topology: str | None = None
+
+    @classmethod
+    def create(
+        cls,
+        *,
+        n_uavs: int,
+        controller: str,
+        tuning: str,
+        solver: str,
+        case: int = 2,
+        scenario_path: Path | None = None,
+        run_id: str | None = None,
+        **overrides: object,
+    ) -> RunSpec:
+        """A new run of the packaged ``case`` or of the scenario file ``scenario_path``.
+
+        The scenario is read and validated here and the formation is checked for ``n_uavs``;
+        ``overrides`` are the optional fields (``duration_s``, ``realtime_factor``,
+        ``formation_shape``, ``formation_size_m``, ``topology``).  Without ``run_id`` one is made
+        of the scenario, the controller, the time and a random suffix.
+
+        Raises
+        ------
+        controller.scenario.ScenarioError
+            An unreadable or invalid scenario (the message names the key).
+        ValueError
+            A formation that cannot hold ``n_uavs``.
+        """
+        if scenario_path is not None:
+            load_scenario_file(scenario_path)  # validates, with a message naming the key
+            text, source = scenario_path.read_text(), str(scenario_path)
+        else:
+            load_case(case)
+            text, source = (SCENARIO_DIR / f"case{case}.toml").read_text(), f"case{case}"
+        if run_id is None:
+            stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+            run_id = f"{Path(source).stem}-{controller}-{stamp}-{secrets.token_hex(2)}"
+        spec = cls(run_id=run_id, scenario_toml=text, scenario_source=source, n_uavs=n_uavs,
+                   controller=controller, tuning=tuning, solver=solver,
+                   **overrides)  # type: ignore[arg-type]
+        spec.scenario().formation(spec.n_uavs)
+        return spec
 
     def scenario(self) -> Scenario:
         """The scenario, parsed and validated, with the formation overrides applied."""

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from controller.scenario import Scenario, ScenarioError
 
-__all__ = ["SCENARIO_DIR", "load_case", "load_scenario_file"]
+__all__ = ["SCENARIO_DIR", "available_cases", "load_case", "load_scenario_file"]
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
@@ -28,16 +28,26 @@ def load_scenario_file(path: str | Path) -> Scenario:
         raise ScenarioError(f"cannot read scenario {path}: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"scenario {path} is not valid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"scenario {path} is not UTF-8 text") from None
+    except RecursionError:
+        raise ScenarioError(f"scenario {path} is nested too deeply to be a scenario") from None
     try:
         return Scenario.from_mapping(data)
     except ScenarioError as exc:
         raise ScenarioError(f"scenario {path}: {exc}") from None
 
 
+def available_cases() -> list[int]:
+    """The packaged cases, ``[1, 2]``."""
+    return sorted(int(p.stem.removeprefix("case")) for p in SCENARIO_DIR.glob("case*.toml")
+                  if p.stem.removeprefix("case").isdigit())
+
+
 def load_case(case: int) -> Scenario:
     """The paper's Case 1 or Case 2."""
     path = SCENARIO_DIR / f"case{case}.toml"
     if not path.is_file():
-        available = sorted(p.stem.removeprefix("case") for p in SCENARIO_DIR.glob("case*.toml"))
-        raise ScenarioError(f"no case {case}: available cases are {', '.join(available)}")
+        available = ", ".join(str(c) for c in available_cases())
+        raise ScenarioError(f"no case {case}: available cases are {available}")
     return load_scenario_file(path)

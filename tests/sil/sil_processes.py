@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
 import secrets
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -17,6 +20,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 SIL = (sys.executable, "-m", "sil.cli")
+#: Where the tests' ``sil`` processes run: whatever they write by default (``logs/``) lands here,
+#: never in the checkout.
+WORK_DIR = Path(tempfile.mkdtemp(prefix="sil-tests-"))
+atexit.register(shutil.rmtree, WORK_DIR, ignore_errors=True)
 
 
 def unique_run_id(tag: str) -> str:
@@ -102,7 +109,7 @@ class Processes:
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         with open(out, "wb") as stdout, open(err, "wb") as stderr:
             popen = subprocess.Popen(
-                [*SIL, *args], cwd=ROOT, stdin=subprocess.DEVNULL, stdout=stdout,
+                [*SIL, *args], cwd=WORK_DIR, stdin=subprocess.DEVNULL, stdout=stdout,
                 stderr=stderr, env=env,
             )
         proc = Proc(name, popen, out, err)

@@ -9,6 +9,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from sil_processes import WORK_DIR
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -16,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def sil(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [sys.executable, "-m", "sil.cli", *args],
-        capture_output=True, text=True, timeout=300, cwd=cwd or ROOT,
+        capture_output=True, text=True, timeout=300, cwd=cwd or WORK_DIR,
     )
 
 

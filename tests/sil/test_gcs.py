@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
-from sil_processes import ROOT, SIL
+from sil_processes import SIL, WORK_DIR
 
 from bridge.frames import enu_to_ned, euler_to_quaternion_ned_frd
 from bridge.frames import ned_euler_from_quaternion as ned_euler
@@ -66,7 +66,7 @@ class Listener:
 
 
 def sil(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*SIL, *args], cwd=ROOT, capture_output=True, text=True, timeout=300,
+    return subprocess.run([*SIL, *args], cwd=WORK_DIR, capture_output=True, text=True, timeout=300,
                           env=dict(os.environ))
 
 
@@ -174,7 +174,7 @@ def test_garbage_into_a_gcs_endpoint_changes_nothing(tmp_path: Path) -> None:
         [*SIL, "run", "--uavs", "2", "--case", "1", "--duration", "10", "--realtime", "5",
          "--log", str(log), "--gcs", f"udpin:127.0.0.1:{port}",
          "--listen", f"tcp/127.0.0.1:{free_loopback_port()}"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        cwd=WORK_DIR, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     fuzz = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     gcs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", dialect="common")

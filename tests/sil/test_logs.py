@@ -21,7 +21,7 @@ from mcap.reader import make_reader
 from mcap.writer import Writer
 from pymavlink.dialects.v20 import common as mavlink2
 from pymavlink.generator.mavcrc import x25crc
-from sil_processes import ROOT, SIL, Processes, unique_run_id, wait_until
+from sil_processes import SIL, WORK_DIR, Processes, unique_run_id, wait_until
 
 from sil.logs.plots import COMPARISON_FIGURES, FLIGHT_FIGURES
 from sil.logs.reader import read_log
@@ -37,7 +37,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 def sil(*args: str, env: dict[str, str] | None = None,
         timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*SIL, *args], cwd=ROOT, capture_output=True, text=True,
+    return subprocess.run([*SIL, *args], cwd=WORK_DIR, capture_output=True, text=True,
                           timeout=timeout, env={**os.environ, **(env or {})})
 
 
@@ -304,7 +304,7 @@ def test_compare_puts_runs_side_by_side(logs: dict[str, Path], tmp_path: Path) -
     table = sil("compare", str(logs["impc"]), str(logs["rmpc"]), "--plot", str(tmp_path / "c"))
     assert table.returncode == 0, table.stderr
     assert "IMPC" in table.stdout and "RMPC" in table.stdout
-    assert "settling after impulse at 13 s" in table.stdout
+    assert "impulse at 13 s: settling s" in table.stdout
     for name in COMPARISON_FIGURES:
         assert (tmp_path / "c" / name).read_bytes()[:8] == PNG_MAGIC
 

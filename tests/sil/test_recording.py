@@ -16,6 +16,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 from mcap_protobuf.decoder import DecoderFactory
+from sil_processes import WORK_DIR
 
 from bridge.attitude_target import AttitudeTargetCodec
 from bridge.frames import quaternion_from_rotation, rotation_from_euler
@@ -341,7 +342,7 @@ def test_killed_writer_leaves_a_readable_prefix(tmp_path: Path) -> None:
         "    rec.write(topic, t, payload)\n"
         "os._exit(1)\n"
     )
-    out = subprocess.run([sys.executable, "-c", script, str(feed), str(path)], cwd=ROOT,
+    out = subprocess.run([sys.executable, "-c", script, str(feed), str(path)], cwd=WORK_DIR,
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 1, out.stderr
     log = read_log(path)

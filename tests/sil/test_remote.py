@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from sil_processes import WORK_DIR
 
 from sil.cli import build_parser
 from sil.logs.reader import decode, read_log
@@ -305,7 +306,7 @@ def test_user_password_run_completes(tmp_path: Path) -> None:
         [sys.executable, "-m", "sil.cli", "run", "--uavs", "2", "--case", "1", "--duration", "2",
          "--zenoh-config", str(config), "--run-id", run_id("usrpwd"), "--log", str(log),
          "--json"],
-        capture_output=True, text=True, timeout=90, cwd=ROOT,
+        capture_output=True, text=True, timeout=90, cwd=WORK_DIR,
     )
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout.splitlines()[-1])["completed"]
@@ -324,7 +325,7 @@ def test_mutual_tls_run_completes(tmp_path: Path) -> None:
         [sys.executable, "-m", "sil.cli", "run", "--uavs", "2", "--case", "1", "--duration", "2",
          "--listen", f"tls/127.0.0.1:{free_loopback_port()}", "--zenoh-config", str(config),
          "--run-id", run_id("mtls"), "--log", str(tmp_path / "mtls.mcap"), "--json"],
-        capture_output=True, text=True, timeout=90, cwd=ROOT,
+        capture_output=True, text=True, timeout=90, cwd=WORK_DIR,
     )
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout.splitlines()[-1])["completed"]

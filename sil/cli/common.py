@@ -1,0 +1,141 @@
+"""What every ``sil`` command shares: the usage error, argument types, path checks, the summary."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+__all__ = [
+    "EXIT_USAGE",
+    "UsageError",
+    "check_config",
+    "check_log_path",
+    "ensure_plant",
+    "positive_float",
+    "positive_int",
+    "print_summary",
+    "run_id",
+    "uav_count",
+    "working",
+]
+
+#: Exit status of every user error (bad option, bad value, unreadable file, busy port ...).
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """Bad input: one line on stderr, exit status 2."""
+
+
+def positive_int(text: str) -> int:
+    """``argparse`` type: a whole number >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """``argparse`` type: a positive finite number."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0.0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text}")
+    return value
+
+
+#: At most this many UAVs: each is a MAVLink system, and system ids are 1..255.
+MAX_UAVS = 255
+
+
+def uav_count(text: str) -> int:
+    """``argparse`` type: a formation size, 1..255 (MAVLink system ids)."""
+    value = positive_int(text)
+    if value > MAX_UAVS:
+        raise argparse.ArgumentTypeError(
+            f"at most {MAX_UAVS} UAVs (each is a MAVLink system, ids 1..255), got {value}")
+    return value
+
+
+def run_id(text: str) -> str:
+    """``argparse`` type: a run id (it becomes a Zenoh key and a file name)."""
+    from sil.run.transport import RUN_ID_PATTERN
+
+    if not RUN_ID_PATTERN.match(text):
+        raise argparse.ArgumentTypeError(
+            f"a run id is 1-64 letters, digits, '_' or '-', got {text!r}")
+    return text
+
+
+def check_log_path(path: Path) -> None:
+    """Fail early, with the reason, when the log ``path`` cannot be written."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "ab"):
+            pass
+    except OSError as exc:
+        raise UsageError(f"cannot write the log {path}: {exc.strerror or exc}") from None
+
+
+def check_config(path: Path | None) -> None:
+    """Fail early when a ``--zenoh-config`` file does not exist."""
+    if path is not None and not path.is_file():
+        raise UsageError(f"no such Zenoh config file: {path}")
+
+
+@contextlib.contextmanager
+def working(command: str, text: str) -> Iterator[None]:
+    """Say what a long step is doing: a spinner on a terminal, one line on stderr otherwise."""
+    from rich.console import Console
+
+    console = Console(stderr=True)
+    if console.is_terminal:
+        with console.status(f"{command}: {text}"):
+            yield
+    else:
+        print(f"{command}: {text}", file=sys.stderr, flush=True)
+        yield
+
+
+def ensure_plant(command: str) -> Path:
+    """The plant FMU, built first (and said so) when this is its first use."""
+    from fmu.build import cache_root, cached_fmu_path, ensure_fmu
+
+    if cached_fmu_path().is_file():
+        return ensure_fmu()
+    with working(command, f"building the plant FMU (first use; cached under {cache_root()}, "
+                          "FORMATION_SIL_CACHE moves it)"):
+        return ensure_fmu()
+
+
+def print_summary(log_path: Path, as_json: bool) -> int:
+    """Print a flight's summary from its log; 0 when the flight completed, else 1."""
+    from sil.logs.report import flight_metrics, make_console, print_flight_summary
+    from sil.logs.summary import flight_from_log
+
+    result, events = flight_from_log(log_path)
+    if as_json:
+        print(json.dumps({
+            "completed": result.completed,
+            "stop_reason": result.stop_reason,
+            "log": str(log_path),
+            "events": events,
+            "uavs": flight_metrics(result),
+        }))
+    else:
+        console = make_console()
+        for event in events:
+            if " end " not in event:
+                console.print(f"event: {event}")
+        print_flight_summary(result, console)
+        console.print(f"log: {log_path}")
+    return 0 if result.completed else 1

@@ -1,0 +1,140 @@
+"""``sil fmu``, ``sil analyze`` and ``sil bench``: the plant, the paper's analysis, benchmarks."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import zipfile
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from sil.cli.common import UsageError, ensure_plant
+
+__all__ = ["cmd_analyze", "cmd_bench", "cmd_fmu", "print_analysis"]
+
+
+def cmd_fmu(args: argparse.Namespace) -> int:
+    from fmu.build import build_fmu
+
+    if args.fmu_command == "build":
+        path = build_fmu(force=args.force)
+        print(path)
+        return 0
+    path = args.path if args.path is not None else ensure_plant(f"sil fmu {args.fmu_command}")
+    if not Path(path).is_file():
+        raise UsageError(f"no such FMU file: {path}")
+    _check_is_fmu(Path(path))
+    if args.fmu_command == "validate":
+        from fmu.validation import validate_fmu
+
+        problems = validate_fmu(path)
+        for problem in problems:
+            print(problem)
+        print(f"{path}: {'valid' if not problems else f'{len(problems)} problem(s)'}")
+        return 0 if not problems else 1
+    from rich.console import Console
+    from rich.table import Table
+
+    from fmu.info import describe_fmu
+
+    table = Table(title=str(path))
+    for column in ("name", "causality", "variability", "unit", "start", "description"):
+        table.add_column(column)
+    for row in describe_fmu(path):
+        table.add_row(*(str(row.get(c, "") if row.get(c) is not None else "") for c in (
+            "name", "causality", "variability", "unit", "start", "description")))
+    Console().print(table)
+    return 0
+
+
+def _check_is_fmu(path: Path) -> None:
+    """An FMU is a zip archive with a ``modelDescription.xml``: anything else is a usage error."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            if "modelDescription.xml" not in archive.namelist():
+                raise UsageError(f"{path} is not an FMU (no modelDescription.xml inside)")
+    except zipfile.BadZipFile:
+        raise UsageError(f"{path} is not an FMU (not a zip archive)") from None
+    except OSError as exc:
+        raise UsageError(f"cannot read {path}: {exc.strerror or exc}") from None
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    from controller.analysis import analyze
+    from controller.tunings import get_tuning
+    from sil.logs.plots import plot_poles
+
+    report = analyze(get_tuning(args.tuning))
+    if args.plot is not None:  # files only when asked
+        try:
+            plot_poles(report, args.plot)
+        except OSError as exc:
+            raise UsageError(f"cannot write {args.plot}: {exc.strerror or exc}") from None
+    if args.json:
+        print(json.dumps(report, default=_json_default))
+    else:
+        print_analysis(report)
+    if args.plot is not None:
+        print(f"sil analyze: wrote {args.plot}", file=sys.stderr)
+    return 0
+
+
+def _json_default(value: object) -> object:
+    if isinstance(value, complex):
+        return [value.real, value.imag]
+    if hasattr(value, "tolist"):
+        return value.tolist()  # type: ignore[union-attr]
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    if args.what == "fmu":
+        from sil.bench import bench_fmu
+
+        return bench_fmu.main(args.options)
+    if args.what == "run":
+        from sil.bench import bench_run
+
+        return bench_run.main(args.options)
+    from sil.bench import bench_controller
+
+    return bench_controller.main(args.options)
+
+
+def print_analysis(report: dict[str, Any], console: Console | None = None) -> None:
+    """Print Table 1 (ours beside the paper's) and Figure 10's spectral radii, two tables that
+    fit an 80-column terminal."""
+    console = console or Console()
+    rows = [(sub, kind, report[sub][kind]) for sub in ("ts", "rs") for kind in ("rmpc", "impc")]
+    table = Table(title=f"Table 1: cond(H) · tuning {report['tuning']}")
+    for column in ("loop", "MPC", "ours", "paper"):
+        table.add_column(column, justify="right")
+    for sub, kind, e in rows:
+        paper = report["paper"][sub][kind]["condition_number"]
+        table.add_row(sub.upper(), kind.upper(), f"{e['condition_number']:.4g}", f"{paper:.5g}")
+    console.print(table)
+    console.print("With Nc = 1 the TS Hessian is (3 x 3) a multiple of the identity, so its "
+                  "condition number is 1 whatever the weights: the paper's 3.46e3 and 51.56 "
+                  "cannot come from its stated settings.")
+    poles = Table(title="Figure 10: closed-loop spectral radius rho")
+    for column in ("loop", "MPC", "receding horizon", "DLQR eq. 34", "DLQR eq. 29",
+                   "beta", "inside beta"):
+        poles.add_column(column, justify="right")
+    for sub, kind, e in rows:
+        if kind == "impc":
+            lqr, lqr_tau = (f"{e['dlqr_sigma_spectral_radius']:.4f}",
+                            f"{e['dlqr_tau_spectral_radius']:.4f}")
+            beta = f"{e['beta']:g}"
+            inside = (f"{'yes' if e['receding_inside_beta'] else 'NO'} / "
+                      f"{'yes' if e['dlqr_sigma_inside_beta'] else 'NO'}")
+        else:
+            lqr, lqr_tau, beta, inside = f"{e['dlqr_spectral_radius']:.4f}", "-", "-", "-"
+        poles.add_row(sub.upper(), kind.upper(), f"{e['spectral_radius']:.4f}", lqr, lqr_tau,
+                      beta, inside)
+    console.print(poles)
+    console.print("DLQR eq. 34: Theorem 1's gain (tau and beta); eq. 29: tau alone (RMPC: the "
+                  "plain DLQR).  inside beta: receding horizon / eq. 34.")

@@ -1,0 +1,220 @@
+"""The distributed run (``sil run``): the world, the recorder, a controller process per UAV and
+the optional ground-station stream, started together, watched, and stopped together.
+
+The supervisor is not on the lockstep path: it starts the processes (:mod:`sil.run.launcher`),
+shows the world's clock as a progress bar, and on Ctrl-C or SIGTERM asks the world to stop first
+(so the recorder finalises the log) before it stops everyone else.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from sil.run.launcher import Launcher, LaunchError
+from sil.run.runspec import RunSpec
+
+__all__ = ["DistributedRun", "RunStartError", "connect_endpoint"]
+
+
+class RunStartError(RuntimeError):
+    """The world could not start (its own one-line reason)."""
+
+
+def connect_endpoint(listen: str) -> str:
+    """Where a local client connects to reach a world listening on ``listen``."""
+    for wildcard in ("0.0.0.0", "[::]"):
+        listen = listen.replace(wildcard, "127.0.0.1")
+    return listen
+
+
+@dataclass(frozen=True)
+class DistributedRun:
+    """How to start the processes of one distributed run.
+
+    Attributes
+    ----------
+    spec : RunSpec
+        What to fly.
+    log_path : Path
+        The MCAP log the recorder writes.
+    listen : str
+        The world's Zenoh endpoint.
+    command_line : str
+        Stored in the log's metadata.
+    scenario_args : list of str
+        ``--case K`` or ``--scenario PATH``, as the user gave it.
+    command_timeout_s, tick_timeout_s : float
+        Passed to the world (``--command-timeout``, ``--tick-timeout``).
+    fail_fast : bool
+        Stop the run when a controller dies or hangs.
+    zenoh_config : Path, optional
+        JSON5 configuration for every session.
+    gcs_args : list of str
+        ``--gcs ...`` options of a ground-station stream (empty: none).
+    vehicle_links : str, optional
+        ``--vehicle-links``: no controllers, every UAV a MAVLink vehicle on this base endpoint.
+    """
+
+    spec: RunSpec
+    log_path: Path
+    listen: str
+    command_line: str
+    scenario_args: list[str]
+    command_timeout_s: float = 3.0
+    tick_timeout_s: float = 10.0
+    fail_fast: bool = False
+    zenoh_config: Path | None = None
+    gcs_args: list[str] = field(default_factory=list)
+    vehicle_links: str | None = None
+
+    def _world_args(self) -> list[str]:
+        spec = self.spec
+        return [
+            "world", "--listen", self.listen, "--run-id", spec.run_id,
+            "--uavs", str(spec.n_uavs), "--controller", spec.controller,
+            "--tuning", spec.tuning, "--solver", spec.solver,
+            "--command-timeout", repr(self.command_timeout_s),
+            "--tick-timeout", repr(self.tick_timeout_s),
+            *self.scenario_args,
+            *(["--duration", repr(spec.duration_s)]
+              if spec.duration_s and math.isfinite(spec.duration_s) else []),
+            *(["--realtime", repr(spec.realtime_factor)] if spec.realtime_factor else []),
+            *(["--fail-fast"] if self.fail_fast else []),
+            *(["--formation", spec.formation_shape] if spec.formation_shape else []),
+            *(["--formation-size", repr(spec.formation_size_m)]
+              if spec.formation_size_m else []),
+            *(["--topology", spec.topology] if spec.topology else []),
+            *(["--wait-for", "gcs"] if self.gcs_args else []),
+            *(["--mavlink", self.vehicle_links] if self.vehicle_links else []),
+            *self._config_args(),
+        ]
+
+    def _config_args(self) -> list[str]:
+        return ["--zenoh-config", str(self.zenoh_config)] if self.zenoh_config else []
+
+    def fly(self) -> tuple[int, bool]:
+        """Start every process, wait for the world to finish, stop everyone.
+
+        Returns
+        -------
+        status : int
+            The world's exit status (130 when interrupted).
+        interrupted : bool
+            Whether Ctrl-C or SIGTERM ended the run.
+
+        Raises
+        ------
+        RunStartError
+            The world did not start (bad endpoint, busy port, ...), with its reason.
+        """
+        spec, connect = self.spec, connect_endpoint(self.listen)
+        config = self._config_args()
+        launcher = Launcher()
+        stop_progress = threading.Event()
+        progress: threading.Thread | None = None
+        interrupted = False
+
+        def on_term(signum: int, frame: object) -> None:
+            raise KeyboardInterrupt
+
+        previous = signal.signal(signal.SIGTERM, on_term)
+        try:
+            world = launcher.start("world", self._world_args(), capture_stdout=True, relay=False)
+            try:
+                launcher.wait_for_line(world, "ready", timeout_s=60.0)
+            except LaunchError as exc:
+                raise RunStartError(str(exc).removeprefix("sil world: error: ")) from None
+            launcher.relay(world)
+            recorder = launcher.start("recorder", [
+                "record", "--connect", connect, "--run", spec.run_id, "--log", str(self.log_path),
+                "--command-line", self.command_line, "--quiet", *config,
+            ])
+            if self.gcs_args:
+                launcher.start("gcs", ["gcs", "--connect", connect, "--run", spec.run_id,
+                                       *self.gcs_args, *config])
+            for uav in range(1, 0 if self.vehicle_links else spec.n_uavs + 1):
+                launcher.start(f"controller {uav}", [
+                    "controller", "--uav", str(uav), "--connect", connect, "--run", spec.run_id,
+                    *config,
+                ])
+            progress = _progress(connect, spec, self.zenoh_config, stop_progress)
+            status = launcher.wait(world)
+            launcher.wait(recorder, 60.0)
+        except KeyboardInterrupt:
+            interrupted = True
+            launcher.signal_all(signal.SIGINT, ["world"])
+            for child in launcher.children:
+                if child.name == "world":
+                    launcher.wait(child, 30.0)
+            for child in launcher.children:
+                if child.name == "recorder":
+                    launcher.wait(child, 30.0)
+            status = 130
+        finally:
+            stop_progress.set()
+            if progress is not None:
+                # Joined, not left as a daemon: a thread still inside Zenoh (Rust) when the
+                # interpreter exits is torn down by a forced unwind, and the process aborts.
+                progress.join(timeout=10.0)
+            launcher.stop_all(grace_s=10.0)
+            signal.signal(signal.SIGTERM, previous)
+        return status, interrupted
+
+
+def _progress(connect: str, spec: RunSpec, zenoh_config: Path | None,
+              stop: threading.Event) -> threading.Thread:
+    """A thread that shows the world's clock as a progress bar on stderr."""
+    import zenoh
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from sil.run.messages import Clock
+    from sil.run.protocol import split_bundle
+    from sil.run.transport import Keys, open_session
+
+    scenario = spec.scenario()
+    duration = spec.duration_s or scenario.duration_s
+
+    def run() -> None:
+        console = Console(stderr=True)
+        if not console.is_terminal:  # nobody sees a bar: do not receive the world's bundles
+            return
+        try:
+            session = open_session("client", connect=[connect], config_file=zenoh_config)
+        except Exception:  # progress is cosmetic: never fail the run for it
+            return
+        with Progress(
+            TextColumn("[bold]{task.description}"), BarColumn(),
+            TextColumn("{task.completed:.1f}/{task.total:.0f} s"), TimeElapsedColumn(),
+            console=console, transient=True,
+        ) as progress:
+            flying = f"{scenario.name} x{spec.n_uavs}"
+            task = progress.add_task(f"{flying}: starting the processes",
+                                     total=duration if math.isfinite(duration) else None)
+            # The latest bundle only, kept on Zenoh's side and read 10 times a second: the bar
+            # costs this process no Python work per tick.
+            subscriber = session.declare_subscriber(
+                Keys(spec.run_id).world, zenoh.handlers.RingChannel(1)
+            )
+            while not stop.wait(0.1):
+                sample = subscriber.try_recv()
+                if sample is None:
+                    continue
+                try:
+                    parts = split_bundle(bytes(sample.payload), nested=False)
+                except Exception:  # not a bundle: nothing to show
+                    continue
+                for topic, _, payload in parts:
+                    if topic == "clock":
+                        progress.update(task, description=flying,
+                                        completed=Clock.FromString(payload).time_s)
+            subscriber.undeclare()
+        session.close()
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    return thread

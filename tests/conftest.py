@@ -1,0 +1,64 @@
+"""The suite leaves the checkout as it found it: tests write only to temporary directories.
+
+At the end of the session the checkout's ``git status --porcelain --ignored`` is compared with
+its state at the start; any file the suite added or changed (a default ``logs/<run>.mcap``, a
+figure, a cache beside the sources) fails the run, naming the files.  What installing the project
+creates (the virtual environment, the compiled solver, egg-info and tool caches) is not counted.
+"""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+#: Made by installing or by the tools that run the suite, not by a test.
+_BUILD_OUTPUTS = (".venv/", "formation_sil.egg-info/", ".pytest_cache/", ".ruff_cache/",
+                  ".hypothesis/", "build/")
+_BUILD_SUFFIXES = (".so", ".pyc")
+
+
+def checkout_state() -> set[str] | None:
+    """``git status --porcelain --ignored`` of the checkout, build outputs left out; ``None``
+    outside a git checkout."""
+    try:
+        out = subprocess.run(
+            ["git", "status", "--porcelain", "--ignored", "--untracked-files=all"],
+            cwd=ROOT, capture_output=True, text=True, timeout=60,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if out.returncode != 0:
+        return None
+    lines = set()
+    for line in out.stdout.splitlines():
+        path = line[3:]
+        if path.startswith(_BUILD_OUTPUTS) or path.endswith(_BUILD_SUFFIXES) \
+                or "__pycache__/" in path:
+            continue
+        lines.add(line)
+    return lines
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    session.config.stash[_BEFORE] = checkout_state()
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    before = session.config.stash.get(_BEFORE, None)
+    after = checkout_state()
+    if before is None or after is None:
+        return
+    added = sorted(after - before)
+    if added:
+        reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+        text = "the suite left files in the checkout (tests must write to temporary " \
+               "directories):\n  " + "\n  ".join(added)
+        if reporter is not None:
+            reporter.write_line(text, red=True)
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+_BEFORE = pytest.StashKey[set[str] | None]()
