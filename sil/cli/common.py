@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -94,7 +93,9 @@ def check_config(path: Path | None) -> None:
 
 @contextlib.contextmanager
 def working(command: str, text: str) -> Iterator[None]:
-    """Say what a long step is doing: a spinner on a terminal, one line on stderr otherwise."""
+    """Say what a long step is doing, on a terminal: a spinner on stderr that vanishes when the
+    step is done.  Off a terminal nothing is said (an error stays one line on stderr); the
+    command ends with what it wrote."""
     from rich.console import Console
 
     console = Console(stderr=True)
@@ -102,7 +103,6 @@ def working(command: str, text: str) -> Iterator[None]:
         with console.status(f"{command}: {text}"):
             yield
     else:
-        print(f"{command}: {text}", file=sys.stderr, flush=True)
         yield
 
 
