@@ -1,0 +1,146 @@
+"""Every command of the README works as typed, in a fresh shell, from a fresh clone.
+
+Each ``sh`` block of README.md runs as one ``bash -e`` script in a fresh clone of the repository
+(the README of the working tree copied in, the installed virtual environment linked as
+``.venv``), in an empty environment: no ``PATH`` entry for the virtual environment, nothing
+activated.  Long flights are shortened with ``--duration`` (the one change made to a command);
+a benchmark may exit 1 (a missed target is its verdict, printed), anything else must exit 0.
+Every log a block names must then read back as a completed flight, and every figure directory
+or file it names must exist.  ``python`` blocks run with the environment's interpreter.  A block
+preceded by ``<!-- readme-test: skip ... -->`` is the set-up itself (installing, starting this
+suite) and is not run.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+SHORT_S = "2"
+_BLOCK = re.compile(r"(<!-- readme-test: skip[^>]*-->\s*\n)?```(sh|python)\n(.*?)```", re.S)
+_SIL = re.compile(r"(?P<cmd>\S*\.venv/bin/sil (?P<sub>run|world|fly|bench run)\b[^&#;|\n]*)")
+
+
+@dataclass(frozen=True)
+class Block:
+    heading: str
+    language: str
+    text: str
+    skip: bool
+
+
+def readme_blocks() -> list[Block]:
+    """The README's ``sh`` and ``python`` blocks, each with the heading it stands under."""
+    text = README.read_text()
+    blocks = []
+    for match in _BLOCK.finditer(text):
+        headings = re.findall(r"^## (.+)$", text[: match.start()], re.M)
+        blocks.append(Block(headings[-1] if headings else "top", match.group(2),
+                            match.group(3), match.group(1) is not None))
+    return blocks
+
+
+def shortened(line: str) -> str:
+    """``line`` with its long-running ``sil`` command given ``--duration``, and a benchmark's
+    exit status 1 (a missed target) accepted."""
+    def shorten(match: re.Match[str]) -> str:
+        command = match.group("cmd").rstrip()
+        if "--duration" in command or "--mavlink" in command or "--vehicle-links" in command:
+            return match.group(0)
+        return command + f" --duration {SHORT_S}" + match.group(0)[len(command):]
+
+    line = _SIL.sub(shorten, line)
+    if ".venv/bin/sil bench" in line:
+        code, _, comment = line.partition(" #")
+        line = f"{code.rstrip()} || [ $? -eq 1 ]" + (f"  #{comment}" if comment else "")
+    return line
+
+
+def named_outputs(block: Block) -> tuple[list[str], list[str]]:
+    """The logs (``--log``) and the other outputs (``--out``, ``--plot``) a block names."""
+    logs = re.findall(r"--log (\S+)", block.text)
+    other = re.findall(r"--(?:out|plot) (\S+)", block.text)
+    return logs, other
+
+
+BLOCKS = [b for b in readme_blocks() if not b.skip]
+
+
+def _ids() -> list[str]:
+    seen: dict[str, int] = {}
+    out = []
+    for block in BLOCKS:
+        n = seen[block.heading] = seen.get(block.heading, 0) + 1
+        out.append(f"{block.heading}-{n}".replace(" ", "_"))
+    return out
+
+
+@pytest.fixture(scope="module")
+def clone(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    where = tmp_path_factory.mktemp("readme") / "formation-sil"
+    subprocess.run(["git", "clone", "-q", str(ROOT), str(where)], check=True, timeout=120)
+    shutil.copyfile(README, where / "README.md")  # the README being written, not the last commit
+    (where / ".venv").symlink_to(Path(sys.prefix))
+    return where
+
+
+def _fresh_environment(home: Path) -> dict[str, str]:
+    env = {"PATH": "/usr/local/bin:/usr/bin:/bin", "HOME": str(home), "LANG": "C.UTF-8",
+           "TERM": "dumb"}
+    cache = os.environ.get("FORMATION_SIL_CACHE") or str(Path.home() / ".cache" / "formation-sil")
+    env["FORMATION_SIL_CACHE"] = cache  # the FMU built once for the suite, not once per block
+    return env
+
+
+def test_the_readme_has_commands_to_run() -> None:
+    assert any(b.language == "sh" and "sil run --uavs 3 --case 2" in b.text for b in BLOCKS)
+    assert any(b.skip and "pytest" in b.text for b in readme_blocks())
+
+
+def test_long_flights_are_shortened_and_benchmarks_may_miss() -> None:
+    assert shortened(".venv/bin/sil run --uavs 3 --case 2   # x") == \
+        f".venv/bin/sil run --uavs 3 --case 2 --duration {SHORT_S}   # x"
+    assert shortened(".venv/bin/sil world --run-id r &") == \
+        f".venv/bin/sil world --run-id r --duration {SHORT_S} &"
+    assert shortened(".venv/bin/sil world --mavlink --uavs 3 &") == \
+        ".venv/bin/sil world --mavlink --uavs 3 &"
+    assert shortened(".venv/bin/sil bench fmu   # cost") == \
+        ".venv/bin/sil bench fmu || [ $? -eq 1 ]  # cost"
+
+
+@pytest.mark.parametrize("block", BLOCKS, ids=_ids())
+def test_readme_block_runs_as_typed(block: Block, clone: Path, tmp_path: Path) -> None:
+    env = _fresh_environment(tmp_path)
+    if block.language == "python":
+        done = subprocess.run([str(clone / ".venv" / "bin" / "python"), "-c", block.text],
+                              cwd=clone, env=env, capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stdout + done.stderr
+        return
+    script = "\n".join(shortened(line) for line in block.text.replace("\\\n", "").splitlines())
+    # Whatever the block leaves in the background is stopped when it ends.
+    script = "trap 'status=$?; jobs -p | xargs -r kill 2>/dev/null; exit $status' EXIT\n" + script
+    done = subprocess.run(["bash", "--noprofile", "--norc", "-e", "-c", script], cwd=clone,
+                          env=env, capture_output=True, text=True, timeout=600,
+                          stdin=subprocess.DEVNULL)
+    assert done.returncode == 0, f"{script}\n--- stdout\n{done.stdout}\n--- stderr\n{done.stderr}"
+    base = clone / "docs" / "zenoh-auth" if block.text.startswith("cd docs/zenoh-auth") else clone
+    logs, others = named_outputs(block)
+    for log in logs:
+        path = (base / log).resolve()
+        assert path.is_file(), f"{log} was not written"
+        info = subprocess.run([str(clone / ".venv" / "bin" / "sil"), "info", "--json", str(path)],
+                              cwd=clone, env=env, capture_output=True, text=True, timeout=120)
+        assert info.returncode == 0, info.stderr
+        assert json.loads(info.stdout)["completed"], f"{log}: the flight did not complete"
+    for other in others:
+        assert (base / other).exists(), f"{other} was not written"
