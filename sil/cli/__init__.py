@@ -31,6 +31,17 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
 
 
+def _add_client_arguments(parser: argparse.ArgumentParser, run_required: bool) -> None:
+    """``--connect``, ``--run`` and ``--zenoh-config`` of a process that joins a run."""
+    parser.add_argument("--connect", required=True, metavar="ENDPOINT",
+                        help="the world's endpoint, tcp/HOST:PORT (required)")
+    parser.add_argument("--run", type=run_id, required=run_required, default=None, metavar="ID",
+                        help="run id (required)" if run_required
+                        else "run id (default: the only run reachable)")
+    parser.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE",
+                        help="Zenoh JSON5 config: TLS, mTLS, user/password (default: none)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``sil`` and its sub-commands."""
     parser = _Parser(
@@ -116,33 +127,20 @@ def build_parser() -> argparse.ArgumentParser:
     ctl = sub.add_parser("controller", help="fly one UAV of a run from this process")
     ctl.add_argument("--uav", type=uav_count, required=True, metavar="I",
                      help="the UAV to fly, 1..255 (required)")
-    ctl.add_argument("--connect", required=True, metavar="ENDPOINT",
-                     help="the world's endpoint, tcp/HOST:PORT (required)")
-    ctl.add_argument("--run", type=run_id, default=None, metavar="ID",
-                     help="run id (default: the only run reachable)")
-    ctl.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE",
-                     help="Zenoh JSON5 config: TLS, mTLS, user/password (default: none)")
+    _add_client_arguments(ctl, run_required=False)
 
     rec = sub.add_parser("record", help="record a run to an MCAP log")
-    rec.add_argument("--connect", required=True, metavar="ENDPOINT",
-                     help="the world's endpoint, tcp/HOST:PORT (required)")
-    rec.add_argument("--run", type=run_id, required=True, metavar="ID", help="run id (required)")
+    _add_client_arguments(rec, run_required=True)
     rec.add_argument("--log", type=Path, required=True, metavar="PATH",
                      help="MCAP file to write (required)")
     rec.add_argument("--command-line", default=None, metavar="TEXT",
                      help="command line to store in the log (default: this one)")
     rec.add_argument("--quiet", action="store_true",
                      help="print nothing on success (default: say what was written)")
-    rec.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE",
-                     help="Zenoh JSON5 config: TLS, mTLS, user/password (default: none)")
 
     gcs = sub.add_parser("gcs", help="stream a run to ground stations as MAVLink telemetry")
-    gcs.add_argument("--connect", required=True, metavar="ENDPOINT",
-                     help="the world's endpoint, tcp/HOST:PORT (required)")
-    gcs.add_argument("--run", type=run_id, required=True, metavar="ID", help="run id (required)")
+    _add_client_arguments(gcs, run_required=True)
     add_gcs_arguments(gcs, required=True)
-    gcs.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE",
-                     help="Zenoh JSON5 config: TLS, mTLS, user/password (default: none)")
 
     from sil.cli.logs import add_log_commands
 
