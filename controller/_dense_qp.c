@@ -11,8 +11,11 @@
  *
  * The MPC tick (mpc_tick) is IncrementalMpc.solve: one product of the fused matrix with
  * v = [X_bar; u_base; x; x_prev] gives q, the unconstrained move dU* and the constraint margins;
- * dU* is the answer when it is feasible, otherwise the QP is solved, and when it is infeasible the
- * relaxation to the input rows (the first n_input_rows of Gamma) is solved instead.
+ * dU* is the answer when it is feasible, otherwise the (hard) QP is solved, and when it is
+ * infeasible the QP with soft state constraints is solved instead: variables w = [dU; eps], one
+ * slack eps_s >= 0 per constrained state (shared by its rows over the horizon), cost
+ * + rho' eps + 1/2 zeta |eps|^2 (an exact penalty: Kerrigan and Maciejowski 2000), so the state
+ * bounds are violated as little as they can be while input and increment bounds stay hard.
  *
  * Arithmetic is plain IEEE double in a fixed order (build with -ffp-contract=off, no fast-math),
  * so a given input gives the same bits on every x86-64 machine.
@@ -21,28 +24,35 @@
 #include <Python.h>
 
 #include <math.h>
+#include <time.h>
 #include <stdlib.h>
 #include <string.h>
 
 #define MAX_VARS 16
 #define MAX_ROWS 1024
 
-enum { ST_UNCONSTRAINED = 0, ST_SOLVED = 1, ST_RELAXED = 2, ST_FAILED = 3 };
+enum { ST_UNCONSTRAINED = 0, ST_SOLVED = 1, ST_SOFTENED = 2, ST_FAILED = 3 };
 enum { QP_OPTIMAL = 0, QP_INFEASIBLE = 1, QP_MAX_ITER = 2 };
 
-typedef struct {
+typedef struct problem problem_t;
+struct problem {
     int n;            /* decision variables (Nc * m) */
     int rows;         /* constraint rows */
     int n_e;          /* length of v */
     int n_aug;        /* length of X_bar, the head of v (Theta depends on the rest only) */
-    int n_input_rows; /* leading rows that bound inputs and increments only */
     double *H;        /* n x n */
     double *J0;       /* n x n, L^-T with H = L L' (row-major) */
     double *Gamma;    /* rows x n */
     double *fused;    /* (2 n + rows) x n_e: [q; dU*; Gamma dU* - Theta_affine v] */
     double *theta0;   /* rows */
     double feas_tol;  /* unconstrained optimum accepted when max(margin - theta0) <= this */
-} problem_t;
+    /* The soft problem (n_s > 0): n + n_s variables w = [dU; eps], rows + n_s rows
+     * [Gamma, -E; 0, -I], its own H and J0; the linear cost of eps is rho, its Hessian zeta. */
+    int n_s;
+    double *rho;      /* n_s */
+    double *zeta;     /* n_s */
+    problem_t *soft;
+};
 
 static double hypot_safe(double a, double b) {
     double fa = fabs(a), fb = fabs(b);
@@ -270,10 +280,24 @@ static double cost_of(const problem_t *p, const double *q, const double *z) {
     return c;
 }
 
-/* The output record: [z (n), cost, status, iterations, n_active, active rows increasing (n)]. */
-static void write_record(const problem_t *p, const double *q, const double *z, int status,
-                         int iterations, int *active, int n_active, double *out) {
-    const int n = p->n;
+/* Width of a tick's output record: see write_tick. */
+static int record_width(const problem_t *p) { return 2 * p->n + 2 * p->n_s + 5; }
+
+static double now_s(void) {
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/*
+ * The output record of a tick:
+ * [z (n), cost, status, iterations, n_active, active rows increasing (n + n_s, -1 padded),
+ *  slack eps (n_s), wall time of the QP solves in seconds (0 on the unconstrained path)].
+ */
+static void write_tick(const problem_t *p, const double *q, const double *z, int status,
+                       int iterations, int *active, int n_active, const double *eps,
+                       double qp_time_s, double *out) {
+    const int n = p->n, width_active = p->n + p->n_s;
     for (int i = 1; i < n_active; ++i) {
         int a = active[i], k = i - 1;
         while (k >= 0 && active[k] > a) { active[k + 1] = active[k]; --k; }
@@ -284,16 +308,20 @@ static void write_record(const problem_t *p, const double *q, const double *z, i
     out[n + 1] = status;
     out[n + 2] = iterations;
     out[n + 3] = n_active;
-    for (int i = 0; i < n; ++i) out[n + 4 + i] = i < n_active ? active[i] : -1.0;
+    for (int i = 0; i < width_active; ++i) out[n + 4 + i] = i < n_active ? active[i] : -1.0;
+    for (int i = 0; i < p->n_s; ++i) out[n + 4 + width_active + i] = eps[i];
+    out[n + 4 + width_active + p->n_s] = qp_time_s;
 }
 
 static void mpc_tick(const problem_t *p, const double *v, double *out) {
-    const int n = p->n, rows = p->rows;
-    double r[2 * MAX_VARS + MAX_ROWS], theta[MAX_ROWS], z[MAX_VARS];
+    const int n = p->n, rows = p->rows, n_s = p->n_s;
+    double r[2 * MAX_VARS + MAX_ROWS], theta[MAX_ROWS], z[MAX_VARS], eps[MAX_VARS];
     int active[MAX_VARS + 1], n_active = 0, iterations = 0, status;
+    double qp_time = 0.0;
     matvec(p->fused, 2 * n + rows, p->n_e, v, r);
     const double *q = r, *dU = r + n, *margin = r + 2 * n;
     double worst = -INFINITY;
+    for (int i = 0; i < n_s; ++i) eps[i] = 0.0;
     for (int i = 0; i < rows; ++i) {
         double m = margin[i] - p->theta0[i];
         if (m > worst) worst = m;
@@ -302,6 +330,7 @@ static void mpc_tick(const problem_t *p, const double *v, double *out) {
         memcpy(z, dU, sizeof(double) * n);
         status = ST_UNCONSTRAINED;
     } else {
+        double started = now_s();
         /* theta = theta0 + Theta_affine [u_base; x; x_prev]; the fused rows hold -Theta_affine */
         for (int i = 0; i < rows; ++i) {
             const double *f = p->fused + (size_t)(2 * n + i) * p->n_e;
@@ -312,32 +341,50 @@ static void mpc_tick(const problem_t *p, const double *v, double *out) {
         int result = gi_solve(p, rows, q, theta, dU, z, active, &n_active, &iterations);
         if (result == QP_OPTIMAL) {
             status = ST_SOLVED;
-        } else {
+        } else if (p->soft != NULL) {
+            /* The hard QP is infeasible: the soft one, w = [dU; eps], from its unconstrained
+             * minimiser [dU*; -rho / zeta]. */
+            const problem_t *s = p->soft;
+            double q_w[MAX_VARS], theta_w[MAX_ROWS], w0[MAX_VARS], w[MAX_VARS];
             int it2 = 0;
+            memcpy(q_w, q, sizeof(double) * n);
+            memcpy(w0, dU, sizeof(double) * n);
+            for (int i = 0; i < n_s; ++i) { q_w[n + i] = p->rho[i]; w0[n + i] = -p->rho[i] / p->zeta[i]; }
+            memcpy(theta_w, theta, sizeof(double) * rows);
+            for (int i = 0; i < n_s; ++i) theta_w[rows + i] = 0.0;
             n_active = 0;
-            result = p->n_input_rows > 0 && p->n_input_rows < rows
-                ? gi_solve(p, p->n_input_rows, q, theta, dU, z, active, &n_active, &it2)
-                : QP_INFEASIBLE;
+            result = gi_solve(s, s->rows, q_w, theta_w, w0, w, active, &n_active, &it2);
             iterations += it2;
             if (result == QP_OPTIMAL) {
-                status = ST_RELAXED;
+                memcpy(z, w, sizeof(double) * n);
+                for (int i = 0; i < n_s; ++i) eps[i] = w[n + i] > 0.0 ? w[n + i] : 0.0;
+                status = ST_SOFTENED;
             } else {
                 memcpy(z, dU, sizeof(double) * n);
                 status = ST_FAILED;
                 n_active = 0;
             }
+        } else {
+            memcpy(z, dU, sizeof(double) * n);
+            status = ST_FAILED;
+            n_active = 0;
         }
+        qp_time = now_s() - started;
     }
-    write_record(p, q, z, status, iterations, active, n_active, out);
+    write_tick(p, q, z, status, iterations, active, n_active, eps, qp_time, out);
 }
 
 /* ------------------------------------------------------------------ Python glue */
 
-static void problem_free(PyObject *capsule) {
-    problem_t *p = PyCapsule_GetPointer(capsule, "dense_qp.problem");
+static void problem_release(problem_t *p) {
     if (p == NULL) return;
+    problem_release(p->soft);
     free(p->H); /* the start of the one block holding every constant */
     free(p);
+}
+
+static void problem_free(PyObject *capsule) {
+    problem_release(PyCapsule_GetPointer(capsule, "dense_qp.problem"));
 }
 
 static int get_doubles(PyObject *obj, Py_ssize_t expected, const char *name, Py_buffer *view) {
@@ -351,40 +398,68 @@ static int get_doubles(PyObject *obj, Py_ssize_t expected, const char *name, Py_
     return 0;
 }
 
-static PyObject *make_problem(PyObject *self, PyObject *args) {
-    (void)self;
-    int n, rows, n_e, n_aug, n_input_rows;
-    double feas_tol;
-    PyObject *H, *J0, *Gamma, *fused, *theta0;
-    if (!PyArg_ParseTuple(args, "iiiiidOOOOO", &n, &rows, &n_e, &n_aug, &n_input_rows, &feas_tol,
-                          &H, &J0, &Gamma, &fused, &theta0))
-        return NULL;
-    if (n < 1 || n > MAX_VARS || rows < 0 || rows > MAX_ROWS || n_e < 0 || n_aug < 0 ||
-        n_aug > n_e || n_input_rows < 0 || n_input_rows > rows) {
-        PyErr_Format(PyExc_ValueError, "problem too large for the dense solver (%d variables, "
-                     "%d rows; at most %d and %d)", n, rows, MAX_VARS, MAX_ROWS);
-        return NULL;
-    }
-    Py_ssize_t sizes[5] = {(Py_ssize_t)n * n, (Py_ssize_t)n * n, (Py_ssize_t)rows * n,
-                           (Py_ssize_t)(2 * n + rows) * n_e, rows};
-    PyObject *objs[5] = {H, J0, Gamma, fused, theta0};
-    const char *names[5] = {"H", "J0", "Gamma", "fused", "theta0"};
+/* Copy the float64 buffers objs[0..count-1] (sizes[i] values each) into one malloc'd block. */
+static double *copy_block(int count, PyObject **objs, const Py_ssize_t *sizes, const char **names,
+                          double ***targets) {
     Py_ssize_t total = 0;
-    for (int i = 0; i < 5; ++i) total += sizes[i];
-    problem_t *p = calloc(1, sizeof(problem_t));
+    for (int i = 0; i < count; ++i) total += sizes[i];
     double *block = malloc(sizeof(double) * (size_t)(total > 0 ? total : 1));
-    if (p == NULL || block == NULL) { free(p); free(block); return PyErr_NoMemory(); }
+    if (block == NULL) { PyErr_NoMemory(); return NULL; }
     double *cursor = block;
-    double **targets[5] = {&p->H, &p->J0, &p->Gamma, &p->fused, &p->theta0};
-    for (int i = 0; i < 5; ++i) {
+    for (int i = 0; i < count; ++i) {
         Py_buffer view;
-        if (get_doubles(objs[i], sizes[i], names[i], &view) < 0) { free(p); free(block); return NULL; }
+        if (get_doubles(objs[i], sizes[i], names[i], &view) < 0) { free(block); return NULL; }
         memcpy(cursor, view.buf, sizeof(double) * (size_t)sizes[i]);
         PyBuffer_Release(&view);
         *targets[i] = cursor;
         cursor += sizes[i];
     }
-    p->n = n; p->rows = rows; p->n_e = n_e; p->n_aug = n_aug; p->n_input_rows = n_input_rows; p->feas_tol = feas_tol;
+    return block;
+}
+
+static PyObject *make_problem(PyObject *self, PyObject *args) {
+    (void)self;
+    int n, rows, n_e, n_aug, n_s;
+    double feas_tol;
+    PyObject *H, *J0, *Gamma, *fused, *theta0, *rho, *zeta, *H_w, *J0_w, *Gamma_w;
+    if (!PyArg_ParseTuple(args, "iiiidOOOOOiOOOOO", &n, &rows, &n_e, &n_aug, &feas_tol,
+                          &H, &J0, &Gamma, &fused, &theta0, &n_s, &rho, &zeta, &H_w, &J0_w,
+                          &Gamma_w))
+        return NULL;
+    if (n < 1 || n_s < 0 || n + n_s > MAX_VARS || rows < 0 || rows + n_s > MAX_ROWS || n_e < 0 ||
+        n_aug < 0 || n_aug > n_e) {
+        PyErr_Format(PyExc_ValueError, "problem too large for the dense solver (%d variables, "
+                     "%d slacks, %d rows; at most %d variables and slacks, %d rows)", n, n_s, rows,
+                     MAX_VARS, MAX_ROWS);
+        return NULL;
+    }
+    problem_t *p = calloc(1, sizeof(problem_t));
+    if (p == NULL) return PyErr_NoMemory();
+    {
+        PyObject *objs[5] = {H, J0, Gamma, fused, theta0};
+        Py_ssize_t sizes[5] = {(Py_ssize_t)n * n, (Py_ssize_t)n * n, (Py_ssize_t)rows * n,
+                               (Py_ssize_t)(2 * n + rows) * n_e, rows};
+        const char *names[5] = {"H", "J0", "Gamma", "fused", "theta0"};
+        double **targets[5] = {&p->H, &p->J0, &p->Gamma, &p->fused, &p->theta0};
+        if (copy_block(5, objs, sizes, names, targets) == NULL) { free(p); return NULL; }
+    }
+    p->n = n; p->rows = rows; p->n_e = n_e; p->n_aug = n_aug; p->feas_tol = feas_tol;
+    p->n_s = n_s;
+    if (n_s > 0) {
+        problem_t *s = calloc(1, sizeof(problem_t));
+        if (s == NULL) { problem_release(p); return PyErr_NoMemory(); }
+        const int n_w = n + n_s, rows_w = rows + n_s;
+        PyObject *objs[5] = {H_w, J0_w, Gamma_w, rho, zeta};
+        Py_ssize_t sizes[5] = {(Py_ssize_t)n_w * n_w, (Py_ssize_t)n_w * n_w,
+                               (Py_ssize_t)rows_w * n_w, n_s, n_s};
+        const char *names[5] = {"H_w", "J0_w", "Gamma_w", "rho", "zeta"};
+        double *unused_rho, *unused_zeta;
+        double **targets[5] = {&s->H, &s->J0, &s->Gamma, &unused_rho, &unused_zeta};
+        if (copy_block(5, objs, sizes, names, targets) == NULL) { free(s); problem_release(p); return NULL; }
+        s->n = n_w; s->rows = rows_w;
+        p->rho = unused_rho; p->zeta = unused_zeta; /* inside s's block, freed with it */
+        p->soft = s;
+    }
     return PyCapsule_New(p, "dense_qp.problem", problem_free);
 }
 
@@ -400,13 +475,13 @@ static PyObject *tick_batch(PyObject *self, PyObject *args) {
         PyBuffer_Release(&v);
         return NULL;
     }
-    Py_ssize_t width = 2 * p->n + 4, count = p->n_e ? v.len / (Py_ssize_t)sizeof(double) / p->n_e : 0;
+    Py_ssize_t width = record_width(p), count = p->n_e ? v.len / (Py_ssize_t)sizeof(double) / p->n_e : 0;
     if (strcmp(v.format, "d") != 0 || strcmp(out.format, "d") != 0 || p->n_e == 0 ||
         v.len != count * p->n_e * (Py_ssize_t)sizeof(double) ||
         out.len != count * width * (Py_ssize_t)sizeof(double)) {
         PyBuffer_Release(&v);
         PyBuffer_Release(&out);
-        PyErr_SetString(PyExc_ValueError, "tick_batch: v must be (k, n_e) and out (k, 2 n + 4) float64");
+        PyErr_SetString(PyExc_ValueError, "tick_batch: v must be (k, n_e) and out (k, record width) float64");
         return NULL;
     }
     const double *vs = v.buf;
@@ -429,8 +504,8 @@ static PyObject *solve_qp(PyObject *self, PyObject *args) {
     if (get_doubles(q_obj, p->n, "q", &q) < 0) return NULL;
     if (get_doubles(theta_obj, p->rows, "theta", &theta) < 0) { PyBuffer_Release(&q); return NULL; }
     if (PyObject_GetBuffer(out_obj, &out, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0 ||
-        out.len != (Py_ssize_t)sizeof(double) * (2 * p->n + 4) || strcmp(out.format, "d") != 0) {
-        if (!PyErr_Occurred()) { PyBuffer_Release(&out); PyErr_SetString(PyExc_ValueError, "solve_qp: out must be 2 n + 4 float64"); }
+        out.len != (Py_ssize_t)sizeof(double) * record_width(p) || strcmp(out.format, "d") != 0) {
+        if (!PyErr_Occurred()) { PyBuffer_Release(&out); PyErr_SetString(PyExc_ValueError, "solve_qp: out must be the record width, float64"); }
         PyBuffer_Release(&q);
         PyBuffer_Release(&theta);
         return NULL;
@@ -451,7 +526,8 @@ static PyObject *solve_qp(PyObject *self, PyObject *args) {
     }
     int active[MAX_VARS + 1], n_active = 0, iterations = 0;
     int result = gi_solve(p, rows, qv, theta.buf, z0, z, active, &n_active, &iterations);
-    write_record(p, qv, z, result, iterations, active, n_active, out.buf);
+    double no_slack[MAX_VARS] = {0.0};
+    write_tick(p, qv, z, result, iterations, active, n_active, no_slack, 0.0, out.buf);
     PyBuffer_Release(&q);
     PyBuffer_Release(&theta);
     PyBuffer_Release(&out);
@@ -460,11 +536,12 @@ static PyObject *solve_qp(PyObject *self, PyObject *args) {
 
 static PyMethodDef methods[] = {
     {"make_problem", make_problem, METH_VARARGS,
-     "make_problem(n, rows, n_e, n_aug, n_input_rows, feas_tol, H, J0, Gamma, fused, theta0)"},
+     "make_problem(n, rows, n_e, n_aug, feas_tol, H, J0, Gamma, fused, theta0, n_s, rho, zeta, "
+     "H_w, J0_w, Gamma_w)"},
     {"tick_batch", tick_batch, METH_VARARGS,
-     "tick_batch(problem, v (k, n_e), out (k, 2 n + 4)): one MPC tick per row of v"},
+     "tick_batch(problem, v (k, n_e), out (k, 2 n + 2 n_s + 5)): one MPC tick per row of v"},
     {"solve_qp", solve_qp, METH_VARARGS,
-     "solve_qp(problem, q, theta, rows, out (2 n + 4)): the QP on the first `rows` rows"},
+     "solve_qp(problem, q, theta, rows, out (record width)): the QP on the first `rows` rows"},
     {NULL, NULL, 0, NULL},
 };
 

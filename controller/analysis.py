@@ -88,10 +88,15 @@ def analyze(tuning: Tuning, params: QuadrotorParams | None = None) -> dict[str, 
         and the DLQR radii described in the module docstring.
     """
     params = params or QuadrotorParams()
-    ts = translational_model(params, tuning.translational_period_s)
+    inner = tuning.ts_inner_loop
+    ts = (translational_model(params, tuning.translational_period_s) if inner is None
+          else inner.translational_model(params.mass_kg, tuning.translational_period_s))
     rs = rotational_model(params, tuning.attitude_period_s)
     return {
         "tuning": tuning.name,
+        "ts_model": "eq. 6" if inner is None else (
+            f"eq. 6 with the attitude loop: lag {inner.time_constant_s:g} s, "
+            f"delay {inner.delay_s:g} s"),
         "ts": _subsystem(ts, tuning, "ts"),
         "rs": _subsystem(rs, tuning, "rs"),
         "paper": PAPER_TABLE_1,

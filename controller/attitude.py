@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller.dense_qp import FAILED, SOFTENED, SOLVED, UNCONSTRAINED
 from controller.models import augment, rotational_model
 from controller.mpc import FEASIBILITY_TOL, IncrementalMpc, MpcLimits, MpcSolution
 from controller.mpc_tuning import MpcTuning
@@ -154,6 +155,8 @@ class AttitudeControllerBank:
         #: The native kernel is stateless, so one controller's serves every vehicle.
         self._native = mpc if mpc.kernel is not None else None
         self._fast = mpc.fast_path_matrices()
+        #: The constrained states, in the order of the slack columns of :meth:`step`.
+        self.soft_state_names = mpc.soft_state_names
         self._C_t = mpc.model.plant.C.T.copy()
         self._n_out = mpc.model.plant.n_outputs
         self._lo, self._hi = mpc.limits.input_min, mpc.limits.input_max
@@ -163,8 +166,8 @@ class AttitudeControllerBank:
 
     def step(
         self, states: np.ndarray, targets: list[AttitudeTarget]
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Torques ``[U2, U3, U4]`` of every vehicle, shape (n, 3), and which QPs were solved.
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One attitude-loop step of every vehicle.
 
         Parameters
         ----------
@@ -172,6 +175,16 @@ class AttitudeControllerBank:
             The vehicles' states.
         targets : list of AttitudeTarget
             Their latest targets.
+
+        Returns
+        -------
+        torques : ndarray of shape (n, 3)
+            ``[U2, U3, U4]`` of every vehicle.
+        status : ndarray of shape (n,)
+            ``UNCONSTRAINED``, ``SOLVED``, ``SOFTENED`` or ``FAILED`` (:mod:`controller.dense_qp`).
+        slack : ndarray of shape (n, n_soft_states)
+            How far each vehicle's constrained states (:attr:`soft_state_names`) were allowed
+            past their bounds.
         """
         x = states[:, _RS_COLUMNS]
         if self._x_prev is None:
@@ -183,16 +196,17 @@ class AttitudeControllerBank:
             ref[i, -1] = target.yaw_rad
         error = np.hstack((x - self._x_prev, x @ self._C_t)) - ref
         if self._native is not None:  # every tick of every vehicle in one native call
-            du, solved = self._native.moves_batch(
+            du, status, slack = self._native.moves_batch(
                 np.hstack((error, self._u, x, self._x_prev)), self._u
             )
             self._u = np.clip(self._u + du, self._lo, self._hi)
             self._x_prev = x
-            return self._u.copy(), solved
+            return self._u.copy(), status, slack
         fused_t, theta0, n_z, n_in = self._fast
         r = np.hstack((error, self._u, x, self._x_prev)) @ fused_t
         du = r[:, n_z : n_z + n_in].copy()
-        solved = np.ones(len(targets), dtype=bool)
+        status = np.full(len(targets), UNCONSTRAINED, dtype=np.intp)
+        slack = np.zeros((len(targets), len(self.soft_state_names)))
         if theta0.size:
             violation = np.max(r[:, 2 * n_z :] - theta0, axis=1)
             for i in np.flatnonzero(violation > FEASIBILITY_TOL):
@@ -200,10 +214,12 @@ class AttitudeControllerBank:
                     error[i], self._u[i], x[i], self._x_prev[i]
                 )
                 du[i] = solution.du
-                solved[i] = solution.solved
+                status[i] = (SOFTENED if solution.softened else SOLVED if solution.solved
+                             else FAILED)
+                slack[i] = solution.slack
         self._u = np.clip(self._u + du, self._lo, self._hi)
         self._x_prev = x
-        return self._u.copy(), solved
+        return self._u.copy(), status, slack
 
 
 _RS_COLUMNS = np.array([6, 9, 7, 10, 8, 11])  # interfaces.types.rotational_state, for (n, 12)

@@ -3,31 +3,49 @@
 ``min 1/2 z' H z + q' z  s.t.  Gamma z <= theta`` is solved exactly by the dual active-set method
 of Goldfarb and Idnani (the method of quadprog): no tolerance to tune, a handful of iterations for
 the few-variable QPs of an incremental MPC with a short control horizon, and an infeasible QP is
-recognised as such.  :class:`MpcKernel` runs a whole :meth:`IncrementalMpc.solve` tick in C, for
-one controller (:meth:`MpcKernel.tick`) or for a batch of controllers sharing their matrices, a
-world's attitude loops (:meth:`MpcKernel.first_moves`).
+recognised as such.  :class:`MpcKernel` runs a whole :meth:`IncrementalMpc.solve` tick in C (the
+hard QP, and its soft form when the hard one is infeasible), for one controller
+(:meth:`MpcKernel.tick`) or for a batch of controllers sharing their matrices, a world's attitude
+loops (:meth:`MpcKernel.ticks`).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
 from controller import _dense_qp
 from controller.qp_problem import QpResult
 
-__all__ = ["MAX_ROWS", "MAX_VARIABLES", "ActiveSetSolver", "MpcKernel", "fits"]
+__all__ = [
+    "MAX_ROWS",
+    "MAX_VARIABLES",
+    "ActiveSetSolver",
+    "MpcKernel",
+    "SoftPart",
+    "fits",
+    "record_width",
+]
 
-#: Size limits of the native solver (``MAX_VARS`` and ``MAX_ROWS`` in ``_dense_qp.c``).
+#: Size limits of the native solver (``MAX_VARS`` and ``MAX_ROWS`` in ``_dense_qp.c``); a soft
+#: problem counts its slacks among the variables and the rows.
 MAX_VARIABLES, MAX_ROWS = 16, 1024
 
 #: Status codes of a native tick (column ``n + 1`` of its output row).
-UNCONSTRAINED, SOLVED, RELAXED, FAILED = 0, 1, 2, 3
+UNCONSTRAINED, SOLVED, SOFTENED, FAILED = 0, 1, 2, 3
 _QP_STATUS = {0: "solved", 1: "primal infeasible", 2: "max iterations"}
 
 
-def fits(n_variables: int, n_rows: int) -> bool:
-    """Whether a QP of this size is within the native solver's limits."""
-    return 1 <= n_variables <= MAX_VARIABLES and n_rows <= MAX_ROWS
+def fits(n_variables: int, n_rows: int, n_slacks: int = 0) -> bool:
+    """Whether a QP of this size (and its soft form) is within the native solver's limits."""
+    return (n_variables >= 1 and n_variables + n_slacks <= MAX_VARIABLES
+            and n_rows + n_slacks <= MAX_ROWS)
+
+
+def record_width(n_variables: int, n_slacks: int) -> int:
+    """Length of a native tick's output record (``write_tick`` in ``_dense_qp.c``)."""
+    return 2 * n_variables + 2 * n_slacks + 5
 
 
 def _j0(H: np.ndarray) -> np.ndarray:
@@ -36,23 +54,40 @@ def _j0(H: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.linalg.inv(L).T)
 
 
+@dataclass(frozen=True)
+class SoftPart:
+    """The soft form of an MPC's QP (:class:`controller.soft_constraints.SoftConstraints`):
+    its Hessian and constraints over ``w = [dU; eps]``, and the slacks' weights."""
+
+    H: np.ndarray
+    Gamma: np.ndarray
+    rho: np.ndarray
+    zeta: np.ndarray
+
+
 def _problem(
     H: np.ndarray,
     Gamma: np.ndarray,
     fused: np.ndarray,
     theta0: np.ndarray,
     n_aug: int,
-    n_input_rows: int,
     feasibility_tol: float,
+    soft: SoftPart | None = None,
 ) -> object:
     n = H.shape[0]
     rows = Gamma.shape[0]
     n_e = fused.shape[1] if fused.size else 0
     c = np.ascontiguousarray
+    if soft is None:
+        n_s, rho, zeta, H_w, J0_w, Gamma_w = 0, np.zeros(0), np.zeros(0), *(np.zeros(0),) * 3
+    else:
+        n_s, rho, zeta = soft.rho.size, c(soft.rho, dtype=float), c(soft.zeta, dtype=float)
+        H_w, J0_w = c(soft.H, dtype=float), _j0(soft.H)
+        Gamma_w = c(soft.Gamma, dtype=float).reshape(soft.Gamma.shape[0], n + n_s)
     return _dense_qp.make_problem(
-        n, rows, n_e, n_aug, n_input_rows, float(feasibility_tol), c(H, dtype=float),
-        _j0(H), c(Gamma, dtype=float).reshape(rows, n), c(fused, dtype=float),
-        c(theta0, dtype=float),
+        n, rows, n_e, n_aug, float(feasibility_tol), c(H, dtype=float), _j0(H),
+        c(Gamma, dtype=float).reshape(rows, n), c(fused, dtype=float), c(theta0, dtype=float),
+        n_s, rho, zeta, H_w, J0_w, Gamma_w,
     )
 
 
@@ -70,11 +105,10 @@ class MpcKernel:
         Constant part of ``Theta``.
     n_aug : int
         Length of ``X_bar``.
-    n_input_rows : int
-        Leading rows of ``Gamma`` that bound inputs and increments only (the relaxation used
-        when the QP is infeasible).
     feasibility_tol : float
         The unconstrained move is the answer when no margin exceeds this.
+    soft : SoftPart, optional
+        The soft QP solved when the hard one is infeasible (without it such a tick fails).
     """
 
     def __init__(
@@ -84,33 +118,40 @@ class MpcKernel:
         fused: np.ndarray,
         theta0: np.ndarray,
         n_aug: int,
-        n_input_rows: int,
         feasibility_tol: float,
+        soft: SoftPart | None = None,
     ) -> None:
         self.n = H.shape[0]
+        self.n_s = 0 if soft is None else soft.rho.size
         self.n_e = fused.shape[1]
-        self._problem = _problem(H, Gamma, fused, theta0, n_aug, n_input_rows, feasibility_tol)
-        self._out1 = np.empty((1, 2 * self.n + 4))
+        self._problem = _problem(H, Gamma, fused, theta0, n_aug, feasibility_tol, soft)
+        self.width = record_width(self.n, self.n_s)
+        self._out1 = np.empty((1, self.width))
         self._outs: dict[int, np.ndarray] = {}
 
     def tick(self, v: np.ndarray) -> np.ndarray:
-        """One tick for ``v`` (shape ``(n_e,)``): the output row
-        ``[z (n), cost, status, iterations, n_active, active rows (n, -1 padded)]``."""
+        """One tick for ``v`` (shape ``(n_e,)``): the output row ``[z (n), cost, status,
+        iterations, n_active, active rows (n + n_s, -1 padded), slack (n_s), QP time s]``."""
         _dense_qp.tick_batch(self._problem, np.ascontiguousarray(v, dtype=float), self._out1)
         return self._out1[0].copy()
 
-    def first_moves(self, V: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
-        """One tick per row of ``V`` (shape ``(k, n_e)``): the first ``m`` moves of each and its
-        status."""
+    def ticks(self, V: np.ndarray) -> np.ndarray:
+        """One tick per row of ``V`` (shape ``(k, n_e)``): their output rows, ``(k, width)``
+        (a view reused by the next call)."""
         out = self._outs.get(V.shape[0])
         if out is None:
-            out = self._outs[V.shape[0]] = np.empty((V.shape[0], 2 * self.n + 4))
+            out = self._outs[V.shape[0]] = np.empty((V.shape[0], self.width))
         _dense_qp.tick_batch(self._problem, np.ascontiguousarray(V, dtype=float), out)
-        return out[:, :m].copy(), out[:, self.n + 1].astype(np.intp)
+        return out
+
+    def slack(self, rows: np.ndarray) -> np.ndarray:
+        """The slack columns of output rows (shape ``(k, n_s)``)."""
+        start = 2 * self.n + self.n_s + 4
+        return rows[..., start : start + self.n_s]
 
 
 class ActiveSetSolver:
-    """The Goldfarb-Idnani solver behind :class:`~controller.qp.QpSolver`.
+    """The Goldfarb-Idnani solver behind :class:`~controller.qp_problem.QpSolver`.
 
     Parameters
     ----------
@@ -124,10 +165,8 @@ class ActiveSetSolver:
 
     def __init__(self, H: np.ndarray, Gamma: np.ndarray) -> None:
         self._n, self._m = H.shape[0], Gamma.shape[0]
-        self._problem = _problem(
-            H, Gamma, np.zeros((0, 0)), np.zeros(self._m), 0, 0, 0.0
-        )
-        self._out = np.empty(2 * self._n + 4)
+        self._problem = _problem(H, Gamma, np.zeros((0, 0)), np.zeros(self._m), 0, 0.0)
+        self._out = np.empty(record_width(self._n, 0))
 
     def solve(self, q: np.ndarray, theta: np.ndarray) -> QpResult:
         """Minimise ``1/2 z' H z + q' z`` subject to ``Gamma z <= theta``."""

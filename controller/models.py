@@ -12,7 +12,7 @@ integrator).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -20,6 +20,8 @@ import numpy as np
 from controller.params import QuadrotorParams
 
 __all__ = [
+    "RS_STATE_NAMES",
+    "TS_STATE_NAMES",
     "AugmentedModel",
     "Discretization",
     "LinearModel",
@@ -31,14 +33,21 @@ __all__ = [
 Discretization = Literal["euler", "zoh"]
 
 
+#: State names of the TS and RS models (eq. 3 and 5).
+TS_STATE_NAMES = ("x", "vx", "y", "vy", "z", "vz")
+RS_STATE_NAMES = ("phi", "phi_dot", "theta", "theta_dot", "psi", "psi_dot")
+
+
 @dataclass(frozen=True)
 class LinearModel:
-    """``x(k+1) = A x(k) + B u(k)``, ``y(k) = C x(k)`` sampled with ``period_s``."""
+    """``x(k+1) = A x(k) + B u(k)``, ``y(k) = C x(k)`` sampled with ``period_s``; its states
+    are called ``state_names``."""
 
     A: np.ndarray
     B: np.ndarray
     C: np.ndarray
     period_s: float
+    state_names: tuple[str, ...] = ()
 
     @property
     def n_states(self) -> int:
@@ -119,7 +128,7 @@ def translational_model(
         rows.
     """
     gains = np.full(3, 1.0 / params.mass_kg)
-    return _double_integrators(period_s, gains, method)
+    return replace(_double_integrators(period_s, gains, method), state_names=TS_STATE_NAMES)
 
 
 def rotational_model(
@@ -143,7 +152,7 @@ def rotational_model(
         As for :func:`translational_model`.
     """
     gains = np.array([params.a1, params.a2, params.a3])
-    model = _double_integrators(period_s, gains, method)
+    model = replace(_double_integrators(period_s, gains, method), state_names=RS_STATE_NAMES)
     if rates_rad_s is None:
         return model
     phi_dot, theta_dot, psi_dot = (float(v) for v in rates_rad_s)
@@ -155,7 +164,7 @@ def rotational_model(
     A[3, 5] = params.b3 * T * phi_dot
     A[5, 1] = params.b5 * T * theta_dot
     A[5, 3] = params.b5 * T * phi_dot
-    return LinearModel(A, model.B, model.C, period_s)
+    return LinearModel(A, model.B, model.C, period_s, RS_STATE_NAMES)
 
 
 def augment(model: LinearModel) -> AugmentedModel:

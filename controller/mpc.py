@@ -18,17 +18,20 @@ the DARE of ``(A_hat/beta, B_hat/beta, Q_bar, R_bar)`` (eq. 33).
 
 Constraints ``Gamma dU <= Theta`` (eq. 14): input bounds on ``u_base + cumsum(dU)``, increment
 bounds on ``dU`` and bounds on the predicted plant states over ``Np``; ``Theta`` is affine in
-``[u_base; x; x_prev]`` and all-zero rows of ``Gamma`` are dropped.
+``[u_base; x; x_prev]`` and all-zero rows of ``Gamma`` are dropped.  Input and increment bounds
+are hard; the state bounds are hard while they can be met, and soft (exact penalty, least
+violation, :mod:`controller.soft_constraints`) on a tick where they cannot.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import time
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.linalg
 
-from controller.dense_qp import FAILED, RELAXED, SOLVED, UNCONSTRAINED, MpcKernel, fits
+from controller.dense_qp import FAILED, SOFTENED, SOLVED, UNCONSTRAINED, MpcKernel, fits
 from controller.models import AugmentedModel
 from controller.mpc_tuning import MpcTuning
 from controller.qp import (
@@ -39,6 +42,7 @@ from controller.qp import (
     is_infeasible,
     make_solver,
 )
+from controller.soft_constraints import SoftConstraints, SoftQp
 
 __all__ = [
     "FEASIBILITY_TOL",
@@ -101,17 +105,23 @@ class MpcSolution:
     du : ndarray of shape (n_inputs,)
         First move ``dU(k|k)`` (receding horizon).
     status : str
-        ``"unconstrained"`` (the unconstrained optimum is feasible, hence optimal), the QP
-        solver's status on success, or ``"infeasible: <solver status>"`` when the QP failed and
-        ``du`` is the saturated unconstrained move.
+        ``"unconstrained"`` (the unconstrained optimum is feasible, hence optimal), ``"solved"``
+        (the hard QP's optimum), ``"softened"`` (the hard QP was infeasible: the soft QP's
+        optimum, with the least state violation ``slack``), or ``"failed: <solver status>"``
+        when no QP could be solved and ``du`` is the saturated unconstrained move.
     solved : bool
-        False when the QP could not be solved and ``du`` is the saturated best effort.
+        False only when no QP could be solved.
     iterations : int
         QP iterations (0 on the unconstrained path).
     active : tuple of int
         Indices of the constraint rows active at the solution.
     cost : float
         ``1/2 dU' H dU + q' dU`` at the returned sequence.
+    slack : ndarray of shape (n_soft_states,)
+        How far each constrained state (:attr:`IncrementalMpc.soft_state_names`) is allowed
+        past its bounds over the horizon (0 unless softened).
+    qp_time_s : float
+        Wall time of the QP solves of this tick (0 on the unconstrained path).
     """
 
     du: np.ndarray
@@ -120,6 +130,13 @@ class MpcSolution:
     iterations: int
     active: tuple[int, ...] = field(default=())
     cost: float = 0.0
+    slack: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    qp_time_s: float = 0.0
+
+    @property
+    def softened(self) -> bool:
+        """Whether the state constraints had to be softened at this tick."""
+        return self.status == "softened"
 
 
 def prediction_matrices(
@@ -236,23 +253,36 @@ class IncrementalMpc:
         self.K_receding = -self._K_full[:m]  # dU(k) = -K_receding X_bar(k)
 
         self._build_constraints(n, m, n_aug, Np, Nc, F, Phi)
-        if solver == "active-set" and not fits(*self.Gamma.shape[::-1]):
+        soft_rows = self._row_state >= 0
+        self.soft: SoftConstraints | None = (
+            SoftConstraints.for_rows(self._row_state, tuning.soft_linear_weight,
+                                     tuning.soft_quadratic_weight)
+            if soft_rows.any() else None
+        )
+        n_s = 0 if self.soft is None else self.soft.n_slacks
+        names = model.plant.state_names
+        #: The constrained plant states, in the order of :attr:`MpcSolution.slack`.
+        self.soft_state_names: tuple[str, ...] = tuple(
+            names[s] if s < len(names) else f"x{s}" for s in (self.soft.states if self.soft
+                                                              else ())
+        )
+        if solver == "active-set" and not fits(*self.Gamma.shape[::-1], n_s):
             solver = "osqp"  # beyond the dense solver's size (long control horizons)
         self._solver: QpSolver | None = (
             make_solver(solver, self.H, self.Gamma) if self.Gamma.shape[0] else None
         )
-        # Fallback when the state constraints cannot all be met: inputs and increments only.
-        n_in = len(self.input_rows)
-        self._input_solver: QpSolver | None = (
-            make_solver(solver, self.H, self.Gamma[self.input_rows])
-            if 0 < n_in < self.Gamma.shape[0]
-            else None
-        )
         self.solver_name = solver
         self._warm_active = np.zeros(0, dtype=np.intp)
-        self._warm_relaxed = np.zeros(0, dtype=np.intp)
         self._kkt = ActiveSetKkt(self.H, self.Gamma)
         self._certificate: np.ndarray | None = None
+        # When the state constraints cannot all be met: the soft QP over w = [dU; eps].
+        self._soft_qp: SoftQp | None = None
+        self._kkt_soft: ActiveSetKkt | None = None
+        self._warm_soft = np.zeros(0, dtype=np.intp)
+        if self.soft is not None:
+            H_w, Gamma_w = self.soft.hessian(self.H), self.soft.constraints(self.Gamma)
+            self._soft_qp = SoftQp(self.soft, make_solver(solver, H_w, Gamma_w), self.H.shape[0])
+            self._kkt_soft = ActiveSetKkt(H_w, Gamma_w)
         # [q; dU*; Gamma dU* - Theta_affine v] = fused [X_bar; u_base; x; x_prev].
         self._n_z = self.H.shape[0]
         n_e = self._G.shape[1]
@@ -260,12 +290,11 @@ class IncrementalMpc:
         mid = np.hstack((self._K_full, np.zeros((self._n_z, self._theta_affine.shape[1]))))
         low = np.hstack((self.Gamma @ self._K_full, -self._theta_affine))
         self._fused = np.vstack((top, mid, low)).reshape(-1, n_e + self._theta_affine.shape[1])
-        self._kkt_relaxed = ActiveSetKkt(self.H, self.Gamma[self.input_rows])
         #: The native tick (``solver="active-set"``), else None.
         self.kernel: MpcKernel | None = (
             MpcKernel(
-                self.H, self.Gamma, self._fused, self._theta0, n_e, len(self.input_rows),
-                FEASIBILITY_TOL,
+                self.H, self.Gamma, self._fused, self._theta0, n_e, FEASIBILITY_TOL,
+                None if self.soft is None else self.soft.native(self.H, self.Gamma),
             )
             if solver == "active-set"
             else None
@@ -279,13 +308,15 @@ class IncrementalMpc:
         rows: list[np.ndarray] = []
         theta0: list[float] = []
         affine: list[np.ndarray] = []  # coefficient rows on v = [u_base; x; x_prev]
+        row_state: list[int] = []  # the plant state a row bounds (-1: an input row)
         n_v = m + 2 * n
 
-        def add(row: np.ndarray, bound: float, coeff: np.ndarray) -> None:
+        def add(row: np.ndarray, bound: float, coeff: np.ndarray, state: int = -1) -> None:
             if np.isfinite(bound):
                 rows.append(row)
                 theta0.append(bound)
                 affine.append(coeff)
+                row_state.append(state)
 
         # Input bounds: u_base + sum_{l<=j} dU_l within [u_min, u_max].
         for j in range(Nc):
@@ -303,7 +334,6 @@ class IncrementalMpc:
                 row[j * m + i] = 1.0
                 add(row, lim.input_step_max[i], np.zeros(n_v))
                 add(-row, lim.input_step_max[i], np.zeros(n_v))
-        n_input_rows = len(rows)
         # Predicted plant states x(k+m) = x + sum_{l<=m} dx(k+l), dx = first n of X_hat.
         # X_hat(k) = J_x x + J_xp x_prev.
         C = self.model.plant.C
@@ -319,16 +349,17 @@ class IncrementalMpc:
             S_xp = cum_F @ J_xp
             for s in range(n):
                 coeff = np.concatenate((np.zeros(m), -S_x[s], -S_xp[s]))
-                add(cum_Phi[s].copy(), lim.state_max[s], coeff)
-                add(-cum_Phi[s], -lim.state_min[s], -coeff)
+                add(cum_Phi[s].copy(), lim.state_max[s], coeff, s)
+                add(-cum_Phi[s], -lim.state_min[s], -coeff, s)
 
         Gamma = np.array(rows).reshape(len(rows), Nc * m)
         keep = np.abs(Gamma).max(axis=1) > _ROW_EPS if len(rows) else np.zeros(0, bool)
         self.Gamma = Gamma[keep]
         self._theta0 = np.array(theta0)[keep]
         self._theta_affine = np.array(affine).reshape(len(rows), n_v)[keep]
-        #: Rows that bound inputs and increments only (always jointly feasible).
-        self.input_rows = np.flatnonzero(keep[:n_input_rows])
+        self._row_state = np.array(row_state, dtype=int)[keep]
+        #: Rows that bound inputs and increments only (hard, and always jointly feasible).
+        self.input_rows = np.flatnonzero(self._row_state < 0)
 
     # ------------------------------------------------------------------ per tick
     def theta(self, u_base: np.ndarray, x: np.ndarray, x_prev: np.ndarray) -> np.ndarray:
@@ -367,11 +398,21 @@ class IncrementalMpc:
         q, dU = r[:nz], r[nz : 2 * nz]
         m = self.model.n_inputs
         if self._solver is None:
-            return MpcSolution(dU[:m], "unconstrained", True, 0, (), 0.5 * float(q @ dU))
+            return MpcSolution(dU[:m], "unconstrained", True, 0, (), 0.5 * float(q @ dU),
+                               self._no_slack())
         # The unconstrained optimum is the QP's optimum when it is feasible (convexity).
         if float(np.max(r[2 * nz :] - self._theta0)) <= FEASIBILITY_TOL:
-            return MpcSolution(dU[:m], "unconstrained", True, 0, (), 0.5 * float(q @ dU))
-        theta = self.theta(u_base, x, x_prev)
+            return MpcSolution(dU[:m], "unconstrained", True, 0, (), 0.5 * float(q @ dU),
+                               self._no_slack())
+        started = time.perf_counter()
+        solution = self._solve_constrained(q, dU, self.theta(u_base, x, x_prev), u_base)
+        return replace(solution, qp_time_s=time.perf_counter() - started)
+
+    def _solve_constrained(self, q: np.ndarray, dU: np.ndarray, theta: np.ndarray,
+                           u_base: np.ndarray) -> MpcSolution:
+        """The hard QP of a tick whose unconstrained optimum is infeasible, or its soft form."""
+        assert self._solver is not None
+        m = self.model.n_inputs
         # Warm active set: last tick's active constraints, solved exactly; accepted only if it
         # satisfies the KKT conditions, so it is then the (unique) optimum.
         warm = (
@@ -382,7 +423,7 @@ class IncrementalMpc:
         if warm is not None:
             return MpcSolution(
                 warm[:m], "solved", True, 0, tuple(int(i) for i in self._warm_active),
-                self._cost(warm, q),
+                self._cost(warm, q), self._no_slack(),
             )
         if is_infeasible(self._certificate, theta):
             # Last infeasible tick's Farkas certificate proves this one infeasible too.
@@ -396,57 +437,68 @@ class IncrementalMpc:
             active = np.flatnonzero(slack <= 1e-7 * (1.0 + np.abs(theta)))
             self._warm_active = active
             return MpcSolution(
-                result.z[:m].copy(), result.status, True, result.iterations,
-                tuple(int(i) for i in active), self._cost(result.z, q),
+                result.z[:m].copy(), "solved", True, result.iterations,
+                tuple(int(i) for i in active), self._cost(result.z, q), self._no_slack(),
             )
-        status = f"infeasible: {result.status}"
         iterations = result.iterations
-        if self._input_solver is not None:
-            rows = self.input_rows
-            relaxed_theta = theta[rows]
-            z = (
-                self._kkt_relaxed.solve(q, relaxed_theta, self._warm_relaxed)
-                if self._warm_relaxed.size
-                else None
-            )
-            if z is not None:
-                relaxed = QpResult(z, True, "solved", 0)
-            else:
-                relaxed = self._input_solver.solve(q, relaxed_theta)
-                if relaxed.solved:
-                    slack = relaxed_theta - self.Gamma[rows] @ relaxed.z
-                    self._warm_relaxed = np.flatnonzero(
-                        slack <= 1e-7 * (1.0 + np.abs(relaxed_theta))
-                    )
-            iterations += relaxed.iterations
-            if relaxed.solved:
-                status += "; state constraints relaxed"
-                du = self._saturate(relaxed.z[:m], u_base)
-                return MpcSolution(du, status, False, iterations, (), self._cost(relaxed.z, q))
+        if self._soft_qp is not None:
+            soft = self._solve_soft(q, theta)
+            if soft is not None:
+                w, slack, soft_iterations = soft
+                return MpcSolution(
+                    w[:m].copy(), "softened", True, iterations + soft_iterations, (),
+                    self._cost(w[: self._n_z], q), slack,
+                )
         du = self._saturate(dU[:m], u_base)
-        return MpcSolution(du, status + "; saturated", False, iterations)
+        return MpcSolution(du, f"failed: {result.status}; saturated", False, iterations,
+                           slack=self._no_slack())
+
+    def _solve_soft(self, q: np.ndarray, theta: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, int] | None:
+        """The soft QP's optimum ``w = [dU; eps]``, its slack and iterations (``None``: not
+        solved), warm-started from the last softened tick's active set."""
+        assert self._soft_qp is not None and self._kkt_soft is not None
+        soft = self._soft_qp.soft
+        q_w, theta_w = soft.linear_cost(q), soft.bounds(theta)
+        w = (self._kkt_soft.solve(q_w, theta_w, self._warm_soft) if self._warm_soft.size
+             else None)
+        iterations = 0
+        if w is None:
+            result, _ = self._soft_qp.solve(q, theta)
+            if not result.solved:
+                return None
+            w, iterations = result.z, result.iterations
+            slack = theta_w - self._kkt_soft.Gamma @ w
+            self._warm_soft = np.flatnonzero(slack <= 1e-7 * (1.0 + np.abs(theta_w)))
+        return w, np.maximum(w[self._n_z:], 0.0), iterations
+
+    def _no_slack(self) -> np.ndarray:
+        return np.zeros(0 if self.soft is None else self.soft.n_slacks)
 
     def _from_kernel(self, row: np.ndarray, u_base: np.ndarray) -> MpcSolution:
         """An :class:`MpcSolution` from a native tick's output row (``MpcKernel.tick``)."""
+        assert self.kernel is not None
         m, nz = self.model.n_inputs, self._n_z
         status, iterations = int(row[nz + 1]), int(row[nz + 2])
         active = tuple(int(a) for a in row[nz + 4 : nz + 4 + int(row[nz + 3])])
-        cost = float(row[nz])
+        cost, qp_time = float(row[nz]), float(row[-1])
+        slack = self.kernel.slack(row).copy()
         if status == UNCONSTRAINED:
-            return MpcSolution(row[:m].copy(), "unconstrained", True, 0, (), cost)
+            return MpcSolution(row[:m].copy(), "unconstrained", True, 0, (), cost, slack)
         if status == SOLVED:
-            return MpcSolution(row[:m].copy(), "solved", True, iterations, active, cost)
-        du = self._saturate(row[:m], u_base)
-        if status == RELAXED:
-            return MpcSolution(
-                du, "infeasible: primal infeasible; state constraints relaxed", False,
-                iterations, (), cost,
-            )
+            return MpcSolution(row[:m].copy(), "solved", True, iterations, active, cost, slack,
+                               qp_time)
+        if status == SOFTENED:
+            return MpcSolution(row[:m].copy(), "softened", True, iterations, (), cost, slack,
+                               qp_time)
         assert status == FAILED
-        return MpcSolution(du, "infeasible: primal infeasible; saturated", False, iterations)
+        du = self._saturate(row[:m], u_base)
+        return MpcSolution(du, "failed: primal infeasible; saturated", False, iterations,
+                           slack=slack, qp_time_s=qp_time)
 
-    def moves_batch(self, V: np.ndarray, u_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """First moves and solved flags of ``k`` native ticks (``solver="active-set"``).
+    def moves_batch(self, V: np.ndarray, u_base: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """First moves, statuses and slacks of ``k`` native ticks (``solver="active-set"``).
 
         Parameters
         ----------
@@ -454,14 +506,22 @@ class IncrementalMpc:
             Rows ``[X_bar; u_base; x; x_prev]``.
         u_base : ndarray of shape (k, n_inputs)
             The ``u_base`` of each row (a failed tick saturates around it).
+
+        Returns
+        -------
+        du : ndarray of shape (k, n_inputs)
+        status : ndarray of shape (k,)
+            ``UNCONSTRAINED``, ``SOLVED``, ``SOFTENED`` or ``FAILED`` (:mod:`controller.dense_qp`).
+        slack : ndarray of shape (k, n_soft_states)
         """
         assert self.kernel is not None, "moves_batch needs solver='active-set'"
-        du, status = self.kernel.first_moves(V, self.model.n_inputs)
-        failed = status >= RELAXED
-        if failed.any():
-            for i in np.flatnonzero(failed):
-                du[i] = self._saturate(du[i], u_base[i])
-        return du, ~failed
+        rows = self.kernel.ticks(V)
+        m = self.model.n_inputs
+        du = rows[:, :m].copy()
+        status = rows[:, self._n_z + 1].astype(np.intp)
+        for i in np.flatnonzero(status == FAILED):
+            du[i] = self._saturate(du[i], u_base[i])
+        return du, status, self.kernel.slack(rows).copy()
 
     def fast_path_matrices(self) -> tuple[np.ndarray, np.ndarray, int, int]:
         """What a batch of controllers needs for the unconstrained step of :meth:`solve`.

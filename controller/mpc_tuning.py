@@ -41,6 +41,9 @@ class MpcTuning:
     constraint_horizon : int, optional
         Predicted-state constraints are imposed over the first ``Ncon`` steps only
         (``1 <= Ncon <= Np``); ``None`` imposes them over the whole prediction horizon.
+    soft_linear_weight, soft_quadratic_weight : float
+        ``rho`` and ``zeta`` of the soft state constraints (:mod:`controller.soft_constraints`):
+        the exact L1 penalty per unit of violation and the small quadratic term.
     """
 
     kind: MpcKind
@@ -53,6 +56,8 @@ class MpcTuning:
     beta: float = 1.0
     discretization: Discretization = "euler"
     constraint_horizon: int | None = None
+    soft_linear_weight: float = 1e3
+    soft_quadratic_weight: float = 100.0
 
     def __post_init__(self) -> None:
         if self.kind not in ("impc", "rmpc"):
@@ -80,6 +85,10 @@ class MpcTuning:
                     f"{name} must be > 0 so that the weight matrix is positive definite, "
                     f"got {value}"
                 )
+        for name in ("soft_linear_weight", "soft_quadratic_weight"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be a positive number, got {value}")
         if self.discretization not in ("euler", "zoh"):
             raise ValueError(
                 f"discretization must be 'euler' or 'zoh', got {self.discretization!r}"

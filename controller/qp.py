@@ -239,6 +239,9 @@ class OsqpSolver:
             eps_rel=tolerance,
             max_iter=4000,
             warm_starting=True,
+            # A fixed interval: the automatic one follows the setup's wall time, so the same QP
+            # could take a different path (and a different outcome) from run to run.
+            adaptive_rho_interval=25,
         )
 
     def solve(self, q: np.ndarray, theta: np.ndarray) -> QpResult:
@@ -246,6 +249,11 @@ class OsqpSolver:
         self._solver.update(q=q, u=theta)
         result = self._solver.solve(raise_error=False)
         iterations = int(result.info.iter)
+        if result.info.status_val == self._status.OSQP_MAX_ITER_REACHED:
+            # A warm start far from this QP's optimum can stall ADMM: once more, from zero.
+            self._solver.warm_start(x=np.zeros(self._H.shape[0]), y=np.zeros(self._m))
+            result = self._solver.solve(raise_error=False)
+            iterations += int(result.info.iter)
         if result.info.status_val not in (
             self._status.OSQP_SOLVED,
             self._status.OSQP_SOLVED_INACCURATE,

@@ -11,6 +11,11 @@ One tick (period ``T_T``), following section 3.1 and Remark 1::
 
 Anti-windup: ``u_m(k)`` is reset to the realised force minus ``u_c(k)`` after saturation, and the
 MPC's input bounds apply to the total ``u_m(k-1) + u_c(k) + dU``.
+
+With an :class:`~controller.inner_loop.InnerLoop` the prediction model includes the attitude
+loop's delay and lag on the horizontal force (an option, not the paper's model); its extra states
+are the force realised now (the last thrust along the measured attitude) and the commands still
+in the delay line.
 """
 
 from __future__ import annotations
@@ -19,13 +24,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller.inner_loop import InnerLoop, realised_horizontal_force
 from controller.models import augment, translational_model
 from controller.mpc import IncrementalMpc, MpcLimits, MpcSolution
 from controller.mpc_tuning import MpcTuning
 from controller.params import QuadrotorParams
 from controller.qp_problem import SolverName
 from controller.thrust import AttitudeTargetShaper
-from interfaces.types import AttitudeTarget, ReferenceSample, translational_state
+from interfaces.types import ANGLES, AttitudeTarget, ReferenceSample, translational_state
 
 __all__ = ["TranslationalController", "TranslationalLimits"]
 
@@ -56,12 +62,14 @@ class TranslationalLimits:
         if any(not v > 0.0 for v in self.force_step_max_n):
             raise ValueError("force_step_max_n must be > 0")
 
-    def mpc_limits(self, params: QuadrotorParams) -> MpcLimits:
-        """The TS limits as bounds on ``u = [u_x, u_y, u_z]`` and on ``X_T``."""
+    def mpc_limits(self, params: QuadrotorParams, n_states: int = 6) -> MpcLimits:
+        """The TS limits as bounds on ``u = [u_x, u_y, u_z]`` and on ``X_T`` (``n_states``
+        beyond the paper's six are free: an inner loop's states)."""
         mg = params.hover_thrust_n
         horizontal = mg * np.tan(self.max_tilt_rad)
         v = self.velocity_max_m_s
-        state_max = np.array([np.inf, v, np.inf, v, np.inf, v])
+        state_max = np.concatenate((np.array([np.inf, v, np.inf, v, np.inf, v]),
+                                    np.full(n_states - 6, np.inf)))
         return MpcLimits(
             input_min=np.array([-horizontal, -horizontal, -mg]),
             input_max=np.array([horizontal, horizontal, params.max_thrust_n - mg]),
@@ -84,6 +92,9 @@ class TranslationalController:
         TS bounds.
     solver : {"active-set", "osqp", "hildreth"}
         QP backend.
+    inner_loop : InnerLoop, optional
+        The attitude loop's response in the prediction model (``None``: the paper's model, the
+        force applied at once).
     """
 
     def __init__(
@@ -92,16 +103,27 @@ class TranslationalController:
         tuning: MpcTuning,
         limits: TranslationalLimits,
         solver: SolverName = "active-set",
+        inner_loop: InnerLoop | None = None,
     ) -> None:
         self.params = params
         self.limits = limits
         self.period_s = tuning.period_s
-        model = augment(translational_model(params, tuning.period_s, tuning.discretization))
-        self.mpc = IncrementalMpc(model, tuning, limits.mpc_limits(params), solver)
+        self.inner_loop = inner_loop
+        if inner_loop is None:
+            plant = translational_model(params, tuning.period_s, tuning.discretization)
+            self._delay = 0
+        else:
+            plant = inner_loop.translational_model(params.mass_kg, tuning.period_s)
+            self._delay = inner_loop.delay_ticks(tuning.period_s)
+        model = augment(plant)
+        self.mpc = IncrementalMpc(model, tuning, limits.mpc_limits(params, plant.n_states), solver)
         self._x_prev: np.ndarray | None = None
         self._ref_prev: np.ndarray | None = None
         self._u_m = np.zeros(3)
         self._shaper = AttitudeTargetShaper(params, tuning.period_s, limits.max_tilt_rad)
+        #: The horizontal commands in the delay line (newest first) and the last thrust.
+        self._sent = np.zeros((self._delay, 2))
+        self._thrust_n = params.hover_thrust_n
 
     def step(
         self,
@@ -132,6 +154,10 @@ class TranslationalController:
         """
         x = translational_state(state)
         x_ref = reference.translational()
+        if self.inner_loop is not None:
+            realised = realised_horizontal_force(self._thrust_n, *state[ANGLES])
+            x = self.inner_loop.extended_state(x, realised, self._sent)
+            x_ref = np.concatenate((x_ref, np.zeros(x.size - x_ref.size)))
         if self._x_prev is None:
             self._x_prev, self._ref_prev = x.copy(), x_ref.copy()
         model = self.mpc.model
@@ -143,6 +169,9 @@ class TranslationalController:
         target, shaped = self._shaper.shape(u, yaw_rad)
         self._u_m = shaped.realized_force_n - u_c
         self._x_prev, self._ref_prev = x, x_ref
+        if self._delay:
+            self._sent = np.vstack((shaped.realized_force_n[:2], self._sent[:-1]))
+        self._thrust_n = target.thrust_n
         return target, solution
 
     def reset_to_hover(self) -> None:
@@ -150,3 +179,5 @@ class TranslationalController:
         self._x_prev = self._ref_prev = None
         self._u_m = np.zeros(3)
         self._shaper.reset()
+        self._sent = np.zeros((self._delay, 2))
+        self._thrust_n = self.params.hover_thrust_n

@@ -12,7 +12,12 @@ tau_T = 1.6, beta_T = 0.92, tau_R = 1.2, beta_R = 0.92 (section 5.1).
 - R_bar_T = 30 and beta_T = 0.97: with R_bar_T = 1 (DESIGN.md's first guess) or 10 the cascade
   enters a growing oscillation after the Case 2 impulses;
 - Np_T = 20: with Np_T = 10 and Nc = 1 the RMPC's one-move plan over 0.5 s is too aggressive for
-  the attitude loop and Case 1 diverges (IMPC flies at Np_T = 10).
+  the attitude loop and Case 1 diverges (IMPC flies at Np_T = 10);
+- the TS predicts with the attitude loop's response (``ts_inner_loop``: a first-order lag of
+  0.08 s, identified from a Case 1 flight of this cascade) and imposes its velocity bound over
+  the first 10 steps (0.5 s, the time a rate-limited tilt needs to brake): with the paper's
+  instantaneous force the vehicles overshoot 1.5 m/s, with the bound over all 20 steps and
+  Nc = 1 the one held move is so cautious that tracking degrades by 70 % (docs/reproduction.md).
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from controller.inner_loop import InnerLoop
 from controller.mpc_tuning import MpcKind, MpcTuning
 from controller.smc import SlidingModeGains
 
@@ -44,6 +50,10 @@ class Tuning:
         Bound the TS force increments by the roll/pitch rate limit.
     smc : SlidingModeGains
         Gains of the sliding-mode baseline.
+    ts_constraint_horizon : int, optional
+        Steps over which the TS's velocity bounds are imposed (``None``: all ``Np``).
+    ts_inner_loop : InnerLoop, optional
+        The attitude loop's response in the TS prediction (``None``: the paper's model).
     """
 
     name: str
@@ -63,6 +73,8 @@ class Tuning:
     rs_beta: float
     limit_tilt_rate: bool
     smc: SlidingModeGains = field(default_factory=SlidingModeGains)
+    ts_constraint_horizon: int | None = None
+    ts_inner_loop: InnerLoop | None = None
 
     def __post_init__(self) -> None:
         ratio = self.translational_period_s / self.attitude_period_s
@@ -89,9 +101,11 @@ class Tuning:
         value = {name: getattr(self, f"{subsystem}_{name}") for name in (
             "horizon", "control_horizon", "output_weight", "input_weight", "tau", "beta",
         )}
+        constraint_horizon = self.ts_constraint_horizon if subsystem == "ts" else None
         return MpcTuning(
             kind, period_s, value["horizon"], value["control_horizon"], value["output_weight"],
             value["input_weight"], value["tau"], value["beta"],
+            constraint_horizon=constraint_horizon,
         )
 
 
@@ -131,6 +145,8 @@ _DEFAULT = Tuning(
     rs_tau=1.2,
     rs_beta=0.92,
     limit_tilt_rate=True,
+    ts_constraint_horizon=10,
+    ts_inner_loop=InnerLoop(time_constant_s=0.08),
 )
 
 

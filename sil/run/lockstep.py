@@ -118,7 +118,8 @@ class ControllerCore:
         elapsed_us = (time.perf_counter_ns() - started) / 1e3
         out = [
             Publication(uav_topic(self.uav, "diag"), diagnostics_payload(tick, self.uav, output)),
-            Publication(uav_topic(self.uav, "timing"), timing_payload(tick, self.uav, elapsed_us)),
+            Publication(uav_topic(self.uav, "timing"), timing_payload(
+                tick, self.uav, elapsed_us, 1e6 * output.diagnostics.qp_time_s)),
         ]
         heartbeat = self.link.heartbeat(tick)
         if heartbeat is not None:
@@ -335,7 +336,8 @@ class WorldCore:
                     uav_topic(i + 1, "inputs"),
                     inputs_payload(
                         self.tick, i + 1, slot.peaks, int(self._fleet.attitude_failures[i]),
-                        slot.failsafe,
+                        slot.failsafe, int(self._fleet.attitude_softened[i]),
+                        self._fleet.attitude_softening(i),
                     ),
                 )
             )

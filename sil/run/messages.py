@@ -98,6 +98,9 @@ _MESSAGES: dict[str, list[tuple]] = {
         ("consensus_x", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
         ("consensus_y", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
         ("consensus_z", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        # the states whose bounds the tick had to soften, and by how much (m/s, rad, rad/s)
+        ("softened_states", _T.TYPE_STRING, _T.LABEL_REPEATED),
+        ("slack", _T.TYPE_DOUBLE, _T.LABEL_REPEATED),
     ],
     "VehicleInputs": [
         ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
@@ -108,6 +111,11 @@ _MESSAGES: dict[str, list[tuple]] = {
         ("peak_u4", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
         ("attitude_qp_failures", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
         ("failsafe", _T.TYPE_BOOL, _T.LABEL_OPTIONAL),
+        # attitude-loop steps of the period whose state bounds were softened, which states,
+        # and the largest slack of each over the period
+        ("attitude_softened_steps", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
+        ("attitude_softened_states", _T.TYPE_STRING, _T.LABEL_REPEATED),
+        ("attitude_slack", _T.TYPE_DOUBLE, _T.LABEL_REPEATED),
     ],
     "Heartbeat": [
         ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
@@ -117,7 +125,8 @@ _MESSAGES: dict[str, list[tuple]] = {
     "Timing": [
         ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
         ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
-        ("solve_time_us", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("solve_time_us", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),  # the whole controller tick
+        ("qp_time_us", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),  # its QP solves (0: unconstrained)
     ],
     "Clock": [
         ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),

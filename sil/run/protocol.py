@@ -126,26 +126,34 @@ def diagnostics_payload(tick: int, uav: int, output: CompanionOutput) -> bytes:
         ref_x=float(output.reference_m[0]), ref_y=float(output.reference_m[1]),
         ref_z=float(output.reference_m[2]),
         consensus_x=float(output.consensus_n[0]), consensus_y=float(output.consensus_n[1]),
-        consensus_z=float(output.consensus_n[2]),
+        consensus_z=float(output.consensus_n[2]), softened_states=list(d.softened),
+        slack=list(d.slack),
     )
     return message.SerializeToString(deterministic=True)
 
 
 def inputs_payload(
-    tick: int, uav: int, peaks: np.ndarray, attitude_failures: int, failsafe: bool
+    tick: int, uav: int, peaks: np.ndarray, attitude_failures: int, failsafe: bool,
+    softened_steps: int = 0, softened: dict[str, float] | None = None,
 ) -> bytes:
-    """``uav/<i>/inputs``: peak actuator values over the TS period after ``tick``."""
+    """``uav/<i>/inputs``: peak actuator values over the TS period after ``tick``, and how
+    often (and by how much) the attitude loop had to soften its state bounds in it."""
+    softened = softened or {}
     message = VehicleInputs(
         tick=tick, uav=uav, peak_thrust_n=float(peaks[0]), peak_u2=float(peaks[1]),
         peak_u3=float(peaks[2]), peak_u4=float(peaks[3]),
         attitude_qp_failures=attitude_failures, failsafe=failsafe,
+        attitude_softened_steps=softened_steps, attitude_softened_states=list(softened),
+        attitude_slack=[float(v) for v in softened.values()],
     )
     return message.SerializeToString(deterministic=True)
 
 
-def timing_payload(tick: int, uav: int, solve_time_us: float) -> bytes:
-    """``uav/<i>/timing``: wall-clock cost of the tick (the one non-deterministic channel)."""
-    return Timing(tick=tick, uav=uav, solve_time_us=solve_time_us).SerializeToString()
+def timing_payload(tick: int, uav: int, solve_time_us: float, qp_time_us: float = 0.0) -> bytes:
+    """``uav/<i>/timing``: wall-clock cost of the tick and of its QP solves (the one
+    non-deterministic channel)."""
+    return Timing(tick=tick, uav=uav, solve_time_us=solve_time_us,
+                  qp_time_us=qp_time_us).SerializeToString()
 
 
 def clock_payload(tick: int, time_s: float) -> bytes:

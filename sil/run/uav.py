@@ -14,6 +14,7 @@ from typing import Literal
 import numpy as np
 
 from controller.attitude import AttitudeControllerBank
+from controller.dense_qp import FAILED, SOFTENED
 from controller.mpc import MpcSolution
 from controller.qp_problem import SolverName
 from controller.scenario import Scenario
@@ -53,22 +54,35 @@ class CompanionOutput:
 
 @dataclass(frozen=True)
 class TickDiagnostics:
-    """What one controller reports about one tick (empty QP fields for the SMC)."""
+    """What one controller reports about one tick (empty QP fields for the SMC).
+
+    ``softened`` names the states whose bounds the tick had to soften (the hard QP was
+    infeasible) and ``slack`` says by how much each (m/s for the TS velocities); ``qp_time_s``
+    is the wall time of its QP solves.
+    """
 
     status: str
     solved: bool
     iterations: int
     active_constraints: int
     cost: float
+    softened: tuple[str, ...] = ()
+    slack: tuple[float, ...] = ()
+    qp_time_s: float = 0.0
 
     @classmethod
-    def of(cls, solution: MpcSolution | None) -> TickDiagnostics:
-        """From an MPC solution (``None``: a controller without a QP)."""
+    def of(cls, solution: MpcSolution | None,
+           state_names: tuple[str, ...] = ()) -> TickDiagnostics:
+        """From an MPC solution (``None``: a controller without a QP) and the names of its
+        constrained states (:attr:`controller.mpc.IncrementalMpc.soft_state_names`)."""
         if solution is None:
             return cls("no qp", True, 0, 0, 0.0)
+        softened = tuple((name, float(eps)) for name, eps in
+                         zip(state_names, solution.slack, strict=False) if eps > 0.0)
         return cls(
             solution.status, solution.solved, solution.iterations, len(solution.active),
-            solution.cost,
+            solution.cost, tuple(name for name, _ in softened),
+            tuple(eps for _, eps in softened), solution.qp_time_s,
         )
 
 
@@ -127,7 +141,7 @@ class Companion:
             )
         else:
             self._mpc = TranslationalController(
-                scenario.nominal, tuning.translational(kind), limits, solver
+                scenario.nominal, tuning.translational(kind), limits, solver, tuning.ts_inner_loop
             )
 
     def reference(self, t: float) -> np.ndarray:
@@ -157,7 +171,7 @@ class Companion:
         else:
             assert self._mpc is not None
             target, solution = self._mpc.step(own_state, reference, u_c)
-            diagnostics = TickDiagnostics.of(solution)
+            diagnostics = TickDiagnostics.of(solution, self._mpc.mpc.soft_state_names)
         return CompanionOutput(target, diagnostics, reference.position_m, u_c)
 
 
@@ -210,8 +224,21 @@ class Fleet:
         self.states = np.array([plant.read_outputs() for plant in plants])
         self._inputs = np.zeros((n, 4))
         self._last_disturbance: np.ndarray | None = None
-        #: Attitude-loop QPs that could not be solved, per vehicle.
+        #: Attitude-loop QPs that could not be solved, per vehicle (since the start).
         self.attitude_failures = np.zeros(n, dtype=int)
+        #: Attitude-loop steps of the last :meth:`fly` whose state bounds were softened, per
+        #: vehicle, and the largest slack of each constrained state over them.
+        self.attitude_softened = np.zeros(n, dtype=int)
+        self.attitude_state_names: tuple[str, ...] = (
+            self._bank.soft_state_names if self._bank is not None else ())
+        self.attitude_slack = np.zeros((n, len(self.attitude_state_names)))
+
+    def attitude_softening(self, index: int) -> dict[str, float]:
+        """Vehicle ``index``'s softened attitude states of the last period and their largest
+        slack."""
+        return {name: float(eps) for name, eps in
+                zip(self.attitude_state_names, self.attitude_slack[index], strict=True)
+                if eps > 0.0}
 
     def fly(self, targets: list[AttitudeTarget], t0: float) -> np.ndarray:
         """Track each vehicle's target for one TS period from ``t0``.
@@ -225,6 +252,8 @@ class Fleet:
         """
         dt = self.tuning.attitude_period_s
         peaks = np.zeros_like(self._inputs)
+        self.attitude_softened[:] = 0
+        self.attitude_slack[:] = 0.0
         thrust = np.array([target.thrust_n for target in targets])
         for j in range(self.tuning.attitude_steps_per_tick):
             disturbance = self.scenario.disturbance_at(t0 + j * dt + 0.5 * dt)
@@ -235,8 +264,10 @@ class Fleet:
                     port.set(disturbance)
                 self._last_disturbance = disturbance
             if self._bank is not None:
-                torques, solved = self._bank.step(self.states, targets)
-                self.attitude_failures += ~solved
+                torques, status, slack = self._bank.step(self.states, targets)
+                self.attitude_failures += status == FAILED
+                self.attitude_softened += status == SOFTENED
+                np.maximum(self.attitude_slack, slack, out=self.attitude_slack)
             else:
                 torques = np.array(
                     [smc.step(state, target)

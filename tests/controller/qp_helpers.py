@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import functools
+import tomllib
+from dataclasses import dataclass
+from typing import Any
+
 import numpy as np
 import scipy.optimize
 
@@ -40,3 +45,56 @@ def random_feasible_qp(
     theta = Gamma @ z0 + rng.uniform(0.1, 1.0, m)  # slack >= 0.1 at z0
     q = 10.0 * rng.normal(size=n)  # pulls the optimum out of the feasible set: constraints bind
     return H, q, Gamma, theta, z0
+
+
+@dataclass(frozen=True)
+class FlownTicks:
+    """The TS MPC ticks of a flight, exactly as the controllers solved them.
+
+    Attributes
+    ----------
+    mpc : IncrementalMpc
+        One of the flown TS MPCs (its model, tuning and limits rebuild it with another solver).
+    ticks : list of list of tuple
+        Per UAV, ``(X_bar, u_base, x, x_prev)`` of every tick in order.
+    """
+
+    mpc: Any
+    ticks: list[list[tuple[np.ndarray, ...]]]
+
+    def rebuilt(self, solver: str) -> Any:
+        """A fresh TS MPC of the flown configuration with QP backend ``solver``."""
+        from controller.mpc import IncrementalMpc
+
+        return IncrementalMpc(self.mpc.model, self.mpc.tuning, self.mpc.limits, solver)
+
+
+@functools.lru_cache(maxsize=8)
+def flown_ts_ticks(case: str, kind: str, duration_s: float | None = None,
+                   tuning: str = "default") -> FlownTicks:
+    """Fly ``case`` (3 UAVs) and record every TS MPC tick's arguments (memoised)."""
+    from unittest import mock
+
+    from controller.mpc import IncrementalMpc
+    from controller.scenario import Scenario
+    from controller.tunings import get_tuning
+    from sil.run.closed_loop import fly_in_process
+    from sil.run.scenario_files import SCENARIO_DIR
+
+    with open(SCENARIO_DIR / f"{case}.toml", "rb") as handle:
+        scenario = Scenario.from_mapping(tomllib.load(handle))
+    recorded: dict[int, list[tuple[np.ndarray, ...]]] = {}
+    instances: dict[int, Any] = {}
+    solve = IncrementalMpc.solve
+
+    def spy(self: Any, *args: np.ndarray) -> Any:
+        if self.model.plant.state_names[:1] == ("x",):  # a TS MPC, not an attitude loop's
+            recorded.setdefault(id(self), []).append(tuple(np.array(a) for a in args))
+            instances[id(self)] = self
+        return solve(self, *args)
+
+    with mock.patch.object(IncrementalMpc, "solve", spy):
+        result = fly_in_process(scenario, get_tuning(tuning), 3, kind, duration_s=duration_s)
+    assert result.completed, result.stop_reason
+    keys = list(recorded)
+    return FlownTicks(instances[keys[0]], [recorded[k] for k in keys])

@@ -2,19 +2,18 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any
-
 import numpy as np
 import pytest
 
 from controller.attitude import AttitudeController, AttitudeControllerBank
-from controller.dense_qp import ActiveSetSolver, fits
+from controller.dense_qp import FAILED, SOFTENED, SOLVED, UNCONSTRAINED, ActiveSetSolver, fits
 from controller.qp import OsqpSolver, make_solver
 from interfaces.types import AttitudeTarget
 from sil.run.scenario_files import load_case
 from tests.controller.qp_helpers import kkt_violation, random_feasible_qp
-from tests.controller.test_qp import ts_mpc, ts_qp_inputs
+
+STATUS_NAMES = {UNCONSTRAINED: "unconstrained", SOLVED: "solved", SOFTENED: "softened",
+                FAILED: "failed: primal infeasible; saturated"}
 
 
 def test_random_feasible_qps_reach_the_kkt_optimum_osqp_finds() -> None:
@@ -67,27 +66,6 @@ def test_size_limits_fall_back_to_osqp() -> None:
         ActiveSetSolver(np.eye(17), np.ones((1, 17)))
 
 
-@pytest.mark.parametrize("kind", ["impc", "rmpc"])
-def test_native_ts_ticks_equal_the_osqp_path(flights: Callable[..., Any], kind: str) -> None:
-    """Every TS tick of a 15 s Case 2 run (through the 13 s impulse), native against OSQP."""
-    result = flights("case2", kind, "osqp", duration_s=15.0)
-    osqp_mpc = ts_mpc(result.scenario, result.tuning, kind, "osqp")
-    native = ts_mpc(result.scenario, result.tuning, kind, "active-set")
-    assert native.kernel is not None and osqp_mpc.kernel is None
-    constrained, worst = 0, 0.0
-    for uav in range(result.n_uavs):
-        for k, args in enumerate(ts_qp_inputs(result, osqp_mpc, uav)):
-            a, b = osqp_mpc.solve(*args), native.solve(*args)
-            assert a.solved == b.solved, (uav, k, a.status, b.status)
-            assert (a.status == "unconstrained") == (b.status == "unconstrained"), (uav, k)
-            if a.status != "unconstrained":
-                constrained += 1
-                assert set(a.active) == set(b.active), (uav, k, a.active, b.active)
-            worst = max(worst, float(np.max(np.abs(a.du - b.du))))
-    assert constrained > 100
-    assert worst < 1e-9
-
-
 def test_attitude_bank_equals_controllers_stepped_one_by_one() -> None:
     """The world's batched native attitude loops give the bits of n separate controllers, and
     the OSQP bank's result to 1e-9, on targets that saturate the rate constraints."""
@@ -109,14 +87,17 @@ def test_attitude_bank_equals_controllers_stepped_one_by_one() -> None:
                 AttitudeTarget(*rng.uniform(-0.5, 0.5, 3), 0.0, 0.0, 0.0, 6.4, 11.23)
                 for _ in range(n)
             ]
-        torques, solved = bank.step(states, targets)
-        reference, _ = osqp_bank.step(states, targets)
+        torques, status, slack = bank.step(states, targets)
+        reference, reference_status, reference_slack = osqp_bank.step(states, targets)
         for i, controller in enumerate(singles):
             single, solution = controller.step(states[i], targets[i])
             assert np.array_equal(single, torques[i]), (step, i)
-            assert solution.solved == solved[i]
+            assert solution.status == STATUS_NAMES[status[i]], (step, i)
+            np.testing.assert_array_equal(solution.slack, slack[i])
             solved_constrained += solution.status == "solved"
         np.testing.assert_allclose(torques, reference, rtol=0, atol=1e-9)
+        np.testing.assert_array_equal(status, reference_status)
+        np.testing.assert_allclose(slack, reference_slack, rtol=0, atol=1e-9)
         # a crude plant: rates follow the torques, angles integrate the rates
         states[:, 9:12] += 0.01 * torques * np.array([30.7, 30.7, 12.0])
         states[:, 6:9] += 0.01 * states[:, 9:12]

@@ -14,11 +14,8 @@ from controller.mpc import IncrementalMpc
 from controller.mpc_tuning import MpcTuning
 from controller.params import QuadrotorParams
 from controller.qp import HildrethSolver, OsqpSolver
-from controller.scenario import Scenario
 from controller.translational import TranslationalLimits
-from controller.tunings import Tuning
-from interfaces.types import translational_state
-from tests.controller.qp_helpers import kkt_violation, random_feasible_qp
+from tests.controller.qp_helpers import flown_ts_ticks, kkt_violation, random_feasible_qp
 
 N_PROBLEMS = 50
 
@@ -71,84 +68,29 @@ def test_infeasible_qp_is_reported_by_both_solvers() -> None:
 # ---------------------------------------------------------------- along a closed loop
 
 
-def ts_mpc(scenario: Scenario, tuning: Tuning, kind: str, solver: str) -> IncrementalMpc:
-    """The TS MPC that a companion builds for this scenario and tuning."""
-    mpc_tuning = tuning.translational(kind)  # type: ignore[arg-type]
-    params = scenario.nominal
-    step = (
-        params.hover_thrust_n * scenario.limits.roll_pitch_rate_max_rad_s * mpc_tuning.period_s
-        if tuning.limit_tilt_rate
-        else np.inf
-    )
-    limits = TranslationalLimits(
-        velocity_max_m_s=scenario.limits.velocity_max_m_s,
-        max_tilt_rad=scenario.limits.command_tilt_max_rad,
-        force_step_max_n=(step, step, np.inf),
-    )
-    model = augment(translational_model(params, mpc_tuning.period_s, mpc_tuning.discretization))
-    return IncrementalMpc(model, mpc_tuning, limits.mpc_limits(params), solver)  # type: ignore[arg-type]
-
-
-def realised_force(target_row: np.ndarray, params: QuadrotorParams) -> np.ndarray:
-    """``U1 R(phi, theta, psi) e3 - m g e3`` of a recorded target row."""
-    roll, pitch, yaw, *_, thrust = target_row
-    direction = np.array(
-        [
-            np.cos(yaw) * np.sin(pitch) * np.cos(roll) + np.sin(yaw) * np.sin(roll),
-            np.sin(yaw) * np.sin(pitch) * np.cos(roll) - np.cos(yaw) * np.sin(roll),
-            np.cos(pitch) * np.cos(roll),
-        ]
-    )
-    return thrust * direction - np.array([0.0, 0.0, params.hover_thrust_n])
-
-
-def ts_qp_inputs(
-    result: Any, mpc: IncrementalMpc, uav: int
-) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
-    """Per tick, ``(X_bar, u_base, x, x_prev)`` of UAV ``uav``'s TS MPC rebuilt from a run.
-
-    ``u_base`` comes from the recorded (wire-quantised) targets, so it equals the controller's to
-    ~1e-6 only; both solvers below are fed exactly the same arrays.
-    """
-    scenario = result.scenario
-    graph = scenario.formation(result.n_uavs)
-    offset = graph.reference_offset(uav)
-    period = result.tuning.translational_period_s
-    model = mpc.model
-    u_m = np.zeros(3)
-    x_prev = ref_prev = None
-    for k in range(len(result.time_s)):
-        x = translational_state(result.states[k, uav])
-        ref = scenario.trajectory.sample(k * period, offset).translational()
-        if x_prev is None:
-            x_prev, ref_prev = x, ref
-        u_c = graph.consensus_force(uav, result.states[k, :, 0:3])
-        error = model.state(x, x_prev) - model.state(ref, ref_prev)
-        yield error, u_m + u_c, x, x_prev
-        u_m = realised_force(result.targets[k, uav], scenario.nominal) - u_c
-        x_prev, ref_prev = x, ref
-
-
+@pytest.mark.parametrize("case", ["case1", "case2"])
 @pytest.mark.parametrize("kind", ["impc", "rmpc"])
-def test_per_tick_ts_qps_of_a_case2_run_agree(flights: Callable[..., Any], kind: str) -> None:
-    result = flights("case2", kind, "osqp", duration_s=15.0)
-    assert result.completed, result.stop_reason
-    osqp_mpc = ts_mpc(result.scenario, result.tuning, kind, "osqp")
-    hildreth_mpc = ts_mpc(result.scenario, result.tuning, kind, "hildreth")
-    compared = 0
-    worst = 0.0
-    for uav in range(result.n_uavs):
-        for k, args in enumerate(ts_qp_inputs(result, osqp_mpc, uav)):
-            a = osqp_mpc.solve(*args)
+def test_every_flown_ts_tick_is_solved_alike_by_the_three_solvers(case: str, kind: str) -> None:
+    """Every TS tick of a flight (Case 2: 15 s, through the 13 s impulse), as the controllers
+    solved it, solved again by the active-set method, OSQP and Hildreth: the same moves to
+    1e-9, the same branch (unconstrained, solved, softened) and the same slacks."""
+    flown = flown_ts_ticks(case, kind, 15.0 if case == "case2" else None)
+    compared, softened, worst = 0, 0, 0.0
+    for ticks in flown.ticks:
+        mpcs = {s: flown.rebuilt(s) for s in ("active-set", "osqp", "hildreth")}
+        for k, args in enumerate(ticks):
+            a, b, c = (mpcs[s].solve(*args) for s in ("active-set", "osqp", "hildreth"))
+            assert a.status == b.status == c.status, (k, a.status, b.status, c.status)
             if a.status == "unconstrained":
                 continue
-            b = hildreth_mpc.solve(*args)
             compared += 1
-            assert a.solved == b.solved, (uav, k, a.status, b.status)
-            worst = max(worst, float(np.max(np.abs(a.du - b.du))))
-            assert np.all(np.isfinite(a.du)) and np.all(np.isfinite(b.du))
-    # Measured: 0 (identical to rounding) on ~250 constrained ticks per controller.
-    assert compared > 100
+            softened += a.softened
+            for other in (b, c):
+                worst = max(worst, float(np.max(np.abs(a.du - other.du))),
+                            float(np.max(np.abs(a.slack - other.slack))))
+    assert compared > 20
+    if case == "case2":
+        assert softened > 0  # the 13 s impulse pushes the vehicles past 1.5 m/s
     assert worst < 1e-9
 
 
