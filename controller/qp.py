@@ -237,11 +237,11 @@ class OsqpSolver:
             polishing=False,  # polishing prints on every solve; ours is silent and exact
             eps_abs=tolerance,
             eps_rel=tolerance,
-            max_iter=4000,
+            max_iter=10000,
             warm_starting=True,
             # A fixed interval: the automatic one follows the setup's wall time, so the same QP
             # could take a different path (and a different outcome) from run to run.
-            adaptive_rho_interval=25,
+            adaptive_rho_interval=100,
         )
 
     def solve(self, q: np.ndarray, theta: np.ndarray) -> QpResult:

@@ -29,15 +29,18 @@ class ScenarioError(ValueError):
 
 @dataclass(frozen=True)
 class Impulse:
-    """An additional acceleration on the TS over ``start_s < t <= end_s`` (eq. 37)."""
+    """An additional acceleration on the TS over ``start_s < t <= end_s`` (eq. 37), on the
+    UAVs ``uavs`` (1-based; empty: every UAV, as in the paper)."""
 
     start_s: float
     end_s: float
     acceleration_m_s2: np.ndarray
+    uavs: tuple[int, ...] = ()
 
-    def active(self, t: float) -> bool:
-        """Whether ``t`` lies in ``(start_s, end_s]``."""
-        return self.start_s < t <= self.end_s
+    def active(self, t: float, uav: int | None = None) -> bool:
+        """Whether ``t`` lies in ``(start_s, end_s]`` (and the impulse reaches ``uav``)."""
+        reaches = uav is None or not self.uavs or uav in self.uavs
+        return reaches and self.start_s < t <= self.end_s
 
 
 @dataclass(frozen=True)
@@ -133,13 +136,19 @@ class Scenario:
             [self.trajectory.sample(0.0, graph.reference_offset(i)).position_m for i in range(n)]
         )
 
-    def disturbance_at(self, t: float) -> np.ndarray:
-        """``d1..d6`` plus the active impulses at time ``t``."""
+    def disturbance_at(self, t: float, uav: int | None = None) -> np.ndarray:
+        """``d1..d6`` plus the impulses active at time ``t`` on UAV ``uav`` (1-based; ``None``:
+        every impulse, whichever UAVs it reaches)."""
         d = self.disturbance.copy()
         for impulse in self.impulses:
-            if impulse.active(t):
+            if impulse.active(t, uav):
                 d[3:] += impulse.acceleration_m_s2
         return d
+
+    @property
+    def per_uav_impulses(self) -> bool:
+        """Whether some impulse reaches only some UAVs."""
+        return any(impulse.uavs for impulse in self.impulses)
 
     # -------------------------------------------------------------- parsing
     @classmethod
@@ -204,10 +213,11 @@ class Scenario:
             disturbance = db.vector("constant", 6, default=np.zeros(6))
             for k, raw in enumerate(db.get("impulse", default=[])):
                 imp = _Table(raw, f"disturbance.impulse[{k}]")
-                imp.only("start_s", "end_s", "acceleration_m_s2")
+                imp.only("start_s", "end_s", "acceleration_m_s2", "uavs")
                 start = imp.number("start_s", low=0.0)
                 end = imp.number("end_s", low=start, low_open=True, allow_inf=True)
-                impulses.append(Impulse(start, end, imp.vector("acceleration_m_s2", 3)))
+                impulses.append(Impulse(start, end, imp.vector("acceleration_m_s2", 3),
+                                        imp.uav_list("uavs")))
 
         nominal = QuadrotorParams(max_thrust_n=limits.thrust_max_n)
         plant_table = top.table("plant", optional=True)
@@ -302,6 +312,16 @@ class _Table:
             [_check_number(f"{self.key(name)}[{i}]", v, low, math.inf, low_open, False)
              for i, v in enumerate(value)]
         )
+
+    def uav_list(self, name: str) -> tuple[int, ...]:
+        """An optional list of 1-based UAV ids (empty when absent)."""
+        value = self.get(name, [])
+        if not isinstance(value, list) or any(
+            isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 255 for v in value
+        ):
+            raise ScenarioError(f"{self.key(name)}: must be a list of UAV ids 1..255, "
+                                f"got {value!r}")
+        return tuple(value)
 
     def matrix(self, name: str, columns: int) -> np.ndarray:
         value = self.get(name)

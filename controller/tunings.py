@@ -9,8 +9,10 @@ tau_T = 1.6, beta_T = 0.92, tau_R = 1.2, beta_R = 0.92 (section 5.1).
 - the attitude loop at 100 Hz (T_R = 0.01 s), as real autopilots run it;
 - the TS input increment limited so that the commanded tilt changes by at most the
   0.76 rad/s rate limit per TS period (|du_x|, |du_y| <= m g 0.76 T_T);
-- R_bar_T = 30 and beta_T = 0.97: with R_bar_T = 1 (DESIGN.md's first guess) or 10 the cascade
-  enters a growing oscillation after the Case 2 impulses;
+- R_bar_T = 30 and beta_T = 0.97.  While an infeasible tick dropped every state constraint,
+  R_bar_T = 1 or 10 made the cascade oscillate after the Case 2 impulses; with soft constraints
+  every R_bar_T from 0.01 to 100 flies (``sil tuning-map``), but the RMPC at R_bar_T = 10 holds a
+  1.2 mm limit cycle in hover under the constant disturbance (the IMPC does not), so 30 stays;
 - Np_T = 20: with Np_T = 10 and Nc = 1 the RMPC's one-move plan over 0.5 s is too aggressive for
   the attitude loop and Case 1 diverges (IMPC flies at Np_T = 10);
 - the TS predicts with the attitude loop's response (``ts_inner_loop``: a first-order lag of

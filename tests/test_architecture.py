@@ -18,8 +18,9 @@ ALLOWED: dict[str, set[str]] = {
     "sil.logs": {"interfaces", "controller", "fmu", "bridge", "sil.run"},
     "sil.mavlink": {"interfaces", "controller", "fmu", "bridge", "sil.run", "sil.logs"},
     "sil.bench": {"interfaces", "controller", "fmu", "bridge", "sil.run", "sil.logs"},
+    "sil.study": {"interfaces", "controller", "fmu", "bridge", "sil.run", "sil.logs"},
     "sil.cli": {"interfaces", "controller", "fmu", "bridge", "sil.run", "sil.logs",
-                "sil.mavlink", "sil.bench"},
+                "sil.mavlink", "sil.bench", "sil.study"},
 }
 OURS = ("interfaces", "controller", "fmu", "bridge", "sil")
 

@@ -19,6 +19,8 @@ from sil.cli.common import (
     run_id,
     uav_count,
 )
+from sil.run.scenario_files import available_cases
+from sil.study.tuning_map import HORIZONS, INPUT_WEIGHTS
 
 __all__ = ["main"]
 
@@ -150,6 +152,30 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_fly_commands(sub)
 
+    tmap = sub.add_parser(
+        "tuning-map", help="IMPC and RMPC over a grid of TS tunings: RMS error and peak speed"
+    )
+    tmap.add_argument("--case", default="1", choices=available_cases(),
+                      help="the scenario flown in each cell (default: %(default)s)")
+    tmap.add_argument("--weights", type=positive_float, nargs="+", default=list(INPUT_WEIGHTS),
+                      metavar="R", help="R_bar_T values (default: "
+                      f"{' '.join(f'{w:g}' for w in INPUT_WEIGHTS)})")
+    tmap.add_argument("--horizons", type=uav_count, nargs="+", default=list(HORIZONS),
+                      metavar="NP", help="Np_T values (default: "
+                      f"{' '.join(str(h) for h in HORIZONS)})")
+    tmap.add_argument("--duration", type=positive_float, default=None, metavar="S",
+                      help="simulated seconds per cell (default: the scenario's)")
+    tmap.add_argument("--constraint-horizon", type=uav_count, default=None, metavar="N",
+                      help="TS steps over which the velocity bound is imposed (default: the "
+                           "default tuning's 10, at most Np_T)")
+    tmap.add_argument("--inner-loop", choices=("lag", "none"), default="lag",
+                      help="the TS prediction model: with the attitude loop's lag, or the "
+                           "paper's instantaneous force (default: %(default)s)")
+    tmap.add_argument("--plot", type=Path, default=None, metavar="PNG",
+                      help="also draw the map into this PNG file (default: none)")
+    tmap.add_argument("--json", action="store_true",
+                      help="print the cells as JSON instead of the table")
+
     bench = sub.add_parser("bench", help="benchmarks that print figures and check targets")
     bench.add_argument("what", choices=("fmu", "controller", "run"),
                        help="what to measure: the plant FMU, the TS and RS ticks, or the main "
@@ -197,13 +223,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         cmd_run,
         cmd_world,
     )
-    from sil.cli.tools import cmd_analyze, cmd_bench, cmd_fmu
+    from sil.cli.tools import cmd_analyze, cmd_bench, cmd_fmu, cmd_tuning_map
 
     handlers = {
         "fmu": cmd_fmu, "analyze": cmd_analyze, "run": cmd_run, "bench": cmd_bench,
         "world": cmd_world, "controller": cmd_controller, "record": cmd_record,
         "gcs": cmd_gcs, "replay": cmd_replay, "info": cmd_info, "plot": cmd_plot,
         "compare": cmd_compare, "fly": cmd_fly, "pilot": cmd_pilot,
+        "tuning-map": cmd_tuning_map,
     }
     try:
         return handlers[args.command](args)

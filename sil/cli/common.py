@@ -138,4 +138,13 @@ def print_summary(log_path: Path, as_json: bool) -> int:
                 console.print(f"event: {event}")
         print_flight_summary(result, console)
         console.print(f"log: {log_path}")
+        if result.tuning.name == "paper" and result.controller in ("impc", "rmpc"):
+            console.print(PAPER_TUNING_NOTE)
     return 0 if result.completed else 1
+
+
+#: The last line of a run with the paper's printed tuning.
+PAPER_TUNING_NOTE = ("note: the paper's printed tuning (T_R = T_T = 0.05 s, Nc = 1, R_bar = 0.01) "
+                     "is expected to oscillate or diverge on this cascade: a 20 Hz attitude loop "
+                     "cannot follow the nearly deadbeat TS it asks for; see docs/reproduction.md, "
+                     "'The printed tuning'")

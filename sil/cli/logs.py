@@ -71,6 +71,12 @@ def add_log_commands(sub: Any) -> None:
                          help="also write overlaid figures into DIR (default: no figures)")
     compare.add_argument("--json", action="store_true",
                          help="print JSON instead of the table")
+    compare.add_argument("--per-uav", action="store_true",
+                         help="also print every UAV's response to every impulse (default: the "
+                              "worst UAV)")
+    compare.add_argument("--no-isolate", action="store_true",
+                         help="skip the impulse isolation, which flies each lockstep log again "
+                              "without each impulse (default: isolate)")
 
 
 def _open(path: Path) -> LogContents:
@@ -198,6 +204,7 @@ def _info_dict(summary: Any) -> dict[str, Any]:
         "completed": summary.flight.completed,
         "stop_reason": summary.flight.stop_reason,
         "realtime_factor": spec.realtime_factor,
+        "flown": summary.flown,
         "command_line": log.metadata.get("run", {}).get("command_line", ""),
         "git_revision": log.metadata.get("run", {}).get("git_revision", ""),
         "versions": log.metadata.get("versions", {}),
@@ -246,7 +253,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from sil.logs.info import run_metrics
 
     summaries = [_summary(path, "sil compare") for path in args.logs]
-    rows = [run_metrics(s) for s in summaries]
+    rows = []
+    for summary in summaries:
+        with working("sil compare", f"isolating the impulses of {summary.log.path} (flying it "
+                                    "again without each)"):
+            rows.append(run_metrics(summary, isolate=not args.no_isolate))
     if args.plot is not None:
         from sil.logs.plots import plot_comparison
 
@@ -259,7 +270,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(rows, default=_json_number))
     else:
-        print_comparison(rows)
+        print_comparison(rows, per_uav=args.per_uav)
     if args.plot is not None:
         for path in paths:
             print(path)

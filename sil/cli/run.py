@@ -55,8 +55,9 @@ def build_spec(args: argparse.Namespace, run_id: str | None = None) -> RunSpec:
 def add_scenario_arguments(parser: argparse.ArgumentParser, default_case: int) -> None:
     """``--case`` or ``--scenario``: what to fly (``sil run``, ``sil world``, ``sil fly``)."""
     which = parser.add_mutually_exclusive_group()
-    which.add_argument("--case", type=int, default=default_case, choices=available_cases(),
-                       help="the paper's case (default: %(default)s)")
+    which.add_argument("--case", default=str(default_case), choices=available_cases(),
+                       help="the paper's case 1 or 2, or 2-one-uav: Case 2 with its impulses "
+                            "on UAV 1 only (default: %(default)s)")
     which.add_argument("--scenario", type=Path, default=None, metavar="FILE.toml",
                        help="a scenario TOML file instead of --case (default: none)")
 

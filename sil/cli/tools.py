@@ -12,9 +12,9 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from sil.cli.common import UsageError, ensure_plant
+from sil.cli.common import UsageError, ensure_plant, working
 
-__all__ = ["cmd_analyze", "cmd_bench", "cmd_fmu", "print_analysis"]
+__all__ = ["cmd_analyze", "cmd_bench", "cmd_fmu", "cmd_tuning_map", "print_analysis"]
 
 
 def cmd_fmu(args: argparse.Namespace) -> int:
@@ -136,5 +136,49 @@ def print_analysis(report: dict[str, Any], console: Console | None = None) -> No
         poles.add_row(sub.upper(), kind.upper(), f"{e['spectral_radius']:.4f}", lqr, lqr_tau,
                       beta, inside)
     console.print(poles)
+    console.print(f"TS prediction model: {report.get('ts_model', 'eq. 6')}")
     console.print("DLQR eq. 34: Theorem 1's gain (tau and beta); eq. 29: tau alone (RMPC: the "
                   "plain DLQR).  inside beta: receding horizon / eq. 34.")
+
+
+def cmd_tuning_map(args: argparse.Namespace) -> int:
+    """``sil tuning-map``: the grid flown, printed (and drawn with ``--plot``)."""
+    from sil.run.scenario_files import load_case
+    from sil.study.tuning_map import plot_map, tuning_map
+
+    with working("sil tuning-map", f"flying {2 * len(args.weights) * len(args.horizons)} "
+                                   f"cells of case {args.case}"):
+        cells = tuning_map(args.case, input_weights=args.weights, horizons=args.horizons,
+                           duration_s=args.duration,
+                           constraint_horizon=args.constraint_horizon,
+                           inner_loop=args.inner_loop == "lag")
+    bound = load_case(args.case).limits.velocity_max_m_s
+    if args.plot is not None:
+        try:
+            plot_map(cells, args.plot, f"case {args.case}: the default tuning but R_bar_T and "
+                                       "Np_T (1 UAV)", bound)
+        except OSError as exc:
+            raise UsageError(f"cannot write {args.plot}: {exc.strerror or exc}") from None
+    if args.json:
+        print(json.dumps(cells))
+    else:
+        table = Table(title=f"case {args.case}: RMS tracking m / peak |v| m/s "
+                            f"(! above {bound:g}) / softened ticks")
+        table.add_column("R_bar_T", justify="right")
+        table.add_column("Np_T", justify="right")
+        for kind in ("impc", "rmpc"):
+            table.add_column(kind.upper(), justify="right")
+        for weight in args.weights:
+            for horizon in args.horizons:
+                def cell(kind: str, weight: float = weight, horizon: int = horizon) -> str:
+                    c = next(c for c in cells if c["kind"] == kind
+                             and c["input_weight"] == weight and c["horizon"] == horizon)
+                    return (f"{c['rms_m']:.3f} / {c['peak_speed_m_s']:.2f}"
+                            + (" !" if c["peak_speed_m_s"] > bound else "")
+                            + f" / {c['softened_ticks']}"
+                            + ("" if c["completed"] else " stopped"))
+                table.add_row(f"{weight:g}", str(horizon), cell("impc"), cell("rmpc"))
+        Console().print(table)
+    if args.plot is not None:
+        print(f"sil tuning-map: wrote {args.plot}", file=sys.stderr)
+    return 0

@@ -47,7 +47,7 @@ def plot_poles(report: dict[str, Any], path: Path) -> Path:
 #: File names of :func:`plot_flight`, in order (one figure each).
 FLIGHT_FIGURES = (
     "trajectories_3d.png", "tracking_xyz.png", "distances_xyz.png", "angles.png",
-    "inputs.png", "solve_times.png",
+    "inputs.png", "tick_times.png", "state_bounds.png",
 )
 _AXES = ("x", "y", "z")
 _MAX_PAIRS = 12
@@ -150,7 +150,7 @@ def plot_flight(summary: Any, out_dir: Path) -> list[Path]:
     lim = flight.scenario.limits
     bounds = (lim.thrust_max_n, lim.roll_pitch_input_max, lim.roll_pitch_input_max,
               lim.yaw_input_max)
-    labels = ("U1 thrust [N]", "|U2| roll torque [N m]", "|U3| pitch torque [N m]",
+    labels = ("U1 thrust [N]", "|U2| roll input [N]", "|U3| pitch input [N]",
               "|U4| yaw torque [N m]")
     fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
     for a, ax in enumerate(axes):
@@ -167,23 +167,67 @@ def plot_flight(summary: Any, out_dir: Path) -> list[Path]:
     fig, (ax_t, ax_h) = plt.subplots(1, 2, figsize=(12, 4.5),
                                      gridspec_kw={"width_ratios": [2, 1]})
     period = flight.tuning.translational_period_s
-    for i, (ticks, us) in enumerate(zip(summary.solve_ticks, summary.solve_times_us,
-                                        strict=True)):
+    qp_times = summary.qp_times_us or [np.array([])] * n
+    for i, (ticks, us, qp) in enumerate(zip(summary.solve_ticks, summary.solve_times_us,
+                                            qp_times, strict=True)):
         if len(us):
-            ax_t.plot(ticks * period, us, color=_colour(i), lw=0.6, label=f"UAV {i + 1}")
-            ax_h.hist(us, bins=50, histtype="step", color=_colour(i), label=f"UAV {i + 1}")
+            ax_t.plot(ticks * period, us, color=_colour(i), lw=0.6, label=f"UAV {i + 1} tick")
+            ax_h.hist(us, bins=50, histtype="step", color=_colour(i), label=f"UAV {i + 1} tick")
+        solved = qp > 0.0 if len(qp) == len(ticks) else np.zeros(len(ticks), dtype=bool)
+        if solved.any():
+            ax_t.plot(ticks[solved] * period, qp[solved], ".", color=_colour(i), ms=2,
+                      label=f"UAV {i + 1} QP solve")
+            ax_h.hist(qp[solved], bins=50, histtype="step", ls=":", color=_colour(i),
+                      label=f"UAV {i + 1} QP")
     ax_t.set_xlabel("time [s]")
-    ax_t.set_ylabel("controller tick [us]")
-    ax_t.set_title("QP solve time per TS tick (wall clock)")
+    ax_t.set_ylabel("wall time [us]")
+    ax_t.set_title("Controller tick per TS tick (line) and its QP solves (dots), wall clock")
     ax_t.grid(True, alpha=0.3)
-    ax_t.legend(fontsize=7)
-    ax_h.set_xlabel("controller tick [us]")
+    ax_t.legend(fontsize=7, ncol=2)
+    ax_h.set_xlabel("wall time [us]")
     ax_h.set_ylabel("ticks")
-    ax_h.set_title("distribution")
+    ax_h.set_title("distribution (dotted: QP)")
     ax_h.set_yscale("log")
     fig.suptitle(title, fontsize=9)
     written.append(_save(fig, out_dir / FLIGHT_FIGURES[5]))
+
+    written.append(_save(_state_bounds(flight, title), out_dir / FLIGHT_FIGURES[6]))
     return written
+
+
+def _state_bounds(flight: Any, title: str) -> Any:
+    """|v| per axis and the roll and pitch rates against their bounds, softened TS ticks
+    marked."""
+    lim = flight.scenario.limits
+    t, n = flight.time_s, flight.n_uavs
+    fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
+    peaks = flight.state_peaks
+    for i in range(n):
+        speed = (peaks[:, i, :3].max(axis=1) if peaks is not None
+                 else np.abs(flight.states[:, i, 3:6]).max(axis=1))
+        rate = (peaks[:, i, 3:5].max(axis=1) if peaks is not None
+                else np.abs(flight.states[:, i, 9:11]).max(axis=1))
+        axes[0].plot(t, speed, color=_colour(i), lw=1.0, label=f"UAV {i + 1}")
+        axes[1].plot(t, rate, color=_colour(i), lw=1.0, label=f"UAV {i + 1}")
+        softened = np.array([bool(row[i].softened) for row in flight.diagnostics], dtype=bool)
+        if softened.any():
+            axes[0].plot(t[softened], speed[softened], "x", color=_colour(i), ms=3,
+                         label=f"UAV {i + 1} softened tick")
+    axes[0].axhline(lim.velocity_max_m_s, color="k", ls="--", lw=1, label="bound")
+    axes[1].axhline(lim.roll_pitch_rate_max_rad_s, color="k", ls="--", lw=1, label="bound")
+    for impulse in flight.scenario.impulses:
+        for ax in axes:
+            ax.axvline(impulse.start_s, color="grey", ls=":", lw=1)
+    axes[0].set_ylabel("max(|vx|, |vy|, |vz|) [m/s]")
+    axes[1].set_ylabel("max(|phi_dot|, |theta_dot|) [rad/s]")
+    marks = ", dotted: impulses" if flight.scenario.impulses else ""
+    axes[0].set_title(f"State bounds (peak over each TS period; x: softened ticks{marks})"
+                      f"\n{title}")
+    axes[0].legend(fontsize=7, ncol=min(2 * n + 1, 6))
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time [s]")
+    return fig
 
 
 #: File names of :func:`plot_comparison`.

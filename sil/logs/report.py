@@ -12,7 +12,8 @@ from rich import box
 from rich.console import Console
 from rich.table import Table
 
-from interfaces.types import ANGLES
+from interfaces.types import ANGLES, VELOCITY
+from sil.logs.metrics import BAND_FLOOR_M, BAND_FRACTION, BoundMetrics, bound_metrics
 from sil.run.closed_loop import FlightResult
 
 __all__ = [
@@ -35,15 +36,33 @@ def make_console() -> Console:
     return Console()
 
 
-def flight_metrics(result: FlightResult) -> list[dict[str, float]]:
-    """Per UAV: RMS tracking and formation errors, peak angles and inputs, QP failures."""
+def _bounded(result: FlightResult, i: int, columns: slice, peak_columns: slice,
+             bound: float) -> BoundMetrics:
+    """Bound metrics of UAV ``i``'s states ``columns`` (ticks), with its peak taken over the
+    attitude-loop samples of each period where the run recorded them."""
+    samples = result.states[:, i, columns]
+    metrics = bound_metrics(samples, bound, result.tuning.translational_period_s)
+    if result.state_peaks is not None and len(result.state_peaks):
+        peak = max(metrics.peak, float(result.state_peaks[:, i, peak_columns].max()))
+        metrics = BoundMetrics(bound, peak, metrics.time_above_s, metrics.violation_integral)
+    return metrics
+
+
+def flight_metrics(result: FlightResult) -> list[dict[str, Any]]:
+    """Per UAV: RMS tracking and formation errors, peak angles and inputs, the state bounds
+    (speed per axis, roll/pitch rate: peak, time above, violation integral), softened and
+    failed QPs."""
     track = result.tracking_error()
     form = result.formation_error()
     failures = result.qp_failures()
+    softened = result.softened_ticks()
+    lim = result.scenario.limits
     rows = []
     for i in range(result.n_uavs):
         angles = np.abs(result.states[:, i, ANGLES])
         peaks = result.peak_inputs[:, i].max(axis=0) if len(result.peak_inputs) else np.zeros(4)
+        speed = _bounded(result, i, VELOCITY, slice(0, 3), lim.velocity_max_m_s)
+        rate = _bounded(result, i, slice(9, 11), slice(3, 5), lim.roll_pitch_rate_max_rad_s)
         rows.append(
             {
                 "uav": i + 1,
@@ -56,9 +75,36 @@ def flight_metrics(result: FlightResult) -> list[dict[str, float]]:
                 "peak_u3": float(peaks[2]),
                 "peak_u4": float(peaks[3]),
                 "qp_failures": int(failures[i]),
+                "softened_ticks": int(softened[i]),
+                "attitude_softened_steps": (int(result.attitude_softened[:, i].sum())
+                                            if result.attitude_softened is not None else 0),
+                "speed": speed.as_dict(),
+                "roll_pitch_rate": rate.as_dict(),
             }
         )
     return rows
+
+
+def bounds_left(result: FlightResult, rows: list[dict[str, Any]]) -> list[str]:
+    """One line per UAV and bound its plant left (inputs: hard bounds; speed, rates: state
+    bounds), empty when every bound held."""
+    lim = result.scenario.limits
+    lines = []
+    for row in rows:
+        who = f"UAV {row['uav']}"
+        for name, key, unit in (("speed", "speed", "m/s"), ("roll/pitch rate",
+                                                           "roll_pitch_rate", "rad/s")):
+            m = row[key]
+            if not m["held"]:
+                lines.append(f"{who}: {name} {m['peak']:.3f} {unit} > {m['bound']:g} for "
+                             f"{m['time_above_s']:.2f} s")
+        for name, value, bound in (("U1", row["peak_thrust_n"], lim.thrust_max_n),
+                                   ("|U2|,|U3|", max(row["peak_u2"], row["peak_u3"]),
+                                    lim.roll_pitch_input_max),
+                                   ("|U4|", row["peak_u4"], lim.yaw_input_max)):
+            if value > bound * (1.0 + 1e-9):
+                lines.append(f"{who}: input {name} {value:.3f} > {bound:g}")
+    return lines
 
 
 @dataclass(frozen=True)
@@ -76,7 +122,18 @@ def summary_groups(limits: Any) -> list[tuple[str, list[Column]]]:
         ("tracking", [
             Column("track RMS m", lambda r: format_number(r["rms_tracking_m"], ".3f")),
             Column("formation RMS m", lambda r: format_number(r["rms_formation_m"], ".3f")),
-            Column("TS QP infeasible ticks", lambda r: str(r["qp_failures"])),
+            Column("TS softened\nticks *", lambda r: str(r["softened_ticks"])),
+            Column("RS softened\nsteps *", lambda r: str(r["attitude_softened_steps"])),
+            Column("failed\nQPs", lambda r: str(r["qp_failures"])),
+        ]),
+        ("state bounds", [
+            Column(f"|v| max m/s\n<= {limits.velocity_max_m_s:g}",
+                   lambda r: _flagged(r["speed"], ".3f")),
+            Column("above\ns", lambda r: f"{r['speed']['time_above_s']:.2f}"),
+            Column("excess\nm", lambda r: f"{r['speed']['violation_integral']:.3f}"),
+            Column(f"roll/pitch rate\nmax rad/s <= {limits.roll_pitch_rate_max_rad_s:g}",
+                   lambda r: _flagged(r["roll_pitch_rate"], ".4f")),
+            Column("above\ns", lambda r: f"{r['roll_pitch_rate']['time_above_s']:.2f}"),
         ]),
         ("peaks against their bounds", [
             Column("|roll| max\nrad", lambda r: f"{r['peak_roll_rad']:.3f}"),
@@ -89,6 +146,30 @@ def summary_groups(limits: Any) -> list[tuple[str, list[Column]]]:
                    lambda r: f"{r['peak_u4']:.4f}"),
         ]),
     ]
+
+
+#: The footnote of the softened columns.
+SOFTENED_NOTE = ("* a softened tick (step) is one whose state bounds could not all be met: its "
+                 "QP kept the input bounds and exceeded the state bounds by the least possible "
+                 "(|v| is the speed per axis; excess = integral of max(0, |v| - bound) dt)")
+
+
+def _flagged(metrics: dict[str, Any], spec: str) -> str:
+    """A bound's peak, marked ``!`` when the bound was left."""
+    return format(metrics["peak"], spec) + ("" if metrics["held"] else " !")
+
+
+def report_bounds_left(console: Console, result: FlightResult,
+                       rows: list[dict[str, Any]]) -> None:
+    """Say which bounds the plant left (in red), or that every one held."""
+    lines = bounds_left(result, rows)
+    if not lines:
+        console.print("every input and state bound held")
+        return
+    forced = " (the scenario's impulses force the vehicles)" if result.scenario.impulses else ""
+    console.print(f"[bold red]bounds left{forced}:[/]")
+    for line in lines:
+        console.print(f"  [red]{line}[/]")
 
 
 def print_uav_tables(console: Console, rows: list[dict[str, Any]],
@@ -110,7 +191,10 @@ def print_flight_summary(result: FlightResult, console: Console | None = None) -
     title = (f"{result.scenario.name} · {result.controller} · tuning {result.tuning.name} · "
              f"{len(result.time_s)} ticks")
     console.print(f"[bold]{title}[/]")
-    print_uav_tables(console, flight_metrics(result), summary_groups(result.scenario.limits))
+    rows = flight_metrics(result)
+    print_uav_tables(console, rows, summary_groups(result.scenario.limits))
+    console.print(SOFTENED_NOTE)
+    report_bounds_left(console, result, rows)
     if result.completed:
         console.print(f"completed {result.time_s[-1] + result.tuning.translational_period_s:.2f} s")
     else:
@@ -131,8 +215,7 @@ def print_info(summary: Any, info: dict[str, Any], console: Console | None = Non
         f"run {info['run_id']} · {info['scenario']} · {info['controller']} · tuning "
         f"{info['tuning']} · solver {info['solver']} · {info['uavs']} UAVs · "
         f"{info['duration_s']:.2f} s · "
-        + ("lockstep" if info["realtime_factor"] is None
-           else f"realtime x{info['realtime_factor']:g}")
+        + info["flown"]
         + f" · {state}\ncommand: {info['command_line']}\ngit {info['git_revision']}"
     )
     versions = info["versions"]
@@ -158,12 +241,17 @@ def print_info(summary: Any, info: dict[str, Any], console: Console | None = Non
     else:
         console.print("faults recorded: none")
     groups = summary_groups(summary.flight.scenario.limits)
-    groups.append(("controller tick", [
-        Column("mean us\n(wall)", lambda r: format_number(r["mean_solve_us"], ".0f")),
-        Column("p99 us\n(wall)", lambda r: format_number(r["p99_solve_us"], ".0f")),
+    groups.append(("wall time of the controller", [
+        Column("tick mean\nus", lambda r: format_number(r["mean_solve_us"], ".0f")),
+        Column("tick p99\nus", lambda r: format_number(r["p99_solve_us"], ".0f")),
+        Column("ticks with\na QP", lambda r: str(r["qp_ticks"])),
+        Column("QP mean\nus", lambda r: format_number(r["mean_qp_us"], ".0f")),
+        Column("QP p99\nus", lambda r: format_number(r["p99_qp_us"], ".0f")),
     ]))
     console.print("[bold]metrics per UAV[/]")
     print_uav_tables(console, info["uavs_metrics"], groups)
+    console.print(SOFTENED_NOTE)
+    report_bounds_left(console, summary.flight, info["uavs_metrics"])
 
 
 def comparison_labels(rows: list[dict[str, Any]]) -> list[str]:
@@ -172,9 +260,11 @@ def comparison_labels(rows: list[dict[str, Any]]) -> list[str]:
     return plain if len(set(plain)) == len(plain) else labels
 
 
-def print_comparison(rows: list[dict[str, Any]], console: Console | None = None) -> None:
+def print_comparison(rows: list[dict[str, Any]], console: Console | None = None,
+                     per_uav: bool = False) -> None:
     """``sil compare``: one row per metric, one column per log (fits 80 columns for a few
-    logs)."""
+    logs); the isolated effect of each impulse (worst UAV; ``per_uav``: every UAV's too)."""
+    console = console or make_console()
     labels = comparison_labels(rows)
     table = Table(title="comparison (formation: RMS over UAVs; peaks: max over UAVs)")
     table.add_column("metric", no_wrap=True)
@@ -187,30 +277,79 @@ def print_comparison(rows: list[dict[str, Any]], console: Console | None = None)
     add("scenario / UAVs", lambda r: f"{r['scenario']} / {r['uavs']}")
     add("tuning", lambda r: r["tuning"])
     add("flown s", lambda r: f"{r['duration_s']:.2f}" + ("" if r["completed"] else " (stopped)"))
-    add("tracking RMS m", lambda r: f"{r['rms_tracking_m']:.3f}")
-    add("tracking max m", lambda r: f"{r['max_tracking_m']:.3f}")
-    add("formation RMS m", lambda r: f"{r['rms_formation_m']:.4f}")
-    impulses = max((len(r["settling"]) for r in rows), default=0)
-    for k in range(impulses):
-        def settle(r: dict[str, Any], k: int = k) -> str:
-            if k >= len(r["settling"]):
-                return "-"
-            time_s = r["settling"][k]["settling_time_s"]
-            return f"{time_s:.2f}" if time_s is not None else "not settled"
-
-        def peak(r: dict[str, Any], k: int = k) -> str:
-            return f"{r['settling'][k]['peak_error_m']:.2f}" if k < len(r["settling"]) else "-"
-
-        start = next(r["settling"][k]["impulse_s"] for r in rows if k < len(r["settling"]))
-        table.add_row(f"impulse at {start:g} s: settling s", *(settle(r) for r in rows))
-        table.add_row(f"impulse at {start:g} s: peak error m", *(peak(r) for r in rows))
+    add("tracking RMS/max m", lambda r: f"{r['rms_tracking_m']:.3f}/{r['max_tracking_m']:.3f}")
+    add("formation RMS/max m",
+        lambda r: f"{r['rms_formation_m']:.4f}/{r['max_formation_m']:.3f}")
+    add("|v| max m/s (per axis)", lambda r: f"{r['peak_speed_m_s']:.3f}")
+    add("|v| above s/excess m",
+        lambda r: f"{r['speed_time_above_s']:.2f}/{r['speed_excess_m']:.3f}")
+    add("roll/pitch rate max/above s",
+        lambda r: f"{r['peak_rate_rad_s']:.3f}/{r['rate_time_above_s']:.2f}")
     add("tilt max rad", lambda r: f"{r['peak_tilt_rad']:.3f}")
     add("U1 max N", lambda r: f"{r['peak_thrust_n']:.2f}")
-    add("|U2|,|U3| max N", lambda r: f"{r['peak_torque']:.3f}")
+    add("|U2|,|U3| max N", lambda r: f"{r['peak_u2_u3_n']:.3f}")
     add("effort: RMS U1 - mg N", lambda r: f"{r['rms_thrust_effort_n']:.3f}")
-    add("effort: RMS tilt command rad", lambda r: f"{r['rms_tilt_command_rad']:.3f}")
-    add("TS QP infeasible ticks", lambda r: str(r["qp_failures"]))
+    add("effort: RMS tilt cmd rad", lambda r: f"{r['rms_tilt_command_rad']:.3f}")
+    add("softened TS ticks/RS steps *",
+        lambda r: f"{r['softened_ticks']}/{r['attitude_softened_steps']}")
+    add("failed QPs", lambda r: str(r["qp_failures"]))
     add("controller tick us mean/p99",
         lambda r: f"{r['mean_solve_us']:.0f}/{r['p99_solve_us']:.0f}")
+    add("QP solve us mean/p99", lambda r: f"{format_number(r['mean_qp_us'], '.0f')}/"
+        f"{format_number(r['p99_qp_us'], '.0f')}")
     add("faults", lambda r: str(r["faults"]))
-    (console or make_console()).print(table)
+    console.print(table)
+    console.print(SOFTENED_NOTE)
+    if any(r["impulses"] for r in rows):
+        print_impulses(console, rows, labels, per_uav)
+    elif any(r["flown"] != "lockstep" for r in rows):
+        console.print("impulses: not isolated (only a lockstep log can be flown again)")
+
+
+def print_impulses(console: Console, rows: list[dict[str, Any]], labels: list[str],
+                   per_uav: bool) -> None:
+    """Each impulse's isolated effect: the log's run minus the same run without it."""
+    starts = sorted({entry["start_s"] for r in rows for entry in r["impulses"]})
+    table = Table(title="impulses, isolated (run minus the same run without it; worst UAV)")
+    table.add_column("impulse: metric", no_wrap=True)
+    for label in labels:
+        table.add_column(label, justify="right")
+    metrics = (
+        ("peak deviation m", lambda w: f"{w['peak_m']:.3f}"),
+        ("settling s **",
+         lambda w: "not settled" if w["settling_s"] is None else f"{w['settling_s']:.2f}"),
+        ("overshoot %", lambda w: f"{100 * w['overshoot']:.1f}"),
+        ("IAE m s/ISE m2 s", lambda w: f"{w['iae_m_s']:.3f}/{w['ise_m2_s']:.3f}"),
+        ("|v| max m/s", lambda w: f"{w['peak_speed_m_s']:.3f}"),
+        ("|v| above s/excess m", lambda w: f"{w['time_above_s']:.2f}/{w['excess_m']:.3f}"),
+    )
+    for start in starts:
+        entries = [next((e for e in r["impulses"] if e["start_s"] == start), None)
+                   for r in rows]
+        for name, fmt in metrics:
+            table.add_row(f"{start:g} s: {name}",
+                          *(fmt(e["worst"]) if e else "-" for e in entries))
+    console.print(table)
+    console.print(f"** settling: the last time the deviation is outside max({BAND_FRACTION:.0%} "
+                  f"of its peak, {BAND_FLOOR_M:g} m); window {rows[0]['impulses'][0]['window_s']:g}"
+                  " s or to the flight's end")
+    if per_uav:
+        detail = Table(title="impulses per UAV: peak m / settling s / |v| max m/s / above s")
+        detail.add_column("impulse, UAV", no_wrap=True)
+        for label in labels:
+            detail.add_column(label, justify="right")
+        n = max(len(e["uavs"]) for r in rows for e in r["impulses"])
+        for start in starts:
+            entries = [next((e for e in r["impulses"] if e["start_s"] == start), None)
+                       for r in rows]
+            for i in range(n):
+                def cell(entry: dict[str, Any] | None, i: int = i) -> str:
+                    if entry is None or i >= len(entry["uavs"]):
+                        return "-"
+                    u = entry["uavs"][i]
+                    s = u["response"]["settling_s"]
+                    return (f"{u['response']['peak_m']:.2f} / "
+                            f"{'-' if s is None else f'{s:.2f}'} / "
+                            f"{u['speed']['peak']:.2f} / {u['speed']['time_above_s']:.2f}")
+                detail.add_row(f"{start:g} s, UAV {i + 1}", *(cell(e) for e in entries))
+        console.print(detail)

@@ -47,6 +47,8 @@ def flight_from_contents(
     present: dict[int, int] = {}  # tick -> UAVs whose state it has
     refs: dict[int, np.ndarray] = {}
     peaks: dict[int, np.ndarray] = {}
+    state_peaks: dict[int, np.ndarray] = {}
+    softened: dict[int, np.ndarray] = {}
     targets: dict[int, np.ndarray] = {}
     diags: dict[int, list[TickDiagnostics | None]] = {}
     events: list[str] = []
@@ -84,12 +86,18 @@ def flight_from_contents(
         if leaf == "diag":
             refs.setdefault(tick, np.zeros((n, 3)))[uav] = (value.ref_x, value.ref_y, value.ref_z)
             diags.setdefault(tick, [None] * n)[uav] = TickDiagnostics(
-                value.status, value.solved, value.iterations, value.active_constraints, value.cost
+                value.status, value.solved, value.iterations, value.active_constraints,
+                value.cost, tuple(value.softened_states), tuple(value.slack),
             )
         elif leaf == "inputs":
             peaks.setdefault(tick, np.zeros((n, 4)))[uav] = (
                 value.peak_thrust_n, value.peak_u2, value.peak_u3, value.peak_u4
             )
+            state_peaks.setdefault(tick, np.zeros((n, 5)))[uav] = (
+                value.peak_vx, value.peak_vy, value.peak_vz, value.peak_roll_rate,
+                value.peak_pitch_rate,
+            )
+            softened.setdefault(tick, np.zeros(n, dtype=int))[uav] = value.attitude_softened_steps
         elif leaf == "attitude_target/decoded" and value.get("valid"):
             row = targets.setdefault(tick, np.zeros((n, len(TARGET_FIELDS))))
             row[uav] = [
@@ -121,5 +129,9 @@ def flight_from_contents(
         [[d or empty for d in diags.get(t, [None] * n)] for t in ticks],
         completed=completed,
         stop_reason=stop_reason or ("" if completed else "the log ends before the run's end"),
+        state_peaks=(np.array([state_peaks.get(t, np.zeros((n, 5))) for t in ticks])
+                     .reshape(len(ticks), n, 5) if peaks else None),
+        attitude_softened=(np.array([softened.get(t, np.zeros(n, dtype=int)) for t in ticks])
+                           .reshape(len(ticks), n) if peaks else None),
     )
     return result, events

@@ -52,6 +52,11 @@ class FlightResult:
         ``[k][uav]`` of the TS controllers.
     completed : bool
         False when the run stopped early; ``stop_reason`` says why.
+    state_peaks : ndarray (K, N, 5), optional
+        Peak ``|vx|, |vy|, |vz|, |phi_dot|, |theta_dot|`` over the TS period after tick ``k``
+        at the attitude-loop rate (``None``: not recorded, e.g. an external vehicle's log).
+    attitude_softened : ndarray (K, N), optional
+        Attitude-loop steps of that period whose state bounds were softened.
     """
 
     scenario: Scenario
@@ -66,6 +71,8 @@ class FlightResult:
     completed: bool = True
     stop_reason: str = ""
     attitude_qp_failures: int = 0
+    state_peaks: np.ndarray | None = field(default=None, repr=False)
+    attitude_softened: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def n_uavs(self) -> int:
@@ -85,6 +92,12 @@ class FlightResult:
         """Per UAV, the TS ticks whose QP was not solved."""
         return np.array(
             [sum(not d[i].solved for d in self.diagnostics) for i in range(self.n_uavs)]
+        )
+
+    def softened_ticks(self) -> np.ndarray:
+        """Per UAV, the TS ticks whose velocity bounds had to be softened."""
+        return np.array(
+            [sum(bool(d[i].softened) for d in self.diagnostics) for i in range(self.n_uavs)]
         )
 
 
@@ -140,6 +153,8 @@ def fly_in_process(
         refs = np.zeros((n_ticks, n_uavs, 3))
         targets = np.zeros((n_ticks, n_uavs, len(TARGET_FIELDS)))
         peaks = np.zeros((n_ticks, n_uavs, 4))
+        state_peaks = np.zeros((n_ticks, n_uavs, 5))
+        softened = np.zeros((n_ticks, n_uavs), dtype=int)
         diagnostics: list[list[TickDiagnostics]] = []
         reason = ""
         while not world.finished:
@@ -162,6 +177,8 @@ def fly_in_process(
             for i in range(n_uavs):
                 targets[k, i] = _target_row(world.applied_target(i + 1))
                 peaks[k, i] = world.last_peaks(i + 1)
+                state_peaks[k, i] = world.last_state_peaks(i + 1)
+                softened[k, i] = world.last_attitude_softened(i + 1)
             if step.stop_reason:
                 reason = step.stop_reason
                 publications.append(world.event("stopped", reason))
@@ -177,6 +194,7 @@ def fly_in_process(
             np.arange(k_done) * tuning.translational_period_s, states[:k_done], refs[:k_done],
             targets[:k_done], peaks[:k_done], diagnostics, completed=not reason,
             stop_reason=reason, attitude_qp_failures=world.attitude_qp_failures(),
+            state_peaks=state_peaks[:k_done], attitude_softened=softened[:k_done],
         )
     finally:
         world.close()

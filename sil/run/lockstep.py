@@ -326,6 +326,7 @@ class WorldCore:
                 self._plants[i].restore(blob)
                 self._fleet.states[i] = state
                 peaks[i] = 0.0
+                self._fleet.state_peaks[i] = np.abs(state[[3, 4, 5, 9, 10]])
         except VehiclePlantError as exc:
             result.stop_reason = f"UAV {exc.index + 1}: plant error at t = {t:.2f} s: {exc}"
             return result
@@ -337,7 +338,7 @@ class WorldCore:
                     inputs_payload(
                         self.tick, i + 1, slot.peaks, int(self._fleet.attitude_failures[i]),
                         slot.failsafe, int(self._fleet.attitude_softened[i]),
-                        self._fleet.attitude_softening(i),
+                        self._fleet.attitude_softening(i), self._fleet.state_peaks[i],
                     ),
                 )
             )
@@ -371,6 +372,16 @@ class WorldCore:
     def applied_target(self, uav: int) -> AttitudeTarget:
         """The target UAV ``uav`` flew in the last step (as decoded from the wire)."""
         return self._slots[uav - 1].target
+
+    def last_state_peaks(self, uav: int) -> np.ndarray:
+        """Peak ``|vx|, |vy|, |vz|, |phi_dot|, |theta_dot|`` of UAV ``uav`` over the last step
+        (attitude-loop rate)."""
+        return self._fleet.state_peaks[uav - 1]
+
+    def last_attitude_softened(self, uav: int) -> int:
+        """Attitude-loop steps of UAV ``uav`` in the last step whose state bounds were
+        softened."""
+        return int(self._fleet.attitude_softened[uav - 1])
 
     def last_peaks(self, uav: int) -> np.ndarray:
         """Peak ``|U1..U4|`` of UAV ``uav`` over the last step."""

@@ -116,6 +116,12 @@ _MESSAGES: dict[str, list[tuple]] = {
         ("attitude_softened_steps", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
         ("attitude_softened_states", _T.TYPE_STRING, _T.LABEL_REPEATED),
         ("attitude_slack", _T.TYPE_DOUBLE, _T.LABEL_REPEATED),
+        # peak |vx|, |vy|, |vz| [m/s] and |phi_dot|, |theta_dot| [rad/s] over the period
+        ("peak_vx", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("peak_vy", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("peak_vz", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("peak_roll_rate", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("peak_pitch_rate", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
     ],
     "Heartbeat": [
         ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),

@@ -135,16 +135,22 @@ def diagnostics_payload(tick: int, uav: int, output: CompanionOutput) -> bytes:
 def inputs_payload(
     tick: int, uav: int, peaks: np.ndarray, attitude_failures: int, failsafe: bool,
     softened_steps: int = 0, softened: dict[str, float] | None = None,
+    state_peaks: np.ndarray | None = None,
 ) -> bytes:
-    """``uav/<i>/inputs``: peak actuator values over the TS period after ``tick``, and how
-    often (and by how much) the attitude loop had to soften its state bounds in it."""
+    """``uav/<i>/inputs``: peak actuator values over the TS period after ``tick``, how often
+    (and by how much) the attitude loop had to soften its state bounds in it, and the peak
+    ``|v|`` per axis and roll/pitch rates of the period."""
     softened = softened or {}
+    state_peaks = np.zeros(5) if state_peaks is None else state_peaks
     message = VehicleInputs(
         tick=tick, uav=uav, peak_thrust_n=float(peaks[0]), peak_u2=float(peaks[1]),
         peak_u3=float(peaks[2]), peak_u4=float(peaks[3]),
         attitude_qp_failures=attitude_failures, failsafe=failsafe,
         attitude_softened_steps=softened_steps, attitude_softened_states=list(softened),
         attitude_slack=[float(v) for v in softened.values()],
+        peak_vx=float(state_peaks[0]), peak_vy=float(state_peaks[1]),
+        peak_vz=float(state_peaks[2]), peak_roll_rate=float(state_peaks[3]),
+        peak_pitch_rate=float(state_peaks[4]),
     )
     return message.SerializeToString(deterministic=True)
 

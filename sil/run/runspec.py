@@ -65,7 +65,7 @@ class RunSpec:
         controller: str,
         tuning: str,
         solver: str,
-        case: int = 2,
+        case: int | str = 2,
         scenario_path: Path | None = None,
         run_id: str | None = None,
         **overrides: object,

@@ -38,14 +38,14 @@ def load_scenario_file(path: str | Path) -> Scenario:
         raise ScenarioError(f"scenario {path}: {exc}") from None
 
 
-def available_cases() -> list[int]:
-    """The packaged cases, ``[1, 2]``."""
-    return sorted(int(p.stem.removeprefix("case")) for p in SCENARIO_DIR.glob("case*.toml")
-                  if p.stem.removeprefix("case").isdigit())
+def available_cases() -> list[str]:
+    """The packaged cases: the paper's ``1`` and ``2``, and ``2-one-uav`` (Case 2 with its
+    impulses on UAV 1 only)."""
+    return sorted(p.stem.removeprefix("case") for p in SCENARIO_DIR.glob("case*.toml"))
 
 
-def load_case(case: int) -> Scenario:
-    """The paper's Case 1 or Case 2."""
+def load_case(case: int | str) -> Scenario:
+    """A packaged case (:func:`available_cases`): the paper's Case 1 or Case 2, or a variant."""
     path = SCENARIO_DIR / f"case{case}.toml"
     if not path.is_file():
         available = ", ".join(str(c) for c in available_cases())

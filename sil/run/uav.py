@@ -38,6 +38,8 @@ __all__ = [
 ControllerKind = Literal["impc", "rmpc", "smc"]
 CONTROLLER_KINDS: tuple[ControllerKind, ...] = ("impc", "rmpc", "smc")
 
+#: The states whose bounds a flight's summary checks: vx, vy, vz, phi_dot, theta_dot.
+_BOUNDED_STATES = np.array([3, 4, 5, 9, 10])
 CONTROL_INPUTS = ("thrust", "torque_roll", "torque_pitch", "torque_yaw")
 DISTURBANCE_INPUTS = ("dist_roll", "dist_pitch", "dist_yaw", "dist_x", "dist_y", "dist_z")
 
@@ -223,7 +225,7 @@ class Fleet:
         self._disturbance_ports = [plant.bind_inputs(DISTURBANCE_INPUTS) for plant in plants]
         self.states = np.array([plant.read_outputs() for plant in plants])
         self._inputs = np.zeros((n, 4))
-        self._last_disturbance: np.ndarray | None = None
+        self._last_disturbance: list[np.ndarray | None] = [None] * n
         #: Attitude-loop QPs that could not be solved, per vehicle (since the start).
         self.attitude_failures = np.zeros(n, dtype=int)
         #: Attitude-loop steps of the last :meth:`fly` whose state bounds were softened, per
@@ -232,6 +234,9 @@ class Fleet:
         self.attitude_state_names: tuple[str, ...] = (
             self._bank.soft_state_names if self._bank is not None else ())
         self.attitude_slack = np.zeros((n, len(self.attitude_state_names)))
+        #: Peak ``|vx|, |vy|, |vz|, |phi_dot|, |theta_dot|`` of each vehicle over the last
+        #: :meth:`fly`, sampled at the attitude-loop rate (the bounds the TS and RS impose).
+        self.state_peaks = np.zeros((n, 5))
 
     def attitude_softening(self, index: int) -> dict[str, float]:
         """Vehicle ``index``'s softened attitude states of the last period and their largest
@@ -239,6 +244,18 @@ class Fleet:
         return {name: float(eps) for name, eps in
                 zip(self.attitude_state_names, self.attitude_slack[index], strict=True)
                 if eps > 0.0}
+
+    def _apply_disturbances(self, t: float) -> None:
+        """Set each plant's disturbance inputs for time ``t`` (only when they change)."""
+        per_uav = self.scenario.per_uav_impulses
+        shared = None if per_uav else self.scenario.disturbance_at(t)
+        for i, port in enumerate(self._disturbance_ports):
+            disturbance = self.scenario.disturbance_at(t, i + 1) if per_uav else shared
+            assert disturbance is not None
+            last = self._last_disturbance[i]
+            if last is None or not np.array_equal(disturbance, last):
+                port.set(disturbance)
+                self._last_disturbance[i] = disturbance
 
     def fly(self, targets: list[AttitudeTarget], t0: float) -> np.ndarray:
         """Track each vehicle's target for one TS period from ``t0``.
@@ -254,15 +271,10 @@ class Fleet:
         peaks = np.zeros_like(self._inputs)
         self.attitude_softened[:] = 0
         self.attitude_slack[:] = 0.0
+        self.state_peaks[:] = 0.0
         thrust = np.array([target.thrust_n for target in targets])
         for j in range(self.tuning.attitude_steps_per_tick):
-            disturbance = self.scenario.disturbance_at(t0 + j * dt + 0.5 * dt)
-            if self._last_disturbance is None or not np.array_equal(
-                disturbance, self._last_disturbance
-            ):
-                for port in self._disturbance_ports:
-                    port.set(disturbance)
-                self._last_disturbance = disturbance
+            self._apply_disturbances(t0 + j * dt + 0.5 * dt)
             if self._bank is not None:
                 torques, status, slack = self._bank.step(self.states, targets)
                 self.attitude_failures += status == FAILED
@@ -283,4 +295,6 @@ class Fleet:
                     raise VehiclePlantError(i, exc) from exc
                 plant.read_outputs(self.states[i])
             np.maximum(peaks, np.abs(self._inputs), out=peaks)
+            np.maximum(self.state_peaks, np.abs(self.states[:, _BOUNDED_STATES]),
+                       out=self.state_peaks)
         return peaks

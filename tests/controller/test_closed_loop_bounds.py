@@ -66,3 +66,56 @@ def test_case1_completes_and_reaches_the_triangle(
     assert peaks[..., 0].max() <= 11.23
     assert peaks[..., 1:3].max() <= 5.61
     assert peaks[..., 3].max() <= 0.16
+
+
+#: Rates at the bound by construction differ from it in the last bits (the RS holds them there).
+RATE_TOL = 1e-6
+
+
+@pytest.mark.parametrize("controller", ["impc", "rmpc"])
+def test_case1_plant_stays_inside_every_state_and_input_bound(
+    flights: Callable[..., Any], controller: str
+) -> None:
+    """No disturbance: the plant itself (not only the prediction), sampled at the attitude-loop
+    rate, never exceeds 1.5 m/s per axis or 0.76 rad/s of roll and pitch rate."""
+    result = flights("case1", controller)
+    limits = result.scenario.limits
+    assert result.completed, result.stop_reason
+    peaks = result.state_peaks  # (K, N, 5): |vx| |vy| |vz| |phi_dot| |theta_dot|, 100 Hz
+    assert peaks is not None and peaks.shape == (800, 3, 5)
+    assert peaks[..., :3].max() <= limits.velocity_max_m_s
+    assert np.abs(result.states[..., 3:6]).max() <= limits.velocity_max_m_s
+    assert peaks[..., 3:].max() <= limits.roll_pitch_rate_max_rad_s + RATE_TOL
+    assert peaks[..., :3].max() > 0.9 * limits.velocity_max_m_s  # the bound is really tested
+    inputs = result.peak_inputs
+    assert inputs[..., 0].max() <= limits.thrust_max_n
+    assert inputs[..., 1:3].max() <= limits.roll_pitch_input_max
+    assert inputs[..., 3].max() <= limits.yaw_input_max
+    assert result.qp_failures().sum() == 0
+
+
+#: After an impulse of eq. (37) starts (it lasts 1 s), the speed is back inside its bound within
+#: this time (measured: 0.95 s for IMPC and RMPC; the impulse itself pushes for 1 s).
+BACK_INSIDE_S = 1.25
+
+
+@pytest.mark.parametrize("controller", ["impc", "rmpc"])
+def test_case2_speed_is_back_inside_its_bound_soon_after_each_impulse(
+    flights: Callable[..., Any], controller: str
+) -> None:
+    result = flights("case2", controller)
+    limits = result.scenario.limits
+    t = result.time_s
+    speed = np.maximum(result.state_peaks[..., :3].max(axis=2),
+                       np.abs(result.states[..., 3:6]).max(axis=2))  # (K, N)
+    for impulse in result.scenario.impulses[:2]:  # the two 1 s impulses; the third is a step
+        window = (t >= impulse.start_s) & (t < impulse.start_s + 10.0)
+        above = np.flatnonzero((speed[window] > limits.velocity_max_m_s).any(axis=1))
+        assert above.size, "the impulse should push the vehicles past the bound"
+        last_above = t[window][above[-1]]
+        assert last_above - impulse.start_s < BACK_INSIDE_S, (impulse.start_s, last_above)
+    # Outside the impulses the bound holds (the 45 s step included).
+    quiet = np.ones_like(t, dtype=bool)
+    for impulse in result.scenario.impulses[:2]:
+        quiet &= ~((t >= impulse.start_s) & (t < impulse.start_s + BACK_INSIDE_S))
+    assert speed[quiet].max() <= limits.velocity_max_m_s

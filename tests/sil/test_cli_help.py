@@ -51,4 +51,4 @@ def test_every_option_documents_its_values_and_default(name: str) -> None:
 
 def test_case_lists_the_packaged_cases() -> None:
     text = COMMANDS["sil run"].format_help()
-    assert "--case {1,2}" in text
+    assert "--case {1,2,2-one-uav}" in text

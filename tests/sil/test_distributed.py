@@ -524,7 +524,7 @@ def test_bad_input_is_one_line_and_exit_2(procs: Processes, tmp_path: Path, case
             holder.close()
     line = assert_one_line_error(proc)
     assert line.startswith("sil run: error: ") or line.startswith("sil: error: "), line
-    expected = {"case7": "invalid choice: 7 (choose from 1, 2)", "uavs0": "--uavs",
+    expected = {"case7": "invalid choice: '7'", "uavs0": "--uavs",
                 "no-scenario": "/nonexistent.toml",
                 "unknown-key": "bogus", "bad-log": "/proc/forbidden/x.mcap",
                 "busy-port": "tcp/127.0.0.1:"}[case]

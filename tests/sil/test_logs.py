@@ -296,15 +296,18 @@ def test_compare_puts_runs_side_by_side(logs: dict[str, Path], tmp_path: Path) -
     rows = json.loads(out.stdout)
     assert [r["controller"] for r in rows] == ["impc", "rmpc"]
     for row in rows:
-        assert len(row["settling"]) == 1 and row["settling"][0]["impulse_s"] == 13.0
-        assert row["settling"][0]["peak_error_m"] > 0.1  # the impulse shows
+        # The 15 s Case 2 log holds the 13 s impulse only, isolated by flying it again without.
+        assert [entry["start_s"] for entry in row["impulses"]] == [13.0]
+        worst = row["impulses"][0]["worst"]
+        assert worst["peak_m"] > 0.5  # the impulse shows
+        assert worst["peak_speed_m_s"] > 1.5  # it forces the vehicles past the speed bound
         assert 0.0 < row["rms_tracking_m"] < 1.0
         assert row["rms_thrust_effort_n"] > 0.0
     assert rows[0]["rms_tracking_m"] != rows[1]["rms_tracking_m"]
     table = sil("compare", str(logs["impc"]), str(logs["rmpc"]), "--plot", str(tmp_path / "c"))
     assert table.returncode == 0, table.stderr
     assert "IMPC" in table.stdout and "RMPC" in table.stdout
-    assert "impulse at 13 s: settling s" in table.stdout
+    assert "13 s: settling s" in table.stdout
     for name in COMPARISON_FIGURES:
         assert (tmp_path / "c" / name).read_bytes()[:8] == PNG_MAGIC
 

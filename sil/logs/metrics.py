@@ -1,0 +1,175 @@
+"""Metrics as control engineers define them, on sampled time series (pure NumPy).
+
+Settling time
+    The *last* time the signal is outside its band, measured from the event: after it the signal
+    never leaves the band again (within the window).  ``None`` when it is still outside at the
+    end of the window.  The band of an impulse response is ``max(2 % of its peak, 5 cm)``.
+Overshoot of an impulse response
+    How far the deviation swings past zero after its peak, as a fraction of the peak: the largest
+    component, along the peak's direction, of opposite sign (0 for a response that returns
+    without crossing, or whose peak stays inside the 5 cm band).
+IAE, ISE
+    ``integral |e| dt`` and ``integral |e|^2 dt`` over the window (rectangle rule on the ticks).
+Bound violation
+    For ``|v| <= v_max``: the peak ``|v|``, the time spent above the bound, and
+    ``integral max(0, |v| - v_max) dt``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "BAND_FLOOR_M",
+    "BAND_FRACTION",
+    "BoundMetrics",
+    "ImpulseResponse",
+    "bound_metrics",
+    "impulse_response",
+    "settling_time",
+]
+
+#: The settling band of an impulse response: 2 % of its peak, at least 5 cm.
+BAND_FRACTION = 0.02
+BAND_FLOOR_M = 0.05
+
+
+def settling_time(t: np.ndarray, magnitude: np.ndarray, start_s: float,
+                  band: float) -> float | None:
+    """The last exit from ``[0, band]`` of ``magnitude`` after ``start_s``, from ``start_s``.
+
+    Parameters
+    ----------
+    t : ndarray (K,)
+        Sample times [s] (the window: the caller passes only the samples it considers).
+    magnitude : ndarray (K,)
+        ``|e(t)|``.
+    start_s : float
+        The event's time.
+    band : float
+        Half-width of the band.
+
+    Returns
+    -------
+    float or None
+        ``t_last_outside + dt - start_s`` (the first sample after which the signal stays
+        inside); 0 when it never leaves; ``None`` when the last sample is outside.
+    """
+    outside = np.flatnonzero(magnitude > band)
+    if outside.size == 0:
+        return 0.0
+    last = int(outside[-1])
+    if last == len(t) - 1:
+        return None
+    return float(t[last + 1] - start_s)
+
+
+@dataclass(frozen=True)
+class ImpulseResponse:
+    """The isolated effect of one impulse on one vehicle (its deviation from the run without it).
+
+    Attributes
+    ----------
+    start_s : float
+    peak_m : float
+        ``max |dp|``.
+    peak_time_s : float
+        When it occurred, from ``start_s``.
+    band_m : float
+        The settling band.
+    settling_s : float or None
+        Last exit from the band, from ``start_s`` (``None``: not settled in the window).
+    overshoot : float
+        Fraction of the peak swung past zero after it.
+    iae_m_s, ise_m2_s : float
+        ``integral |dp| dt`` and ``integral |dp|^2 dt`` over the window.
+    window_s : float
+    """
+
+    start_s: float
+    peak_m: float
+    peak_time_s: float
+    band_m: float
+    settling_s: float | None
+    overshoot: float
+    iae_m_s: float
+    ise_m2_s: float
+    window_s: float
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data (JSON)."""
+        return asdict(self)
+
+
+def impulse_response(t: np.ndarray, deviation: np.ndarray, start_s: float,
+                     window_s: float) -> ImpulseResponse:
+    """The metrics of a deviation ``dp(t)`` (shape (K, 3): run with the impulse minus the same
+    run without it) over ``[start_s, start_s + window_s)``."""
+    t = np.asarray(t, dtype=float)
+    deviation = np.asarray(deviation, dtype=float).reshape(len(t), -1)
+    inside = (t >= start_s) & (t < start_s + window_s)
+    tw, dw = t[inside], deviation[inside]
+    if tw.size == 0:
+        raise ValueError(f"no samples in the window [{start_s}, {start_s + window_s}) s")
+    magnitude = np.linalg.norm(dw, axis=1)
+    k_peak = int(np.argmax(magnitude))
+    peak = float(magnitude[k_peak])
+    band = max(BAND_FRACTION * peak, BAND_FLOOR_M)
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    overshoot = 0.0
+    if peak >= BAND_FLOOR_M:  # a response inside the band has no overshoot worth the name
+        direction = dw[k_peak] / peak
+        along = dw[k_peak:] @ direction
+        overshoot = float(max(0.0, -float(along.min())) / peak)
+    return ImpulseResponse(
+        start_s=float(start_s), peak_m=peak, peak_time_s=float(tw[k_peak] - start_s),
+        band_m=band, settling_s=settling_time(tw, magnitude, start_s, band),
+        overshoot=overshoot, iae_m_s=float(magnitude.sum() * dt),
+        ise_m2_s=float((magnitude**2).sum() * dt), window_s=float(window_s),
+    )
+
+
+@dataclass(frozen=True)
+class BoundMetrics:
+    """How a quantity kept ``|x| <= bound``.
+
+    Attributes
+    ----------
+    bound : float
+    peak : float
+        ``max |x|``.
+    time_above_s : float
+        Time with ``|x| > bound``.
+    violation_integral : float
+        ``integral max(0, |x| - bound) dt`` (unit of ``x`` times seconds).
+    """
+
+    bound: float
+    peak: float
+    time_above_s: float
+    violation_integral: float
+
+    @property
+    def held(self) -> bool:
+        """Whether the bound held (to 1e-9 of it)."""
+        return self.peak <= self.bound * (1.0 + 1e-9) + 1e-12
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data (JSON)."""
+        return {**asdict(self), "held": self.held}
+
+
+def bound_metrics(values: np.ndarray, bound: float, dt: float) -> BoundMetrics:
+    """:class:`BoundMetrics` of samples ``values`` (any shape: every sample counts; a row of
+    several components counts once in the time above, with its worst component)."""
+    values = np.abs(np.asarray(values, dtype=float))
+    if values.size == 0:
+        return BoundMetrics(bound, 0.0, 0.0, 0.0)
+    worst = values.reshape(values.shape[0], -1).max(axis=1) if values.ndim > 1 else values
+    excess = np.maximum(worst - bound, 0.0) if math.isfinite(bound) else np.zeros_like(worst)
+    return BoundMetrics(bound, float(values.max()), float(np.count_nonzero(excess > 0.0) * dt),
+                        float(excess.sum() * dt))
