@@ -56,6 +56,8 @@ class Tuning:
         Steps over which the TS's velocity bounds are imposed (``None``: all ``Np``).
     ts_inner_loop : InnerLoop, optional
         The attitude loop's response in the TS prediction (``None``: the paper's model).
+    ts_velocity_margin_m_s : float
+        The TS imposes ``|v| <= v_max - margin`` (constraint tightening; 0: the bound itself).
     """
 
     name: str
@@ -77,6 +79,7 @@ class Tuning:
     smc: SlidingModeGains = field(default_factory=SlidingModeGains)
     ts_constraint_horizon: int | None = None
     ts_inner_loop: InnerLoop | None = None
+    ts_velocity_margin_m_s: float = 0.0
 
     def __post_init__(self) -> None:
         ratio = self.translational_period_s / self.attitude_period_s

@@ -28,7 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 SHORT_S = "2"
 _BLOCK = re.compile(r"(<!-- readme-test: skip[^>]*-->\s*\n)?```(sh|python)\n(.*?)```", re.S)
-_SIL = re.compile(r"(?P<cmd>\S*\.venv/bin/sil (?P<sub>run|world|fly|bench run)\b[^&#;|\n]*)")
+_SIL = re.compile(
+    r"(?P<cmd>\S*\.venv/bin/sil (?P<sub>run|world|fly|bench run|tuning-map)\b[^&#;|\n]*)")
 
 
 @dataclass(frozen=True)

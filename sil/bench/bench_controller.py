@@ -253,6 +253,7 @@ def _stats(times_ns: np.ndarray, needs_qp: np.ndarray) -> dict[str, float]:
         "p99_us": float(np.percentile(us, 99)),
         "qp_fraction": float(needs_qp.mean()),
         "qp_median_us": float(np.median(qp)) if qp.size else float("nan"),
+        "qp_p99_us": float(np.percentile(qp, 99)) if qp.size else float("nan"),
     }
 
 
@@ -367,7 +368,7 @@ def format_table(results: Sequence[dict[str, Any]]) -> str:
     """
     header = (
         f"{'tuning':<8}{'kind':<5}{'solver':<11}{'part':<5}{'ticks':>8}{'med us':>9}"
-        f"{'p99 us':>9}{'QP %':>7}{'QP med us':>11}"
+        f"{'p99 us':>9}{'QP %':>7}{'QP med us':>11}{'QP p99 us':>11}"
     )
     lines = [header, "-" * len(header)]
     for r in results:
@@ -376,7 +377,7 @@ def format_table(results: Sequence[dict[str, Any]]) -> str:
             lines.append(
                 f"{lead}{part.upper():<5}{_ticks(r, part):>8}{r[f'{part}_median_us']:>9.1f}"
                 f"{r[f'{part}_p99_us']:>9.1f}{100 * r[f'{part}_qp_fraction']:>7.1f}"
-                f"{r[f'{part}_qp_median_us']:>11.1f}"
+                f"{r[f'{part}_qp_median_us']:>11.1f}{r[f'{part}_qp_p99_us']:>11.1f}"
             )
     header2 = (
         f"{'tuning':<8}{'kind':<5}{'solver':<11}{'TS+RS med us':>13}{'paper TS ms':>12}"

@@ -171,6 +171,9 @@ def build_parser() -> argparse.ArgumentParser:
     tmap.add_argument("--inner-loop", choices=("lag", "none"), default="lag",
                       help="the TS prediction model: with the attitude loop's lag, or the "
                            "paper's instantaneous force (default: %(default)s)")
+    tmap.add_argument("--speed-margin", type=float, default=0.0, metavar="M_S",
+                      help="the TS bounds its velocity this far below the scenario's bound "
+                           "[m/s] (constraint tightening; default: %(default)g)")
     tmap.add_argument("--plot", type=Path, default=None, metavar="PNG",
                       help="also draw the map into this PNG file (default: none)")
     tmap.add_argument("--json", action="store_true",

@@ -117,9 +117,10 @@ def print_analysis(report: dict[str, Any], console: Console | None = None) -> No
         paper = report["paper"][sub][kind]["condition_number"]
         table.add_row(sub.upper(), kind.upper(), f"{e['condition_number']:.4g}", f"{paper:.5g}")
     console.print(table)
-    console.print("With Nc = 1 the TS Hessian is (3 x 3) a multiple of the identity, so its "
-                  "condition number is 1 whatever the weights: the paper's 3.46e3 and 51.56 "
-                  "cannot come from its stated settings.")
+    console.print("With Nc = 1 and the paper's TS model the Hessian is (3 x 3) a multiple of the "
+                  "identity, so its condition number is 1 whatever the weights: the paper's "
+                  "3.46e3 and 51.56 cannot come from its stated settings (the default tuning's "
+                  "attitude-loop lag on x and y only makes it slightly anisotropic).")
     poles = Table(title="Figure 10: closed-loop spectral radius rho")
     for column in ("loop", "MPC", "receding horizon", "DLQR eq. 34", "DLQR eq. 29",
                    "beta", "inside beta"):
@@ -151,7 +152,8 @@ def cmd_tuning_map(args: argparse.Namespace) -> int:
         cells = tuning_map(args.case, input_weights=args.weights, horizons=args.horizons,
                            duration_s=args.duration,
                            constraint_horizon=args.constraint_horizon,
-                           inner_loop=args.inner_loop == "lag")
+                           inner_loop=args.inner_loop == "lag",
+                           speed_margin_m_s=args.speed_margin)
     bound = load_case(args.case).limits.velocity_max_m_s
     if args.plot is not None:
         try:

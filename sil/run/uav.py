@@ -98,7 +98,7 @@ def translational_limits(scenario: Scenario, tuning: Tuning) -> TranslationalLim
             * tuning.translational_period_s
         )
     return TranslationalLimits(
-        velocity_max_m_s=scenario.limits.velocity_max_m_s,
+        velocity_max_m_s=scenario.limits.velocity_max_m_s - tuning.ts_velocity_margin_m_s,
         max_tilt_rad=scenario.limits.command_tilt_max_rad,
         force_step_max_n=(step, step, np.inf),
     )

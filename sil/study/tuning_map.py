@@ -28,10 +28,11 @@ HORIZONS = (10, 15, 20, 30)
 
 def fly_cell(case: str, kind: str, input_weight: float, horizon: int,
              duration_s: float | None = None, constraint_horizon: int | None = None,
-             inner_loop: bool = True) -> dict[str, Any]:
+             inner_loop: bool = True, speed_margin_m_s: float = 0.0) -> dict[str, Any]:
     """One cell: ``{"kind", "input_weight", "horizon", "rms_m", "peak_speed_m_s",
     "softened_ticks", "completed", "flown_s"}``; ``constraint_horizon`` (default: the default
-    tuning's) and ``inner_loop`` (False: the paper's TS model) change the TS further."""
+    tuning's), ``inner_loop`` (False: the paper's TS model) and ``speed_margin_m_s`` (the TS
+    bounds its velocity that much below the scenario's bound) change the TS further."""
     from controller.tunings import get_tuning
     from sil.run.closed_loop import fly_in_process
     from sil.run.scenario_files import load_case
@@ -40,7 +41,8 @@ def fly_cell(case: str, kind: str, input_weight: float, horizon: int,
     steps = constraint_horizon or base.ts_constraint_horizon or horizon
     tuning = replace(base, ts_input_weight=input_weight, ts_horizon=horizon,
                      ts_constraint_horizon=min(steps, horizon),
-                     ts_inner_loop=base.ts_inner_loop if inner_loop else None)
+                     ts_inner_loop=base.ts_inner_loop if inner_loop else None,
+                     ts_velocity_margin_m_s=speed_margin_m_s)
     scenario = load_case(case)
     result = fly_in_process(scenario, tuning, 1, kind, duration_s=duration_s)  # type: ignore[arg-type]
     error = result.tracking_error()
@@ -59,11 +61,11 @@ def tuning_map(case: str = "1", kinds: Sequence[str] = ("impc", "rmpc"),
                input_weights: Sequence[float] = INPUT_WEIGHTS,
                horizons: Sequence[int] = HORIZONS, duration_s: float | None = None,
                workers: int | None = None, constraint_horizon: int | None = None,
-               inner_loop: bool = True) -> list[dict[str, Any]]:
+               inner_loop: bool = True, speed_margin_m_s: float = 0.0) -> list[dict[str, Any]]:
     """Every cell of the grid, for each controller kind (the other arguments as for
     :func:`fly_cell`)."""
-    cells = [(case, kind, r, n, duration_s, constraint_horizon, inner_loop) for kind in kinds
-             for r in input_weights for n in horizons]
+    cells = [(case, kind, r, n, duration_s, constraint_horizon, inner_loop, speed_margin_m_s)
+             for kind in kinds for r in input_weights for n in horizons]
     workers = workers or max(1, min(len(cells), os.cpu_count() or 1))
     if workers == 1:
         return [fly_cell(*cell) for cell in cells]
