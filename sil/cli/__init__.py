@@ -19,6 +19,7 @@ from sil.cli.common import (
     run_id,
     uav_count,
 )
+from sil.mavlink.sitl import DEFAULT_REFERENCE
 from sil.run.scenario_files import available_cases
 from sil.study.tuning_map import HORIZONS, INPUT_WEIGHTS
 
@@ -152,6 +153,31 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_fly_commands(sub)
 
+    sitl = sub.add_parser(
+        "sitl", help="start ArduCopter SITL instances, one per UAV, until Ctrl-C or --duration"
+    )
+    sitl.add_argument("--uavs", type=uav_count, default=3, metavar="N",
+                      help="instances, 1..255 (default: %(default)s)")
+    sitl.add_argument("--binary", type=Path, default=None, metavar="PATH",
+                      help="the arducopter SITL binary (default: $SIL_ARDUCOPTER)")
+    sitl.add_argument("--model", default="+", metavar="MODEL",
+                      help="SITL's --model: + or quad (X) built-in physics (default: %(default)s)")
+    sitl.add_argument("--speedup", type=positive_float, default=1.0, metavar="S",
+                      help="simulation speed-up of every instance (default: %(default)g)")
+    sitl.add_argument("--case", default="1", choices=available_cases(),
+                      help="the scenario whose start points the homes are (default: %(default)s)")
+    sitl.add_argument("--spread", choices=("start", "same"), default="start",
+                      help="every home at its UAV's start point, or all at the reference "
+                           "(default: %(default)s)")
+    sitl.add_argument("--home", default=",".join(str(v) for v in DEFAULT_REFERENCE),
+                      metavar="LAT,LON,ALT,YAW",
+                      help="the reference location: the scenario's origin (default: "
+                           "%(default)s, ArduPilot's CMAC at sea level facing east)")
+    sitl.add_argument("--first-instance", type=int, default=0, metavar="I",
+                      help="--instance of UAV 1; the others follow (default: %(default)s)")
+    sitl.add_argument("--duration", type=positive_float, default=None, metavar="S",
+                      help="wall seconds to run (default: until Ctrl-C)")
+
     tmap = sub.add_parser(
         "tuning-map", help="IMPC and RMPC over a grid of TS tunings: RMS error and peak speed"
     )
@@ -217,7 +243,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from controller.scenario import ScenarioError
     from fmu.build import FmuBuildError
     from fmu.plant import PlantError
-    from sil.cli.fly import cmd_fly, cmd_pilot
+    from sil.cli.fly import cmd_fly, cmd_pilot, cmd_sitl
     from sil.cli.logs import cmd_compare, cmd_info, cmd_plot, cmd_replay
     from sil.cli.run import (
         cmd_controller,
@@ -233,7 +259,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "world": cmd_world, "controller": cmd_controller, "record": cmd_record,
         "gcs": cmd_gcs, "replay": cmd_replay, "info": cmd_info, "plot": cmd_plot,
         "compare": cmd_compare, "fly": cmd_fly, "pilot": cmd_pilot,
-        "tuning-map": cmd_tuning_map,
+        "tuning-map": cmd_tuning_map, "sitl": cmd_sitl,
     }
     try:
         return handlers[args.command](args)

@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +29,7 @@ from sil.cli.common import (
 )
 from sil.cli.run import add_controller_arguments, add_scenario_arguments
 
-__all__ = ["add_fly_commands", "cmd_fly", "cmd_pilot"]
+__all__ = ["add_fly_commands", "cmd_fly", "cmd_pilot", "cmd_sitl"]
 
 
 def add_fly_commands(sub: Any) -> None:
@@ -146,3 +148,42 @@ def cmd_pilot(args: argparse.Namespace) -> int:
         if pilot is not None:
             pilot.close()
         session.close()
+
+
+def cmd_sitl(args: argparse.Namespace) -> int:
+    """``sil sitl``: ArduCopter SITL instances at the scenario's start points, until Ctrl-C."""
+    from sil.mavlink.sitl import SitlError, SitlFleet, find_arducopter, home_at
+    from sil.run.scenario_files import load_case
+
+    try:
+        reference = [float(v) for v in args.home.split(",")]
+    except ValueError:
+        raise UsageError(f"--home takes LAT,LON,ALT,YAW, got {args.home!r}") from None
+    if len(reference) != 4 or not all(math.isfinite(v) for v in reference) \
+            or not -90.0 < reference[0] < 90.0 or not -180.0 <= reference[1] <= 180.0:
+        raise UsageError(f"--home takes LAT,LON,ALT,YAW on Earth, got {args.home!r}")
+    starts = load_case(args.case).initial_positions(args.uavs)
+    homes = [home_at(reference, *(p[:2] if args.spread == "start" else (0.0, 0.0)))
+             for p in starts]
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        binary = find_arducopter(args.binary)
+        with SitlFleet(binary, homes, args.model, args.speedup,
+                       first_instance=args.first_instance) as fleet:
+            for uav, sitl in enumerate(fleet.instances, start=1):
+                print(f"UAV {uav}: {sitl.endpoint} (system {sitl.sysid}, home {sitl.home})",
+                      flush=True)
+            deadline = time.monotonic() + (args.duration or math.inf)
+            try:
+                while not stop.wait(0.5) and time.monotonic() < deadline:
+                    dead = fleet.dead()
+                    if dead:
+                        print(f"sil sitl: error: instance of UAV {dead[0]} exited",
+                              file=sys.stderr)
+                        return 1
+            except KeyboardInterrupt:
+                pass
+    except SitlError as exc:
+        raise UsageError(str(exc)) from None
+    return 0

@@ -1,0 +1,253 @@
+"""ArduCopter SITL instances, one per UAV, started and stopped together (``sil sitl``).
+
+Each instance runs ``arducopter --model MODEL --speedup S --defaults D --instance I --sysid I+1
+-w --home LAT,LON,ALT,YAW`` in a temporary working directory of its own (it writes
+``eeprom.bin`` and ``logs/`` there), serves MAVLink on ``tcp:127.0.0.1:5760 + 10 I`` (SERIAL0;
+the instance waits for a client there before it runs) and is stopped, with its working
+directory removed, when the fleet closes — on Ctrl-C and SIGTERM too (no orphans).
+
+The binary is ArduPilot's (GPL-3.0), never part of this project: it is found through
+``--binary PATH`` or the environment variable ``SIL_ARDUCOPTER``; its default parameter files
+(``copter.parm``, and ``copter-X.parm`` for the X frame) are the ones beside it.
+
+Homes: by default every UAV's home is its start point of the scenario, placed from a reference
+location (``--home``; facing east, yaw 90, so that the paper's yaw 0 (ENU east) needs no turn):
+the formation then takes off vertically.  ``--spread same`` puts every instance at the reference
+(SITL's own default), so the pilots must carry them to their start points.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import shutil
+import signal
+import subprocess
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = [
+    "BINARY_ENV",
+    "DEFAULT_REFERENCE",
+    "SitlError",
+    "SitlFleet",
+    "SitlInstance",
+    "find_arducopter",
+    "home_at",
+]
+
+#: The environment variable that names the ArduCopter SITL binary.
+BINARY_ENV = "SIL_ARDUCOPTER"
+#: ArduPilot's SITL reference location (CMAC, Canberra) at sea level, facing east.  Sea level:
+#: ArduPilot compensates thrust for air density, which would shift the hover throttle at 584 m.
+DEFAULT_REFERENCE = (-35.363261, 149.165230, 0.0, 90.0)
+_EARTH_RADIUS_M = 6378137.0
+_BASE_PORT = 5760
+
+
+class SitlError(RuntimeError):
+    """An instance that cannot be started (no binary, busy port, exited at once)."""
+
+
+def find_arducopter(explicit: Path | None = None) -> Path:
+    """The ArduCopter SITL binary: ``explicit``, else ``$SIL_ARDUCOPTER``.
+
+    Raises
+    ------
+    SitlError
+        Neither names an executable file.
+    """
+    candidate = explicit or (Path(os.environ[BINARY_ENV]) if os.environ.get(BINARY_ENV)
+                             else None)
+    if candidate is None:
+        raise SitlError(f"no ArduCopter SITL binary: give --binary PATH or set {BINARY_ENV}")
+    if not candidate.is_file() or not os.access(candidate, os.X_OK):
+        raise SitlError(f"{candidate} is not an executable ArduCopter SITL binary")
+    return candidate
+
+
+def home_at(reference: Sequence[float], east_m: float, north_m: float) -> str:
+    """``LAT,LON,ALT,YAW`` of the point ``east_m``, ``north_m`` from ``reference`` (flat earth)."""
+    lat, lon, alt, yaw = reference
+    lat2 = lat + math.degrees(north_m / _EARTH_RADIUS_M)
+    lon2 = lon + math.degrees(east_m / (_EARTH_RADIUS_M * math.cos(math.radians(lat))))
+    return f"{lat2:.8f},{lon2:.8f},{alt:g},{yaw:g}"
+
+
+@dataclass
+class SitlInstance:
+    """One running ArduCopter SITL.
+
+    Attributes
+    ----------
+    instance : int
+        ``--instance`` (ports 5760 + 10 instance ...).
+    sysid : int
+        Its MAVLink system id.
+    home : str
+    workdir : Path
+    process : subprocess.Popen
+    """
+
+    instance: int
+    sysid: int
+    home: str
+    workdir: Path
+    process: subprocess.Popen
+    log: Path = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.log = self.workdir / "sitl.log"
+
+    @property
+    def endpoint(self) -> str:
+        """Its SERIAL0: ``tcp:127.0.0.1:PORT``."""
+        return f"tcp:127.0.0.1:{_BASE_PORT + 10 * self.instance}"
+
+    @property
+    def port(self) -> int:
+        return _BASE_PORT + 10 * self.instance
+
+    @property
+    def alive(self) -> bool:
+        return self.process.poll() is None
+
+
+class SitlFleet:
+    """N ArduCopter SITL instances (a context manager that stops them all).
+
+    Parameters
+    ----------
+    binary : Path
+    homes : sequence of str
+        ``LAT,LON,ALT,YAW`` of each instance (UAV 1 first).
+    model : str
+        ``--model``: ``+``, ``quad`` (X), ``JSON:127.0.0.1`` ...
+    speedup : float
+    defaults : sequence of Path
+        Parameter files (``--defaults``, comma-joined); default: ``copter.parm`` beside the
+        binary (and ``copter-X.parm`` for the X frame).
+    first_instance : int
+        ``--instance`` of UAV 1 (the others follow).
+    extra_args : sequence of str
+        More arguments for every instance (``--rate 400`` ...).
+    """
+
+    def __init__(self, binary: Path, homes: Sequence[str], model: str = "+",
+                 speedup: float = 1.0, defaults: Sequence[Path] | None = None,
+                 first_instance: int = 0, extra_args: Sequence[str] = ()) -> None:
+        self.binary, self.homes, self.model = binary, list(homes), model
+        self.speedup, self.first_instance = speedup, first_instance
+        self.extra_args = list(extra_args)
+        if defaults is None:
+            defaults = [binary.parent / "copter.parm"]
+            if model in ("quad", "x"):
+                defaults.append(binary.parent / "copter-X.parm")
+        missing = [str(p) for p in defaults if not Path(p).is_file()]
+        if missing:
+            raise SitlError(f"no such parameter file: {', '.join(missing)}")
+        self.defaults = [Path(p).resolve() for p in defaults]
+        self.instances: list[SitlInstance] = []
+
+    def __enter__(self) -> SitlFleet:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def start(self, timeout_s: float = 30.0) -> list[str]:
+        """Start every instance and wait until each listens; their endpoints (UAV 1 first).
+
+        Raises
+        ------
+        SitlError
+            A port already in use, or an instance that exits or does not listen in time (the
+            started ones are stopped first).
+        """
+        try:
+            for k, home in enumerate(self.homes):
+                instance = self.first_instance + k
+                port = _BASE_PORT + 10 * instance
+                if _listening(port):
+                    raise SitlError(f"port {port} (instance {instance}) is already in use")
+                workdir = Path(tempfile.mkdtemp(prefix=f"sitl-{instance}-"))
+                command = [
+                    str(self.binary), "--model", self.model, "--speedup", f"{self.speedup:g}",
+                    "--defaults", ",".join(str(p) for p in self.defaults),
+                    "--instance", str(instance), "--sysid", str(instance + 1), "-w",
+                    "--home", home, *self.extra_args,
+                ]
+                log = open(workdir / "sitl.log", "wb")  # noqa: SIM115 - closed with the process
+                process = subprocess.Popen(command, cwd=workdir, stdout=log,
+                                           stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                           start_new_session=True)
+                log.close()
+                self.instances.append(SitlInstance(instance, instance + 1, home, workdir,
+                                                   process))
+            deadline = time.monotonic() + timeout_s
+            for sitl in self.instances:
+                while not _listening(sitl.port):
+                    if not sitl.alive:
+                        raise SitlError(f"SITL instance {sitl.instance} exited at once: "
+                                        f"{_tail(sitl.log)}")
+                    if time.monotonic() > deadline:
+                        raise SitlError(f"SITL instance {sitl.instance} does not listen on "
+                                        f"{sitl.endpoint} after {timeout_s:g} s")
+                    time.sleep(0.05)
+        except BaseException:
+            self.stop()
+            raise
+        return [sitl.endpoint for sitl in self.instances]
+
+    def stop(self, grace_s: float = 5.0) -> None:
+        """Stop every instance (SIGTERM, then SIGKILL) and remove their working directories."""
+        for sitl in self.instances:
+            if sitl.alive:
+                _signal_group(sitl.process, signal.SIGTERM)
+        deadline = time.monotonic() + grace_s
+        for sitl in self.instances:
+            try:
+                sitl.process.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                _signal_group(sitl.process, signal.SIGKILL)
+                sitl.process.wait(timeout=5.0)
+            shutil.rmtree(sitl.workdir, ignore_errors=True)
+        self.instances.clear()
+
+    def dead(self) -> list[int]:
+        """The instances (UAV numbers, 1-based) that have exited."""
+        return [k + 1 for k, sitl in enumerate(self.instances) if not sitl.alive]
+
+
+def _signal_group(process: subprocess.Popen, sig: int) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(process.pid, sig)
+
+
+def _listening(port: int) -> bool:
+    """Whether a TCP socket listens on ``port``, read from the kernel's table: no connection is
+    made (an instance takes its first client as *the* client, and runs from then on)."""
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            rows = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for row in rows:
+            fields = row.split()
+            if len(fields) > 3 and fields[3] == "0A" \
+                    and int(fields[1].rsplit(":", 1)[1], 16) == port:
+                return True
+    return False
+
+
+def _tail(path: Path, lines: int = 3) -> str:
+    try:
+        text = path.read_text(errors="replace").strip().splitlines()
+    except OSError:
+        return "(no output)"
+    return " / ".join(text[-lines:]) or "(no output)"
