@@ -37,6 +37,7 @@ from bridge.frames import (
     flu_to_frd,
     ned_euler_from_quaternion,
 )
+from bridge.geodetic import displaced
 from bridge.mavlink_link import LinkError, parse_endpoint
 
 __all__ = [
@@ -51,7 +52,6 @@ __all__ = [
 
 #: ArduCopter's GUIDED custom mode: what a GCS shows for a vehicle flown by a companion.
 GUIDED_MODE = 4
-_EARTH_RADIUS_M = 6378137.0  # WGS-84 equatorial radius
 _AUTOPILOT_COMPONENT = 1
 _SENSORS = (
     mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink2.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -86,12 +86,13 @@ class Home:
         return cls(lat, lon, alt)
 
     def lat_lon(self, north_m: float, east_m: float) -> tuple[float, float]:
-        """Latitude and longitude [deg] of a local NED offset (flat earth, fine for km)."""
-        lat = self.lat_deg + math.degrees(north_m / _EARTH_RADIUS_M)
-        lon = self.lon_deg + math.degrees(
-            east_m / (_EARTH_RADIUS_M * math.cos(math.radians(self.lat_deg)))
-        )
-        return lat, lon
+        """Latitude and longitude [deg] of a local NED offset (ArduPilot's flat earth,
+        :mod:`bridge.geodetic`)."""
+        return displaced(self.lat_deg, self.lon_deg, north_m, east_m)
+
+    def moved(self, north_m: float, east_m: float, up_m: float = 0.0) -> Home:
+        """The point ``north_m``, ``east_m``, ``up_m`` from this one."""
+        return Home(*self.lat_lon(north_m, east_m), self.alt_m + up_m)
 
 
 class GcsTelemetry:

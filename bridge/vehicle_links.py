@@ -6,17 +6,24 @@ UAV ``i`` listens on its own TCP endpoint, laid out like ArduPilot SITL instance
 - streams HEARTBEAT and SYS_STATUS at 1 Hz and ATTITUDE, ATTITUDE_QUATERNION,
   LOCAL_POSITION_NED, GLOBAL_POSITION_INT, ATTITUDE_TARGET at 10 Hz by default, each changeable
   with MAV_CMD_SET_MESSAGE_INTERVAL;
-- accepts COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM (disarming in the air only when forced with
-  21196, as ArduPilot) and MAV_CMD_DO_SET_MODE, and SET_MODE; answers every COMMAND_LONG with a
-  COMMAND_ACK;
+- accepts COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM (disarming only once its land detector has
+  declared the landing, or when forced with 21196, as ArduPilot) and MAV_CMD_DO_SET_MODE, and
+  SET_MODE; answers MAV_CMD_REQUEST_MESSAGE for HOME_POSITION and GPS_GLOBAL_ORIGIN; answers
+  every COMMAND_LONG with a COMMAND_ACK;
+- serves its parameters over the parameter protocol (PARAM_REQUEST_READ, PARAM_REQUEST_LIST,
+  PARAM_SET, answered with PARAM_VALUE), with ArduCopter's names and defaults: GUID_OPTIONS,
+  MOT_THST_HOVER, WPNAV_SPEED_UP, WPNAV_SPEED_DN, ATC_ANGLE_BOOST, LAND_SPEED, ...; what they
+  mean for the thrust field, LAND mode and the land detector is the world's
+  (:mod:`sil.run.autopilot`);
+- streams EXTENDED_SYS_STATE (landed state) with the telemetry;
 - accepts SET_ATTITUDE_TARGET in GUIDED (4) or GUIDED_NOGPS (20) while armed, with ArduPilot's
   rules: the quaternion must be unit length within 1e-3, "ignore throttle" is refused, every
   field must be finite.  No command for ``command_timeout_s`` (ArduPilot's GUID_TIMEOUT, 3 s)
   and the vehicle levels itself at hover thrust (the world's failsafe).
 
 Refused or malformed input is dropped and counted per reason (:attr:`VehicleLink.drops`), never
-raised; the endpoint takes the next connection when its peer goes away.  A disarmed vehicle sits
-on the ground where it is.
+raised; the endpoint takes the next connection when its peer goes away.  A disarmed vehicle's
+motors stop and the ground holds it.
 """
 
 from __future__ import annotations
@@ -35,10 +42,16 @@ from bridge.mavlink_link import MavlinkStream, parse_endpoint
 __all__ = ["GUIDED_MODES", "VehicleLink", "vehicle_endpoint"]
 
 GUIDED_MODES = (4, 20)  # ArduCopter GUIDED, GUIDED_NOGPS
-_STABILIZE = 0
+_STABILIZE, _LAND = 0, 9
 _FORCE_DISARM = 21196.0
 _THROTTLE_IGNORE = mavlink2.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
-_GROUND_CLEARANCE_M = 0.3  # below this above its start height a vehicle may disarm
+_ATTITUDE_IGNORE = mavlink2.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+_PARAM_REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32
+_INTEGER_PARAMS = {"GUID_OPTIONS": mavlink2.MAV_PARAM_TYPE_INT32,
+                   "ATC_ANGLE_BOOST": mavlink2.MAV_PARAM_TYPE_INT8,
+                   "ARMING_CHECK": mavlink2.MAV_PARAM_TYPE_INT32,
+                   "DISARM_DELAY": mavlink2.MAV_PARAM_TYPE_INT8,
+                   "LAND_SPEED": mavlink2.MAV_PARAM_TYPE_INT16}
 #: message id -> default interval [s]
 _STREAMS = {
     mavlink2.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
@@ -48,6 +61,7 @@ _STREAMS = {
     mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.1,
     mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.1,
     mavlink2.MAVLINK_MSG_ID_ATTITUDE_TARGET: 0.1,
+    mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 0.1,
 }
 
 
@@ -72,13 +86,18 @@ class VehicleLink:
     endpoint : str
     period_s : float
         The TS period: telemetry intervals are whole numbers of it.
-    start_height_m : float
-        The vehicle's height on the ground (disarming is allowed near it).
     on_arm : callable
         ``on_arm(uav, armed)``, from the link's thread.
     on_command : callable
         ``on_command(uav, frame_bytes)`` for every accepted SET_ATTITUDE_TARGET.
     home : Home
+        Where the world's origin is on Earth.
+    parameters : dict, optional
+        Its parameters and their initial values (name -> value).
+    origin_m : array of shape (3,), optional
+        Where the vehicle's local frame (its EKF origin, and home) is in the world's frame (ENU)
+        [m]: its telemetry is relative to it, as a real vehicle's is to where it booted
+        (default: the world's origin).
     """
 
     def __init__(
@@ -86,18 +105,25 @@ class VehicleLink:
         uav: int,
         endpoint: str,
         period_s: float,
-        start_height_m: float,
         on_arm: Callable[[int, bool], None],
         on_command: Callable[[int, bytes], None],
         home: Home | None = None,
+        parameters: dict[str, float] | None = None,
+        origin_m: np.ndarray | None = None,
     ) -> None:
-        self.uav, self.period_s, self.home = uav, period_s, home or Home()
+        self.uav, self.period_s = uav, period_s
+        self.origin_m = np.zeros(3) if origin_m is None else np.asarray(origin_m, dtype=float)
+        east, north, up = (float(v) for v in self.origin_m)
+        #: The local frame's origin on Earth (GPS_GLOBAL_ORIGIN, HOME_POSITION).
+        self.home = (home or Home()).moved(north, east, up)
         self.stream = MavlinkStream(endpoint, uav, 1)
         self.drops = self.stream.drops
         self.armed, self.mode = False, _STABILIZE
+        #: Whether the world's land detector says the vehicle is landed (disarm allowed).
+        self.landed = True
+        #: Its parameters (the world reads them every tick).
+        self.params: dict[str, float] = dict(parameters or {})
         self._on_arm, self._on_command = on_arm, on_command
-        self._start_height = start_height_m
-        self._height = start_height_m
         self._every = {msgid: self._ticks(interval) for msgid, interval in _STREAMS.items()}
         self._last_frame: bytes | None = None
         self._stop = threading.Event()
@@ -133,17 +159,60 @@ class VehicleLink:
             self.mode = int(message.custom_mode)
         elif kind == "SET_ATTITUDE_TARGET":
             self._attitude_target(message)
+        elif kind == "PARAM_REQUEST_READ":
+            self._param_read(message)
+        elif kind == "PARAM_REQUEST_LIST":
+            for index in range(len(self.params)):
+                self._send_param(sorted(self.params)[index])
+        elif kind == "PARAM_SET":
+            self._param_set(message)
+
+    # ------------------------------------------------------------------ parameters
+    def _param_name(self, raw: Any) -> str:
+        name = raw.decode(errors="replace") if isinstance(raw, bytes) else str(raw)
+        return name.split("\x00", 1)[0]
+
+    def _send_param(self, name: str) -> None:
+        names = sorted(self.params)
+        self.stream.send(mavlink2.MAVLink_param_value_message(
+            name.encode(), float(self.params[name]), _INTEGER_PARAMS.get(name, _PARAM_REAL32),
+            len(names), names.index(name)))
+
+    def _param_read(self, m: Any) -> None:
+        names = sorted(self.params)
+        name = self._param_name(m.param_id)
+        if m.param_index >= 0:
+            if m.param_index >= len(names):
+                self.drops["unknown_param"] += 1
+                return
+            name = names[m.param_index]
+        if name not in self.params:
+            self.drops["unknown_param"] += 1  # ArduPilot stays silent too
+            return
+        self._send_param(name)
+
+    def _param_set(self, m: Any) -> None:
+        name = self._param_name(m.param_id)
+        if name not in self.params or not math.isfinite(m.param_value):
+            self.drops["unknown_param" if name not in self.params else "nan"] += 1
+            return
+        value = float(m.param_value)
+        self.params[name] = float(round(value)) if name in _INTEGER_PARAMS else value
+        self._send_param(name)
 
     def _ack(self, command: int, result: int) -> None:
         self.stream.send(mavlink2.MAVLink_command_ack_message(command, result))
 
     def _command_long(self, m: Any) -> None:
         accepted, denied = mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_DENIED
+        if not all(math.isfinite(v) for v in (m.param1, m.param2, m.param3, m.param4, m.param5,
+                                               m.param6, m.param7)):
+            self._ack(m.command, denied)
+            return
         if m.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
             arm = m.param1 > 0.5
-            landed = self._height - self._start_height < _GROUND_CLEARANCE_M
-            if not arm and self.armed and not landed and m.param2 != _FORCE_DISARM:
-                self._ack(m.command, denied)
+            if not arm and self.armed and not self.landed and m.param2 != _FORCE_DISARM:
+                self._ack(m.command, mavlink2.MAV_RESULT_FAILED)  # ArduPilot: not landed
                 return
             if arm != self.armed:
                 self.armed = arm
@@ -164,8 +233,32 @@ class VehicleLink:
             else:
                 self._every[msgid] = self._ticks(interval_us / 1e6)
             self._ack(m.command, accepted)
+        elif m.command == mavlink2.MAV_CMD_REQUEST_MESSAGE:
+            messages = {mavlink2.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
+                        mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self._origin}
+            make = messages.get(int(m.param1))
+            if make is None:
+                self._ack(m.command, denied)
+                return
+            self._ack(m.command, accepted)
+            self.stream.send(make())
         else:
             self._ack(m.command, mavlink2.MAV_RESULT_UNSUPPORTED)
+
+    def _origin(self) -> Any:
+        home = self.home
+        return mavlink2.MAVLink_gps_global_origin_message(
+            round(home.lat_deg * 1e7), round(home.lon_deg * 1e7), round(home.alt_m * 1000.0), 0)
+
+    def _home_position(self) -> Any:
+        home = self.home
+        return mavlink2.MAVLink_home_position_message(
+            round(home.lat_deg * 1e7), round(home.lon_deg * 1e7), round(home.alt_m * 1000.0),
+            0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+
+    def set_disarmed(self) -> None:
+        """The vehicle disarmed itself (landed in LAND mode)."""
+        self.armed = False
 
     def _attitude_target(self, m: Any) -> None:
         values = [*m.q, m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust]
@@ -173,8 +266,9 @@ class VehicleLink:
             self.drops["nan"] += 1
         elif abs(math.sqrt(sum(v * v for v in m.q)) - 1.0) > 1e-3:
             self.drops["bad_quaternion"] += 1
-        elif m.type_mask & _THROTTLE_IGNORE:
-            self.drops["throttle_ignored"] += 1
+        elif m.type_mask & (_THROTTLE_IGNORE | _ATTITUDE_IGNORE):
+            self.drops["throttle_ignored" if m.type_mask & _THROTTLE_IGNORE
+                       else "attitude_ignored"] += 1
         elif not self.armed:
             self.drops["disarmed"] += 1
         elif self.mode not in GUIDED_MODES:
@@ -187,7 +281,6 @@ class VehicleLink:
     # ------------------------------------------------------------------ outgoing
     def send_tick(self, tick: int, time_s: float, state: np.ndarray, failsafe: bool) -> None:
         """The telemetry due at ``tick`` (from the world's thread)."""
-        self._height = float(state[2])
         if not self.stream.connected:
             return
         boot_ms = round(time_s * 1000.0) & 0xFFFFFFFF
@@ -196,13 +289,24 @@ class VehicleLink:
         if due & {mavlink2.MAVLINK_MSG_ID_HEARTBEAT, mavlink2.MAVLINK_MSG_ID_SYS_STATUS}:
             out += [m for m in status_messages(failsafe, self.armed, self.mode) if m.id in due]
         if due - {mavlink2.MAVLINK_MSG_ID_HEARTBEAT, mavlink2.MAVLINK_MSG_ID_SYS_STATUS}:
-            out += [m for m in state_messages(boot_ms, state, self.home) if m.id in due]
+            local = np.concatenate([state[:3] - self.origin_m, state[3:]])
+            out += [m for m in state_messages(boot_ms, local, self.home) if m.id in due]
             if mavlink2.MAVLINK_MSG_ID_ATTITUDE_TARGET in due and self._last_frame is not None:
                 target = attitude_target_message(boot_ms, self._last_frame)
                 if target is not None:
                     out.append(target)
+            if mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE in due:
+                out.append(mavlink2.MAVLink_extended_sys_state_message(
+                    mavlink2.MAV_VTOL_STATE_MC, self._landed_state()))
         for message in out:
             self.stream.send(message)
+
+    def _landed_state(self) -> int:
+        if not self.armed or self.landed:
+            return mavlink2.MAV_LANDED_STATE_ON_GROUND
+        if self.mode == _LAND:
+            return mavlink2.MAV_LANDED_STATE_LANDING
+        return mavlink2.MAV_LANDED_STATE_IN_AIR
 
     def close(self) -> None:
         """Stop serving and close the endpoint."""

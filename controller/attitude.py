@@ -164,6 +164,13 @@ class AttitudeControllerBank:
         self._u = np.zeros((n, mpc.model.n_inputs))
         self._ref = np.zeros((n, mpc.model.n_states))
 
+    def reset(self, index: int, state: np.ndarray) -> None:
+        """Vehicle ``index`` starts afresh from ``state`` (its motors were stopped): no torque
+        yet, no increment remembered."""
+        self._u[index] = 0.0
+        if self._x_prev is not None:
+            self._x_prev[index] = np.asarray(state)[_RS_COLUMNS]
+
     def step(
         self, states: np.ndarray, targets: list[AttitudeTarget]
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -119,23 +119,30 @@ def ensure_plant(command: str) -> Path:
 
 def print_summary(log_path: Path, as_json: bool) -> int:
     """Print a flight's summary from its log; 0 when the flight completed, else 1."""
-    from sil.logs.report import flight_metrics, make_console, print_flight_summary
-    from sil.logs.summary import flight_from_log
+    from sil.logs.reader import read_log
+    from sil.logs.report import flight_metrics, make_console, print_flight_summary, print_phases
+    from sil.logs.summary import flight_from_contents, phase_outcomes
+    from sil.mavlink.pilot import PHASES
 
-    result, events = flight_from_log(log_path)
+    log = read_log(log_path)
+    result, events = flight_from_contents(log)
+    phases = phase_outcomes(log)
     if as_json:
         print(json.dumps({
             "completed": result.completed,
             "stop_reason": result.stop_reason,
             "log": str(log_path),
             "events": events,
+            "phases": {str(uav): outcome for uav, outcome in phases.items()},
             "uavs": flight_metrics(result),
         }))
     else:
         console = make_console()
         for event in events:
-            if " end " not in event:
+            if " end " not in event and "  phase  " not in event:
                 console.print(f"event: {event}")
+        if phases:
+            print_phases(console, phases, PHASES)
         print_flight_summary(result, console)
         console.print(f"log: {log_path}")
         if result.tuning.name == "paper" and result.controller in ("impc", "rmpc"):

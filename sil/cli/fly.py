@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import signal
 import sys
 import threading
@@ -32,24 +33,69 @@ from sil.cli.run import add_controller_arguments, add_scenario_arguments
 __all__ = ["add_fly_commands", "cmd_fly", "cmd_pilot", "cmd_sitl"]
 
 
+def _parameter(text: str) -> tuple[str, float]:
+    """``argparse`` type of ``--param``: ``NAME=VALUE``, an autopilot parameter."""
+    name, sep, value = text.partition("=")
+    if not sep or not re.fullmatch(r"[A-Z][A-Z0-9_]{0,15}", name):
+        raise argparse.ArgumentTypeError(
+            f"expected NAME=VALUE with an autopilot parameter name (A-Z, 0-9, _; at most 16), "
+            f"got {text!r}")
+    try:
+        number = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{name}: expected a number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise argparse.ArgumentTypeError(f"{name}: must be finite, got {value}")
+    return name, number
+
+
+def _altitude(text: str) -> float:
+    """``argparse`` type of ``--altitude-offset``: 0 to 100 m."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0.0 <= value <= 100.0:
+        raise argparse.ArgumentTypeError(f"must be between 0 and 100 m, got {text}")
+    return value
+
+
+def _add_pilot_options(parser: argparse.ArgumentParser) -> None:
+    """The options ``sil fly`` hands to each pilot."""
+    from sil.mavlink.autopilot_settings import THRUST_MODES
+
+    parser.add_argument(
+        "--thrust-mode", choices=THRUST_MODES, default="auto",
+        help="how the SET_ATTITUDE_TARGET thrust field is meant: auto (from the vehicle's "
+             "GUID_OPTIONS bit 3: thrust, else ArduPilot's climb rate), or a mode to check "
+             "against it (default: %(default)s)")
+    parser.add_argument(
+        "--hover-throttle", type=positive_float, default=None, metavar="H",
+        help="thrust semantics: the field that holds the weight, in (0, 1), instead of the "
+             "vehicle's MOT_THST_HOVER (default: read from the vehicle)")
+    parser.add_argument(
+        "--param", action="append", type=_parameter, default=[], metavar="NAME=VALUE",
+        help="set an autopilot parameter over MAVLink before the flight, e.g. GUID_OPTIONS=8 "
+             "(repeatable; default: none)")
+    parser.add_argument(
+        "--altitude-offset", type=_altitude, default=1.0, metavar="M",
+        help="fly the scenario's z = 0 this high above UAV 1's ground, 0-100 m "
+             "(default: %(default)s)")
+    parser.add_argument(
+        "--tracking-bound", type=positive_float, default=1.0, metavar="M",
+        help="the scenario phase fails above this tracking RMS [m], and is cut short above "
+             "3 times it for 2 s (default: %(default)s)")
+
+
 def add_fly_commands(sub: Any) -> None:
     """Register ``sil fly`` and ``sil pilot``."""
-    from sil.mavlink.pilot import THRUST_MODES
-
     fly = sub.add_parser("fly", help="fly the formation's controllers on external MAVLink "
                                      "vehicles (ArduPilot / PX4 SITL, or sil world --mavlink)")
     add_scenario_arguments(fly, default_case=1)
     fly.add_argument("--autopilot", action="append", required=True, metavar="tcp:HOST:PORT",
                      help="one vehicle per endpoint, UAV 1 first (repeatable; required)")
     add_controller_arguments(fly)
-    fly.add_argument("--thrust-mode", choices=THRUST_MODES, default="thrust",
-                     help="how the SET_ATTITUDE_TARGET thrust field is meant: normalised thrust "
-                          "(PX4, ours, ArduPilot with GUID_OPTIONS bit 3) or ArduPilot's "
-                          "default climb rate (default: %(default)s)")
-    fly.add_argument("--hover-throttle", type=positive_float, default=None, metavar="H",
-                     help="with --thrust-mode thrust: send U1 / (m g) * H, H being the "
-                          "autopilot's hover throttle (ArduPilot MOT_THST_HOVER, or measured; "
-                          "default: none, thrust is U1 / U1max)")
+    _add_pilot_options(fly)
     fly.add_argument("--log", type=Path, default=None, metavar="PATH",
                      help="MCAP log to write (default: logs/<run id>.mcap)")
     fly.add_argument("--run-id", type=run_id, default=None, metavar="ID",
@@ -66,10 +112,7 @@ def add_fly_commands(sub: Any) -> None:
                        help="sil fly's Zenoh endpoint (required)")
     pilot.add_argument("--run", type=run_id, required=True, metavar="ID",
                        help="run id (required)")
-    pilot.add_argument("--thrust-mode", choices=THRUST_MODES, default="thrust",
-                       help="as sil fly's (default: %(default)s)")
-    pilot.add_argument("--hover-throttle", type=positive_float, default=None, metavar="H",
-                       help="as sil fly's (default: none)")
+    _add_pilot_options(pilot)
 
 
 def _fly_spec(args: argparse.Namespace) -> Any:
@@ -84,6 +127,25 @@ def _fly_spec(args: argparse.Namespace) -> Any:
     return build_spec(ns, args.run_id)
 
 
+def _pilot_args(args: argparse.Namespace) -> list[str]:
+    """``sil fly``'s pilot options, as each ``sil pilot`` takes them."""
+    out = ["--thrust-mode", args.thrust_mode, "--altitude-offset", repr(args.altitude_offset),
+           "--tracking-bound", repr(args.tracking_bound)]
+    if args.hover_throttle is not None:
+        out += ["--hover-throttle", repr(args.hover_throttle)]
+    for name, value in args.param:
+        out += ["--param", f"{name}={value!r}"]
+    return out
+
+
+def _pilot_options(args: argparse.Namespace) -> Any:
+    from sil.mavlink.pilot import PilotOptions
+
+    return PilotOptions(thrust_mode=args.thrust_mode, hover_throttle=args.hover_throttle,
+                        parameters=tuple(args.param), altitude_offset_m=args.altitude_offset,
+                        tracking_bound_m=args.tracking_bound)
+
+
 def cmd_fly(args: argparse.Namespace) -> int:
     """``sil fly``."""
     from bridge.mavlink_link import LinkError, parse_endpoint
@@ -95,30 +157,30 @@ def cmd_fly(args: argparse.Namespace) -> int:
             parse_endpoint(endpoint)
         except LinkError as exc:
             raise UsageError(str(exc)) from None
-    if args.hover_throttle is not None and not (args.hover_throttle < 1.0
-                                                and args.thrust_mode == "thrust"):
-        raise UsageError("--hover-throttle takes a throttle in (0, 1), with --thrust-mode thrust")
+    if args.hover_throttle is not None and not args.hover_throttle < 1.0:
+        raise UsageError("--hover-throttle takes a throttle in (0, 1)")
+    if args.hover_throttle is not None and args.thrust_mode == "climb-rate":
+        raise UsageError("--hover-throttle applies to thrust semantics, not --thrust-mode "
+                         "climb-rate")
     spec = _fly_spec(args)
     log_path = args.log if args.log is not None else Path("logs") / f"{spec.run_id}.mcap"
     check_log_path(log_path)
-    pilot_args = ["--thrust-mode", args.thrust_mode,
-                  *(["--hover-throttle", repr(args.hover_throttle)] if args.hover_throttle else [])]
     try:
         outcome = fly_formation(spec, args.autopilot, log_path, ["sil", *sys.argv[1:]],
-                                pilot_args)
+                                _pilot_args(args))
     except TransportError as exc:
         raise UsageError(str(exc)) from None
-    failed, interrupted = outcome.failed, outcome.interrupted
-    if failed:
-        for uav in failed:
-            print(f"sil fly: pilot {uav} failed", file=sys.stderr)
     code = print_summary(log_path, args.json)
-    return 130 if interrupted else (1 if failed else code)
+    for line in outcome.failures:
+        print(f"sil fly: failed: {line}", file=sys.stderr)
+    if outcome.interrupted:
+        return 130
+    return 1 if outcome.failed else code
 
 
 def cmd_pilot(args: argparse.Namespace) -> int:
-    """``sil pilot``: one UAV's flight (started by ``sil fly``)."""
-    from sil.mavlink.pilot import Pilot, PilotError
+    """``sil pilot``: one UAV's flight (started by ``sil fly``); 0 when every phase succeeded."""
+    from sil.mavlink.pilot import Pilot
     from sil.run.runspec import RunSpec
     from sil.run.transport import Keys, TransportError, open_session
 
@@ -136,14 +198,10 @@ def cmd_pilot(args: argparse.Namespace) -> int:
         if not replies:
             raise UsageError(f"run {args.run} not found at {args.connect}")
         spec = RunSpec.from_json(bytes(replies[0].payload))
-        pilot = Pilot(args.uav, args.autopilot, spec, session, args.thrust_mode, stop,
-                      args.hover_throttle)
+        pilot = Pilot(args.uav, args.autopilot, spec, session, _pilot_options(args), stop)
         result = pilot.fly()
         print(json.dumps({"uav": args.uav, **result}), flush=True)
-        return 0
-    except PilotError as exc:
-        print(f"sil pilot {args.uav}: error: {exc}", file=sys.stderr)
-        return 1
+        return 0 if result["ok"] else 1
     finally:
         if pilot is not None:
             pilot.close()

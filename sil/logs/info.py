@@ -33,7 +33,7 @@ __all__ = ["LogSummary", "run_metrics", "summarize_log"]
 
 #: Events that are part of a normal flight, not faults.
 _NORMAL_KINDS = {"end", "armed", "disarmed", "connected", "takeoff", "ready", "flying", "landing",
-                 "link_back", "failsafe_exit"}
+                 "link_back", "failsafe_exit", "landed", "land_mode"}
 
 
 @dataclass
@@ -66,7 +66,8 @@ class LogSummary:
     @property
     def faults(self) -> list[RunEvent]:
         """Recorded events that are not part of a normal flight (losses, refusals, failsafe)."""
-        return [e for e in self.events if e.kind not in _NORMAL_KINDS]
+        return [e for e in self.events if e.kind not in _NORMAL_KINDS
+                and not (e.kind == "phase" and " ok" in e.text.split(":", 1)[0])]
 
     @property
     def duration_s(self) -> float:

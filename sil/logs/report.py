@@ -25,6 +25,7 @@ __all__ = [
     "print_comparison",
     "print_flight_summary",
     "print_info",
+    "print_phases",
     "print_uav_tables",
     "summary_groups",
 ]
@@ -353,3 +354,23 @@ def print_impulses(console: Console, rows: list[dict[str, Any]], labels: list[st
                             f"{u['speed']['peak']:.2f} / {u['speed']['time_above_s']:.2f}")
                 detail.add_row(f"{start:g} s, UAV {i + 1}", *(cell(e) for e in entries))
         console.print(detail)
+
+
+def print_phases(console: Console, phases: dict[int, dict[str, str]],
+                 names: tuple[str, ...]) -> None:
+    """A ``sil fly`` flight's phases: one row per UAV, ``ok`` or ``FAILED`` per phase, then
+    each failure's reason."""
+    table = Table(title="phases", box=box.SIMPLE_HEAD, padding=(0, 1), pad_edge=False)
+    table.add_column("UAV", justify="right")
+    for name in names:
+        table.add_column(name)
+    for uav, outcome in sorted(phases.items()):
+        table.add_row(str(uav), *(
+            "-" if name not in outcome else
+            ("ok" if outcome[name].startswith("ok") else "[bold red]FAILED[/]")
+            for name in names))
+    console.print(table)
+    for uav, outcome in sorted(phases.items()):
+        for name, text in outcome.items():
+            if not text.startswith("ok"):
+                console.print(f"UAV {uav} {name} {text}")

@@ -14,7 +14,7 @@ from sil.run.protocol import decode_state
 from sil.run.runspec import RunSpec
 from sil.run.uav import TickDiagnostics
 
-__all__ = ["flight_from_contents", "flight_from_log"]
+__all__ = ["flight_from_contents", "flight_from_log", "phase_outcomes"]
 
 
 def flight_from_log(path: Path) -> tuple[FlightResult, list[str]]:
@@ -50,6 +50,7 @@ def flight_from_contents(
     state_peaks: dict[int, np.ndarray] = {}
     softened: dict[int, np.ndarray] = {}
     targets: dict[int, np.ndarray] = {}
+    thrusts: dict[int, dict[int, float]] = {}  # tick -> UAV -> the controller's U1 [N]
     diags: dict[int, list[TickDiagnostics | None]] = {}
     events: list[str] = []
     phase: dict[str, list[int]] = {"flying": [], "landing": []}
@@ -85,6 +86,7 @@ def flight_from_contents(
         tick = int(value["tick"] if isinstance(value, dict) else value.tick)
         if leaf == "diag":
             refs.setdefault(tick, np.zeros((n, 3)))[uav] = (value.ref_x, value.ref_y, value.ref_z)
+            thrusts.setdefault(tick, {})[uav] = value.thrust_n
             diags.setdefault(tick, [None] * n)[uav] = TickDiagnostics(
                 value.status, value.solved, value.iterations, value.active_constraints,
                 value.cost, tuple(value.softened_states), tuple(value.slack),
@@ -112,6 +114,12 @@ def flight_from_contents(
              else sorted(t for t in states if present[t] == n))
     start = 0
     flown_by_pilots = log.metadata.get("run", {}).get("flown_by") == "sil fly"
+    if flown_by_pilots:
+        # The frame's thrust field is the autopilot's (a throttle, a climb rate): the thrust
+        # column is the controller's U1, in N.
+        for tick, row in targets.items():
+            for uav, thrust in thrusts.get(tick, {}).items():
+                row[uav, TARGET_FIELDS.index("thrust_n")] = thrust
     if scenario_only and flown_by_pilots and phase["flying"]:
         start = max(phase["flying"])
         end = min(phase["landing"], default=ticks[-1] + 1 if ticks else start)
@@ -135,3 +143,15 @@ def flight_from_contents(
                            .reshape(len(ticks), n) if peaks else None),
     )
     return result, events
+
+
+def phase_outcomes(log: LogContents) -> dict[int, dict[str, str]]:
+    """A ``sil fly`` log's phases per UAV: phase -> ``"ok: ..."`` / ``"failed: ..."``, from the
+    pilots' ``phase`` events (empty for a SIL run)."""
+    outcomes: dict[int, dict[str, str]] = {}
+    for message in log.messages(["event"]):
+        event = RunEvent.FromString(message.data)
+        if event.kind == "phase" and event.uav:
+            name, _, text = event.text.partition(" ")
+            outcomes.setdefault(int(event.uav), {})[name] = text
+    return outcomes

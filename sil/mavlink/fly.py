@@ -3,21 +3,29 @@
 The hub is a Zenoh peer on loopback that answers the run's ``info`` query, starts one ``sil
 pilot`` process per endpoint (:mod:`sil.mavlink.pilot`, UAV ``i`` for the ``i``-th endpoint), and
 logs every pilot's bundles to MCAP like a SIL run (states from the vehicles' telemetry, the
-commands sent, diagnostics, timing, the flight's events).  The scenario starts for every pilot at
-one log tick, once all hold their start points.  Ctrl-C makes every pilot land and disarm.
+commands sent, diagnostics, timing, the flight's events).
+
+It coordinates the pilots: the scenario starts for every pilot at one log tick ("go"), once all
+hold their start points; when a pilot fails before that (a phase failed, or its process exited)
+it tells the others to "abort" — they land.  After "go" a pilot's failure does not stop the
+others.  Ctrl-C makes every pilot land and disarm.  The flight's outcome lists each pilot's
+phases (``phase`` events) and how each pilot process ended; the log's ``end`` event says
+``completed`` only when every phase of every UAV succeeded.
 """
 
 from __future__ import annotations
 
+import contextlib
 import queue
 import signal
-from dataclasses import dataclass
+import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from sil.logs.metadata import run_metadata
 from sil.logs.recorder_node import open_run_log
-from sil.run.launcher import Launcher
+from sil.run.launcher import ChildProcess, Launcher
 from sil.run.messages import RunEvent
 from sil.run.protocol import event_payload, split_bundle
 from sil.run.runspec import RunSpec
@@ -25,21 +33,72 @@ from sil.run.transport import Keys, free_loopback_port, open_session
 
 __all__ = ["FlyOutcome", "fly_formation"]
 
+_EXIT_OK, _EXIT_INTERRUPTED = 0, 130
 
-@dataclass(frozen=True)
+
+@dataclass
 class FlyOutcome:
     """How a ``sil fly`` flight ended.
 
     Attributes
     ----------
-    failed : list of int
-        UAVs whose pilot exited with an error.
+    phases : dict
+        UAV -> phase -> ``"ok: ..."`` / ``"failed: ..."`` (from the pilots' ``phase`` events).
+    exits : dict
+        UAV -> how its pilot process ended, for those that did not end normally.
     interrupted : bool
         Whether Ctrl-C or SIGTERM ended the flight.
     """
 
-    failed: list[int]
-    interrupted: bool
+    phases: dict[int, dict[str, str]] = field(default_factory=dict)
+    exits: dict[int, str] = field(default_factory=dict)
+    interrupted: bool = False
+
+    @property
+    def failures(self) -> list[str]:
+        """One line per failed phase or abnormal pilot exit."""
+        lines = [f"UAV {uav} {phase} {text}" for uav, phases in sorted(self.phases.items())
+                 for phase, text in phases.items() if not text.startswith("ok")]
+        return lines + [f"UAV {uav}: pilot {text}" for uav, text in sorted(self.exits.items())]
+
+    @property
+    def failed(self) -> bool:
+        return bool(self.failures)
+
+
+def _exit_text(status: int | None) -> str:
+    if status is None:
+        return "did not exit"
+    if status < 0:
+        return f"killed by signal {-status}"
+    return f"exited with status {status}"
+
+
+class _Hub:
+    """What the hub knows of the flight as the pilots' bundles come in."""
+
+    def __init__(self, n_pilots: int) -> None:
+        self.n_pilots = n_pilots
+        self.newest = 0
+        self.ready: set[int] = set()
+        self.go_tick: int | None = None
+        self.abort_reason = ""
+        self.aborted = False
+        self.outcome = FlyOutcome()
+        self.phase_now: dict[int, str] = {}
+
+    def note(self, event: RunEvent) -> None:
+        if event.kind == "phase":
+            print(f"sil fly: UAV {event.uav} {event.text}", file=sys.stderr, flush=True)
+        if event.kind == "ready":
+            self.ready.add(event.uav)
+        elif event.kind in ("takeoff", "flying", "landing"):
+            self.phase_now[event.uav] = {"flying": "scenario"}.get(event.kind, event.kind)
+        elif event.kind == "phase":
+            name, _, text = event.text.partition(" ")
+            self.outcome.phases.setdefault(event.uav, {})[name] = text
+            if not text.startswith("ok") and self.go_tick is None and not self.abort_reason:
+                self.abort_reason = f"UAV {event.uav} {name} {text}"
 
 
 def fly_formation(
@@ -59,6 +118,7 @@ def fly_formation(
     listen = f"tcp/127.0.0.1:{free_loopback_port()}"
     session = open_session("peer", listen=[listen])
     keys = Keys(spec.run_id)
+    period_s = spec.tuning_object().translational_period_s
     inbox: queue.SimpleQueue[list[tuple[str, int, bytes]]] = queue.SimpleQueue()
 
     def on_bundle(sample: Any) -> None:
@@ -72,11 +132,13 @@ def fly_formation(
                                   lambda q: q.reply(str(q.key_expr), spec.to_json().encode())),
         session.declare_subscriber(keys.all_controllers, on_bundle),
     ]
+    go = session.declare_publisher(f"{keys.root}/go")
+    abort = session.declare_publisher(f"{keys.root}/abort")
     metadata = run_metadata(command_line)
     metadata["run"]["flown_by"] = "sil fly"  # external vehicles: sil replay --verify does not apply
     log = open_run_log(log_path, spec, metadata)
     launcher = Launcher()
-    interrupted = False
+    hub = _Hub(len(endpoints))
     pilots = [
         launcher.start(f"pilot {uav}", [
             "pilot", "--uav", str(uav), "--autopilot", endpoint, "--connect", listen,
@@ -84,32 +146,56 @@ def fly_formation(
         ])
         for uav, endpoint in enumerate(endpoints, start=1)
     ]
-    newest = 0
-    ready: set[int] = set()
-    go_tick: int | None = None
-    go = session.declare_publisher(f"{keys.root}/go")
+    reported: set[int] = set()
 
-    def drain(timeout_s: float) -> None:
-        nonlocal newest
-        try:
-            parts = inbox.get(timeout=timeout_s)
-        except queue.Empty:
-            return
+    def record(parts: list[tuple[str, int, bytes]]) -> None:
         for topic, tick, payload in parts:
             log.add(tick, topic, payload)
-            newest = max(newest, tick)
+            hub.newest = max(hub.newest, tick)
             if topic == "event":
-                event = RunEvent.FromString(payload)
-                if event.kind == "ready":
-                    ready.add(event.uav)
-        if len(ready) == len(pilots):
+                try:
+                    hub.note(RunEvent.FromString(payload))
+                except Exception:  # a malformed event: logged, not acted on
+                    continue
+
+    def watch_exits() -> None:
+        for uav, pilot in enumerate(pilots, start=1):
+            if uav in reported or pilot.alive:
+                continue
+            reported.add(uav)
+            status = pilot.process.returncode
+            if status in (_EXIT_OK, _EXIT_INTERRUPTED):
+                continue
+            said = hub.outcome.phases.get(uav, {}).values()
+            if status == 1 and any(not text.startswith("ok") for text in said):
+                continue  # it said why, in its phases
+            during = hub.phase_now.get(uav, "start-up")
+            text = f"{_exit_text(status)} during {during}"
+            hub.outcome.exits[uav] = text
+            log.add(hub.newest, "event", event_payload(hub.newest * period_s, "pilot_exited",
+                                                       text, uav))
+            if hub.go_tick is None and not hub.abort_reason:
+                hub.abort_reason = f"UAV {uav}: pilot {text}"
+
+    def drain(timeout_s: float) -> None:
+        with contextlib.suppress(queue.Empty):
+            record(inbox.get(timeout=timeout_s))
+        watch_exits()
+        if hub.abort_reason and hub.go_tick is None:
+            if not hub.aborted:
+                hub.aborted = True
+                print(f"sil fly: abort, every vehicle lands: {hub.abort_reason}",
+                      file=sys.stderr, flush=True)
+            abort.put(hub.abort_reason.encode())
+        elif len(hub.ready) == len(pilots):
             # Every pilot holds its start point: the scenario begins, for all at the same log
             # tick (past every take-off tick, with a margin for the pilots still holding).
-            nonlocal go_tick
-            if go_tick is None:
-                go_tick = newest + 20
-            go.put(str(go_tick).encode())
-        log.flush_before(newest - 40)  # the pilots are not in lockstep: a margin of 2 s
+            if hub.go_tick is None:
+                hub.go_tick = hub.newest + 20
+                print(f"sil fly: every UAV at its start point: the scenario begins at tick "
+                      f"{hub.go_tick}", file=sys.stderr, flush=True)
+            go.put(str(hub.go_tick).encode())
+        log.flush_before(hub.newest - 40)  # the pilots are not in lockstep: a margin of 2 s
 
     # Ctrl-C and SIGTERM are counted, not raised: an exception in the middle of a log write would
     # leave the MCAP writer half-way through a record, and the file unreadable.
@@ -119,38 +205,38 @@ def fly_formation(
         signals[0] += 1
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-    statuses: list[int | None] = []
     try:
         while any(p.alive for p in pilots) and not signals[0]:
             drain(0.2)
         if signals[0]:
-            interrupted = True
+            hub.outcome.interrupted = True
             launcher.signal_all(signal.SIGINT)  # every pilot lands and disarms
             while any(p.alive for p in pilots) and signals[0] < 2:  # a second one: stop logging
                 drain(0.2)
-            statuses = [launcher.wait(p, 60.0) for p in pilots]
+            _wait_all(launcher, pilots, 60.0)
         else:
-            statuses = [launcher.wait(p, 5.0) for p in pilots]
+            _wait_all(launcher, pilots, 5.0)
     finally:
         while True:
             try:
-                parts = inbox.get_nowait()
+                record(inbox.get_nowait())
             except queue.Empty:
                 break
-            for topic, tick, payload in parts:
-                log.add(tick, topic, payload)
-                newest = max(newest, tick)
-        failed = [i + 1 for i, s in enumerate(statuses) if s not in (0, 130)]
-        text = "interrupted" if interrupted else ("stopped" if failed or not statuses
-                                                  else "completed")
-        log.add(newest + 1, "event", event_payload((newest + 1) * spec.tuning_object()
-                                                    .translational_period_s, "end", text))
+        watch_exits()
+        outcome = hub.outcome
+        text = ("interrupted" if outcome.interrupted else
+                "failed: " + "; ".join(outcome.failures) if outcome.failed else "completed")
+        log.add(hub.newest + 1, "event", event_payload((hub.newest + 1) * period_s, "end", text))
         log.close()
         launcher.stop_all(grace_s=10.0)
-        for handle in handles:
+        for handle in [*handles, go, abort]:
             handle.undeclare()
-        go.undeclare()
         session.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    return FlyOutcome(failed, interrupted)
+    return hub.outcome
+
+
+def _wait_all(launcher: Launcher, pilots: list[ChildProcess], timeout_s: float) -> None:
+    for pilot in pilots:
+        launcher.wait(pilot, timeout_s)

@@ -1,32 +1,47 @@
 """One controller flying an external MAVLink vehicle (``sil fly``): an autopilot SITL or ours.
 
-The pilot of UAV ``i`` connects to its vehicle, announces itself (HEARTBEAT, onboard controller,
-1 Hz, from start to end), asks for the telemetry it needs (SET_MESSAGE_INTERVAL: ATTITUDE and
-LOCAL_POSITION_NED once per TS period), waits until the vehicle is ready, sets the mode
-(ArduCopter GUIDED_NOGPS, or PX4 OFFBOARD), arms, takes off to its start point, flies the
-scenario, lands and disarms — on Ctrl-C too.  Its own state comes from the vehicle's telemetry
-(converted in :mod:`bridge.frames`), its neighbours' from their pilots over Zenoh, and it
-streams SET_ATTITUDE_TARGET at the control rate.  Every tick it publishes a bundle (state,
-diagnostics, timing, the SET_ATTITUDE_TARGET sent) on ``uav/<i>/tick``, which ``sil fly`` logs.
+The pilot of UAV ``i`` flies its vehicle through phases, each of which ends ``ok`` or
+``failed`` with its reason (a ``phase`` event in the log; the pilot exits non-zero when any
+failed):
 
-Ticks follow the vehicle's clock: tick ``k`` of a phase is the telemetry sample whose
-``time_boot_ms`` is ``k`` TS periods after the phase began, so a vehicle simulated faster than
-real time is flown at its own pace.
+``connect``
+    the vehicle's heartbeat and telemetry (ATTITUDE and LOCAL_POSITION_NED once per TS period,
+    asked with SET_MESSAGE_INTERVAL) arrive (:mod:`sil.mavlink.vehicle_client`);
+``configure``
+    the parameters given with ``--param`` are set (PARAM_SET, echo checked), the autopilot's
+    settings are read (PARAM_REQUEST_READ) and the thrust semantics chosen or checked from them
+    — a combination that cannot fly is refused here, before take-off
+    (:mod:`sil.mavlink.autopilot_settings`); the TS predicts with the autopilot's attitude
+    response (``ATC_INPUT_TC``) where it reports one;
+``frame``
+    the vehicle is placed in the scenario's frame from its EKF origin (GPS_GLOBAL_ORIGIN), UAV
+    1's pilot anchoring the frame and serving it to the others (:mod:`sil.mavlink.common_frame`);
+``arm``
+    GUIDED_NOGPS (ArduCopter; PX4: OFFBOARD), then arm;
+``takeoff``
+    idle while the motors spool up (ArduCopter starts them 2 s after arming), then a vertical
+    climb to a safe height, a transfer to the start point at bounded speed, and "ready" once
+    there and still (:mod:`sil.mavlink.flight_plan`); a vehicle that is not there in time fails
+    the phase (no fallback start).  Every pilot holds its start point until ``sil fly`` says
+    "go" (every one is ready) or "abort" (one failed);
+``scenario``
+    the scenario, its state from the telemetry, its neighbours' from their pilots over Zenoh
+    (a neighbour not heard for a second is taken as in formation: one vehicle's fault does not
+    pull the others); it fails when the tracking RMS exceeds ``tracking_bound_m``, and is cut
+    short (then landed) when the error stays above three times that for two seconds;
+``landing``
+    a vertical descent at a bounded speed (at most the scenario's speed limit) to a flare height,
+    then the autopilot's own landing (ArduCopter LAND; PX4 MAV_CMD_NAV_LAND), whose land
+    detector concludes it;
+``disarm``
+    the autopilot disarms after its land detector fires; otherwise the pilot disarms, retrying a
+    refused disarm (ArduPilot's "not landed", result 4) once a second, then reports it.
 
-Thrust semantics (``thrust_mode``):
-
-``thrust``
-    the field is the collective thrust normalised by the maximum thrust: PX4, our own
-    vehicles, and ArduPilot with GUID_OPTIONS bit 3 set ("SetAttitudeTarget interprets thrust
-    as thrust") — ArduPilot then scales it by its own maximum, so ``MOT_THST_HOVER`` must match
-    ``m g / U1_max``;
-    With ``hover_throttle`` (``--hover-throttle``, ArduPilot's MOT_THST_HOVER or a calibrated
-    hover) the field is ``U1 / (m g) * hover_throttle`` instead, so that the vehicle's own hover
-    throttle holds the paper's vehicle's hover thrust;
-``climb-rate``
-    ArduPilot's default reading: 0.5 holds the altitude, 0 and 1 ask for the full descent and
-    climb rate (PILOT_SPEED_DN / PILOT_SPEED_UP, 2.5 m/s by default); the pilot sends the
-    vertical speed its TS command would reach one period later.
+On Ctrl-C the pilot cuts the scenario short and lands.  Ticks follow the vehicle's clock: tick
+``k`` of a phase is the telemetry sample whose ``time_boot_ms`` is ``k`` TS periods after the
+phase began, so a vehicle simulated faster than real time is flown at its own pace.  Every tick
+the pilot publishes a bundle (state, diagnostics, timing, the SET_ATTITUDE_TARGET sent) on
+``uav/<i>/tick``, which ``sil fly`` logs.
 """
 
 from __future__ import annotations
@@ -34,7 +49,8 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -48,35 +64,79 @@ from bridge.frames import (
     quaternion_from_ned_euler,
     quaternion_ned_frd_to_euler,
 )
-from bridge.mavlink_link import MavlinkStream
 from controller.scenario import Scenario
 from controller.trajectory import PiecewiseLinear, Trajectory
 from interfaces.types import AttitudeTarget
+from sil.mavlink.autopilot_settings import (
+    ARDUPILOT_PARAMETERS,
+    PX4_PARAMETERS,
+    CommandSemantics,
+    SettingsError,
+    attitude_loop,
+    command_semantics,
+)
+from sil.mavlink.common_frame import FrameError, ScenarioFrame
+from sil.mavlink.flight_plan import FlightPath, landing_path, takeoff_path
+from sil.mavlink.vehicle_client import VehicleClient, VehicleError
 from sil.run.lockstep import ControllerCore
 from sil.run.messages import MavlinkFrame, VehicleState, message_class
 from sil.run.protocol import bundle_payload, event_payload, split_bundle, state_payload
 from sil.run.runspec import RunSpec
 from sil.run.transport import Keys
 
-__all__ = ["THRUST_MODES", "Pilot", "PilotError", "state_from_telemetry"]
+__all__ = ["PHASES", "PhaseError", "Pilot", "PilotOptions", "state_from_telemetry"]
 
-THRUST_MODES = ("thrust", "climb-rate")
-_ARDUPILOT, _PX4 = mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA, mavlink2.MAV_AUTOPILOT_PX4
-_GUIDED_NOGPS = 20
+PHASES = ("connect", "configure", "frame", "arm", "takeoff", "scenario", "landing", "disarm")
+_GUIDED_NOGPS, _LAND = 20, 9
 _PX4_OFFBOARD = 6  # main mode, PX4 custom mode encoding
-_CLIMB_RATE_MAX_M_S = 2.5
-_LINK_LOST_S = 2.0
-_TAKEOFF_TOLERANCE_M = 0.3
-_LANDED_CLEARANCE_M = 0.25
+_SPOOL_S = 2.5  # ArduCopter: motors start 2 s after arming, then spool up
+_SAFE_HEIGHT_M = 2.0
+_CLIMB_M_S, _TRANSFER_M_S = 0.5, 1.0
+_READY_DISTANCE_M, _READY_SPEED_M_S = 0.3, 0.3
+_TAKEOFF_MARGIN_S = 15.0  # past the path's own duration
+_FLARE_HEIGHT_M, _DESCENT_M_S = 0.5, 0.5
+_LAND_TIMEOUT_S = 40.0  # vehicle time, from LAND to disarmed
+_DISARM_TRIES = 10
+_LINK_GIVE_UP_S = 10.0
+_NEIGHBOUR_STALE_S = 1.0
+_ABORT_FACTOR, _ABORT_AFTER_S = 3.0, 2.0
 
 
-class PilotError(RuntimeError):
-    """The vehicle cannot be flown (no answer, refused mode or arming)."""
+class PhaseError(RuntimeError):
+    """A phase of the flight failed (its reason is the message)."""
+
+
+@dataclass(frozen=True)
+class PilotOptions:
+    """How a pilot flies (``sil fly``'s options).
+
+    Attributes
+    ----------
+    thrust_mode : {"auto", "thrust", "climb-rate"}
+        ``auto``: from the vehicle's settings.
+    hover_throttle : float, optional
+        Overrides the vehicle's hover throttle (thrust semantics).
+    parameters : tuple of (name, value)
+        Set on the vehicle before its settings are read.
+    altitude_offset_m : float
+        How high above the ground the scenario's ``z = 0`` is flown.
+    tracking_bound_m : float
+        The scenario phase fails above this tracking RMS.
+    connect_timeout_s : float
+        How long to wait for the vehicle's telemetry and EKF origin (wall clock).
+    """
+
+    thrust_mode: str = "auto"
+    hover_throttle: float | None = None
+    parameters: tuple[tuple[str, float], ...] = ()
+    altitude_offset_m: float = 1.0
+    tracking_bound_m: float = 1.0
+    connect_timeout_s: float = 120.0
 
 
 def state_from_telemetry(attitude: Any, local: Any) -> np.ndarray:
     """The simulator state (ENU / FLU, :mod:`interfaces.types`) from ATTITUDE and
-    LOCAL_POSITION_NED."""
+    LOCAL_POSITION_NED (in the vehicle's local frame)."""
     q = quaternion_from_ned_euler(attitude.roll, attitude.pitch, attitude.yaw)
     phi, theta, psi = quaternion_ned_frd_to_euler(q)
     omega_flu = frd_to_flu(np.array([attitude.rollspeed, attitude.pitchspeed, attitude.yawspeed]))
@@ -86,9 +146,13 @@ def state_from_telemetry(attitude: Any, local: Any) -> np.ndarray:
     return np.array([*position, *velocity, phi, theta, psi, *rates], dtype=float)
 
 
-def _hold(scenario: Scenario, point: np.ndarray) -> Scenario:
-    """The scenario with its reference held at ``point`` (the leader's), for take-off / landing."""
-    axes = [PiecewiseLinear.from_rows([[0.0, float(v), 0.0]]) for v in point]
+def _following(scenario: Scenario, own_path: Trajectory, offset: np.ndarray) -> Scenario:
+    """The scenario whose leader reference puts this UAV on ``own_path`` (its formation offset
+    taken off)."""
+    axes = []
+    for axis, line in enumerate((own_path.x, own_path.y, own_path.z)):
+        axes.append(PiecewiseLinear(tuple((s, v - float(offset[axis]), k)
+                                          for s, v, k in line.segments)))
     return replace(scenario, trajectory=Trajectory(*axes))
 
 
@@ -103,51 +167,52 @@ class Pilot:
     spec : RunSpec
     session : zenoh.Session
         Connected to ``sil fly``'s hub.
-    thrust_mode : {"thrust", "climb-rate"}
+    options : PilotOptions
     stop : threading.Event
         Set (Ctrl-C) to cut the flight short: the pilot then lands and disarms.
     """
 
     def __init__(self, uav: int, endpoint: str, spec: RunSpec, session: zenoh.Session,
-                 thrust_mode: str, stop: threading.Event,
-                 hover_throttle: float | None = None) -> None:
-        self.uav, self.spec, self.stop = uav, spec, stop
+                 options: PilotOptions, stop: threading.Event) -> None:
+        self.uav, self.spec, self.options, self.stop = uav, spec, options, stop
         self.scenario, self.tuning = spec.scenario(), spec.tuning_object()
         self.period_s = self.tuning.translational_period_s
-        self.stream = MavlinkStream(endpoint, uav, mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER)
         self.keys = Keys(spec.run_id)
         self.session = session
         self.publisher = session.declare_publisher(self.keys.controller(uav))
-        self.thrust_mode = thrust_mode
-        self.hover_throttle = hover_throttle
-        self.vehicle_system = 0
-        self.autopilot = _ARDUPILOT
-        self._attitude: Any = None
-        self._local: Any = None
-        self._heartbeat: Any = None
-        self._last_heard = 0.0
-        self._acks: dict[int, int] = {}
-        self._neighbours: dict[int, np.ndarray] = {}
-        self._lock = threading.Lock()
-        self._link_reported_lost = False
         self.events: list[str] = []
-        self._subscriber = session.declare_subscriber(self.keys.all_controllers, self._on_bundle)
-        self._go = threading.Event()
+        self.outcomes: dict[str, str] = {}
+        self.vehicle = VehicleClient(uav, endpoint, lambda kind, text: self._event(kind, text))
+        self.stream = self.vehicle.stream
+        self.semantics: CommandSemantics | None = None
+        self.frame: ScenarioFrame | None = None
+        self._frame_offset = np.zeros(3)
+        self._ground_z = 0.0
+        graph = self.scenario.formation(spec.n_uavs)
+        self._offsets = [graph.reference_offset(j) for j in range(spec.n_uavs)]
+        self._neighbours: dict[int, tuple[np.ndarray, float]] = {}
+        self._lock = threading.Lock()
+        self._go, self._abort = threading.Event(), threading.Event()
         self._go_tick = 0
-
-        def on_go(sample: zenoh.Sample) -> None:
-            try:
-                self._go_tick = int(bytes(sample.payload))
-            except ValueError:
-                return
-            self._go.set()
-
-        self._go_subscriber = session.declare_subscriber(f"{self.keys.root}/go", on_go)
-        self._beating = threading.Event()
-        self._beat_thread = threading.Thread(target=self._heartbeats, daemon=True)
-        self._beat_thread.start()
+        self._tick = 0  # the log's tick of the last sample flown
+        self._handles: list[Any] = [
+            session.declare_subscriber(self.keys.all_controllers, self._on_bundle),
+            session.declare_subscriber(f"{self.keys.root}/go", self._on_go),
+            session.declare_subscriber(f"{self.keys.root}/abort", lambda _: self._abort.set()),
+        ]
 
     # ------------------------------------------------------------------ plumbing
+    @property
+    def vehicle_system(self) -> int:
+        return self.vehicle.system
+
+    def _on_go(self, sample: zenoh.Sample) -> None:
+        try:
+            self._go_tick = int(bytes(sample.payload))
+        except ValueError:
+            return
+        self._go.set()
+
     def _on_bundle(self, sample: zenoh.Sample) -> None:
         try:
             parts = split_bundle(bytes(sample.payload))
@@ -155,247 +220,422 @@ class Pilot:
             return
         for topic, _, payload in parts:
             if topic.endswith("/state"):
-                message = VehicleState.FromString(payload)
-                if message.uav != self.uav:
+                try:
+                    message = VehicleState.FromString(payload)
+                except Exception:
+                    continue
+                position = np.array([message.x, message.y, message.z])
+                if message.uav != self.uav and np.all(np.isfinite(position)):
                     with self._lock:
-                        self._neighbours[int(message.uav)] = np.array(
-                            [message.x, message.y, message.z]
-                        )
+                        self._neighbours[int(message.uav)] = (position, time.monotonic())
 
-    def _heartbeats(self) -> None:
-        beat = mavlink2.MAVLink_heartbeat_message(
-            mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
-            mavlink2.MAV_STATE_ACTIVE, 3,
-        )
-        while not self._beating.wait(1.0 if self._last_heard else 0.2):
-            self.stream.send(beat)
-
-    def _event(self, kind: str, text: str, tick: int = 0) -> None:
+    def _event(self, kind: str, text: str, tick: int | None = None) -> None:
         self.events.append(f"{kind}: {text}")
+        tick = self._tick if tick is None else tick
         payload = event_payload(tick * self.period_s, kind, text, self.uav)
         self.publisher.put(bundle_payload([("event", tick, payload)]))
 
-    def _pump(self, timeout_s: float = 0.02) -> bool:
-        """Read what arrived; True when a new LOCAL_POSITION_NED came with it."""
-        fresh = False
-        for message in self.stream.poll(timeout_s):
-            sender = message.get_srcSystem()
-            if self.vehicle_system and sender != self.vehicle_system:
-                self.stream.drops["other_system"] += 1
-                continue
-            kind = message.get_type()
-            if kind == "HEARTBEAT":
-                if message.type in (mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER):
-                    continue
-                if not self.vehicle_system:
-                    self.vehicle_system = sender
-                    self.autopilot = message.autopilot
-                self._heartbeat = message
-                self._last_heard = time.monotonic()
-            elif kind == "COMMAND_ACK":
-                self._acks[int(message.command)] = int(message.result)
-            elif kind == "ATTITUDE":
-                if _finite(message.roll, message.pitch, message.yaw, message.rollspeed,
-                           message.pitchspeed, message.yawspeed):
-                    self._attitude = message
-                else:
-                    self.stream.drops["nan"] += 1
-            elif kind == "LOCAL_POSITION_NED":
-                if _finite(message.x, message.y, message.z, message.vx, message.vy, message.vz):
-                    self._local = message
-                    fresh = True
-                else:
-                    self.stream.drops["nan"] += 1
-        self._watch_link()
-        return fresh
+    def _outcome(self, phase: str, ok: bool, detail: str) -> None:
+        self.outcomes[phase] = ("ok" if ok else "failed") + (f": {detail}" if detail else "")
+        self._event("phase", f"{phase} {self.outcomes[phase]}")
 
-    def _watch_link(self) -> None:
-        if not self._last_heard:
-            return
-        silent = time.monotonic() - self._last_heard > _LINK_LOST_S
-        if silent and not self._link_reported_lost:
-            self._link_reported_lost = True
-            self._event("link_lost", f"no HEARTBEAT for {_LINK_LOST_S:g} s; reconnecting")
-        elif not silent and self._link_reported_lost:
-            self._link_reported_lost = False
-            self._event("link_back", f"vehicle {self.vehicle_system} heard again")
+    def _phase(self, phase: str, step: Callable[[], str]) -> None:
+        """Run ``step`` (which returns its detail) as ``phase``; a failure is recorded and
+        raised as :class:`PhaseError`."""
+        try:
+            detail = step()
+        except (PhaseError, VehicleError, SettingsError, FrameError) as exc:
+            reason = "interrupted (Ctrl-C)" if self.stop.is_set() else str(exc)
+            self._outcome(phase, False, reason)
+            raise PhaseError(reason) from None
+        self._outcome(phase, True, detail)
 
-    def _command(self, command: int, *params: float, timeout_s: float = 5.0) -> int:
-        """Send a COMMAND_LONG until it is acknowledged; its result."""
-        padded = [*params, *([0.0] * (7 - len(params)))]
-        deadline = time.monotonic() + timeout_s
-        self._acks.pop(command, None)
-        while time.monotonic() < deadline:
-            self.stream.send(mavlink2.MAVLink_command_long_message(
-                self.vehicle_system, 1, command, 0, *padded))
-            end = time.monotonic() + 0.5
-            while time.monotonic() < end:
-                self._pump(0.05)
-                if command in self._acks:
-                    return self._acks.pop(command)
-        raise PilotError(f"UAV {self.uav}: no COMMAND_ACK for command {command} "
-                         f"from vehicle {self.vehicle_system}")
-
-    # ------------------------------------------------------------------ the flight
-    def connect(self, timeout_s: float = 30.0) -> None:
+    # ------------------------------------------------------------------ before take-off
+    def connect(self, timeout_s: float | None = None) -> str:
         """Wait for the vehicle's heartbeat, ask for telemetry, wait for the first samples."""
+        timeout_s = self.options.connect_timeout_s if timeout_s is None else timeout_s
         deadline = time.monotonic() + timeout_s
-        while not self._heartbeat:
-            if time.monotonic() > deadline or self.stop.is_set():
-                raise PilotError(f"UAV {self.uav}: no vehicle heartbeat on {self.stream.endpoint}"
-                                 f" within {timeout_s:g} s")
-            self._pump(0.1)
+        vehicle = self.vehicle
+        if not vehicle.wait_for(lambda: vehicle.heartbeat is not None, timeout_s, self.stop):
+            raise PhaseError(f"no vehicle heartbeat on {self.stream.endpoint} within "
+                              f"{timeout_s:g} s")
         interval_us = self.period_s * 1e6
-        for msgid in (mavlink2.MAVLINK_MSG_ID_ATTITUDE, mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
-            self._command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, interval_us)
-        while self._attitude is None or self._local is None:
-            if time.monotonic() > deadline or self.stop.is_set():
-                raise PilotError(f"UAV {self.uav}: no ATTITUDE / LOCAL_POSITION_NED from the "
-                                 "vehicle")
-            self._pump(0.1)
-        self._event("connected", f"vehicle {self.vehicle_system} on {self.stream.endpoint}")
+        for msgid in (mavlink2.MAVLINK_MSG_ID_ATTITUDE, mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+                      mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE):
+            vehicle.command(mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, msgid,
+                            interval_us if msgid != mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE
+                            else 2e5)
+        if not vehicle.wait_for(lambda: vehicle.attitude is not None and vehicle.local is not None,
+                                max(0.0, deadline - time.monotonic()), self.stop):
+            raise PhaseError("no ATTITUDE / LOCAL_POSITION_NED from the vehicle (no position "
+                              "estimate yet?)")
+        text = f"vehicle {vehicle.system} on {self.stream.endpoint}"
+        self._event("connected", text)
+        return text
 
-    def arm_in_guided(self) -> None:
+    def configure(self) -> str:
+        """Set the ``--param`` values, read the autopilot's settings, choose the thrust
+        semantics and the TS's model of the attitude loop."""
+        vehicle, options = self.vehicle, self.options
+        for name, value in options.parameters:
+            vehicle.set_parameter(name, value)
+        autopilot = "px4" if vehicle.is_px4 else "ardupilot"
+        names = PX4_PARAMETERS if vehicle.is_px4 else ARDUPILOT_PARAMETERS
+        params = vehicle.read_parameters(names)
+        self.semantics = command_semantics(autopilot, params, options.thrust_mode,
+                                          options.hover_throttle)
+        loop = attitude_loop(autopilot, params)
+        if loop is not None:
+            self.tuning = replace(self.tuning, ts_inner_loop=loop)
+        model = self.tuning.ts_inner_loop
+        inner = ("none" if model is None else
+                 f"lag {model.time_constant_s:g} s, delay {model.delay_s:g} s"
+                 + (" (from ATC_INPUT_TC)" if loop is not None else " (the tuning's)"))
+        read = ", ".join(f"{k} {v:g}" for k, v in sorted(params.items()))
+        return f"{read}; {self.semantics.describe()}; attitude loop: {inner}"
+
+    def _position(self) -> np.ndarray:
+        return self._scenario_state()[:3]
+
+    def _scenario_state(self) -> np.ndarray:
+        state = state_from_telemetry(self.vehicle.attitude, self.vehicle.local)
+        state[:3] += self._frame_offset
+        return state
+
+    def place(self) -> str:
+        """Put the vehicle in the scenario's frame (UAV 1 anchors it; the others ask)."""
+        origin = self.vehicle.request_origin(self.options.connect_timeout_s, self.stop)
+        start = self._start_point()
+        if self.uav == 1:
+            rest = state_from_telemetry(self.vehicle.attitude, self.vehicle.local)[:3]
+            self.frame = ScenarioFrame.anchored(origin, rest, start, self.options.altitude_offset_m)
+            frame_json = self.frame.to_json()
+            self._handles.append(self.session.declare_queryable(
+                f"{self.keys.root}/frame", lambda q: q.reply(str(q.key_expr), frame_json)))
+        else:
+            self.frame = self._ask_frame()
+        self._frame_offset = self.frame.origin_offset(origin)
+        position = self._position()
+        self._ground_z = float(position[2])
+        return (f"EKF origin {origin.lat_deg:.7f}, {origin.lon_deg:.7f}, {origin.alt_m:.2f} m; "
+                f"at {np.round(position, 2).tolist()} in the scenario frame, start point "
+                f"{np.round(start, 2).tolist()}")
+
+    def _ask_frame(self) -> ScenarioFrame:
+        deadline = time.monotonic() + self.options.connect_timeout_s
+        while time.monotonic() < deadline and not (self.stop.is_set() or self._abort.is_set()):
+            for reply in self.session.get(f"{self.keys.root}/frame", timeout=1.0):
+                if reply.ok:
+                    return ScenarioFrame.from_json(bytes(reply.ok.payload))
+            self.vehicle.pump(0.2)
+        raise PhaseError("UAV 1's pilot served no scenario frame")
+
+    def _start_point(self) -> np.ndarray:
+        return self.scenario.trajectory.sample(0.0).position_m + self._offsets[self.uav - 1]
+
+    def arm_in_guided(self) -> str:
         """Set GUIDED_NOGPS (ArduPilot) or OFFBOARD (PX4), then arm."""
-        if self.autopilot == _PX4:
+        vehicle = self.vehicle
+        if vehicle.is_px4:
             # PX4 enters OFFBOARD only while setpoints stream (> 2 Hz): one second of level,
             # zero-thrust targets first.
             idle = mavlink2.MAVLink_set_attitude_target_message(
-                0, self.vehicle_system, 1, 0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0)
+                0, vehicle.system, 1, 0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0)
             for _ in range(20):
                 self.stream.send(idle)
-                self._pump(self.period_s)
-            mode = (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, _PX4_OFFBOARD, 0)
+                vehicle.pump(self.period_s)
+            mode: tuple[float, ...] = (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                                       _PX4_OFFBOARD, 0)
         else:
             mode = (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, _GUIDED_NOGPS)
-        if self._command(mavlink2.MAV_CMD_DO_SET_MODE, *mode) != mavlink2.MAV_RESULT_ACCEPTED:
-            raise PilotError(f"UAV {self.uav}: the vehicle refused the guided mode")
-        if self._command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1) != mavlink2.MAV_RESULT_ACCEPTED:
-            raise PilotError(f"UAV {self.uav}: the vehicle refused to arm")
-        self._event("armed", "GUIDED_NOGPS" if self.autopilot != _PX4 else "OFFBOARD")
+        result = vehicle.command(mavlink2.MAV_CMD_DO_SET_MODE, *mode)
+        if result != mavlink2.MAV_RESULT_ACCEPTED:
+            raise PhaseError(f"the vehicle refused the guided mode (result {result})")
+        result = vehicle.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        if result != mavlink2.MAV_RESULT_ACCEPTED:
+            raise PhaseError(f"the vehicle refused to arm (result {result})")
+        text = "GUIDED_NOGPS" if not vehicle.is_px4 else "OFFBOARD"
+        self._event("armed", text)
+        return text
 
+    # ------------------------------------------------------------------ flying
     def _core(self, scenario: Scenario) -> ControllerCore:
         core = ControllerCore(self.uav, self.spec.n_uavs, scenario, self.tuning,
                               self.spec.controller, self.spec.solver)  # type: ignore[arg-type]
-        core.link.target_system = self.vehicle_system
-        if self.thrust_mode == "climb-rate":
-            core.target_map = self._climb_rate
-        elif self.hover_throttle is not None:
-            core.target_map = self._hover_scaled
+        core.link.target_system = self.vehicle.system
+        semantics, vehicle = self.semantics, self.scenario.nominal
+        assert semantics is not None
+        core.target_map = lambda target, state: semantics.mapped(target, state, vehicle,
+                                                                 self.period_s)
         return core
 
-    def _hover_scaled(self, target: AttitudeTarget, state: np.ndarray) -> AttitudeTarget:
-        """True thrust on an autopilot whose hover throttle is known: ``U1 / (m g) * hover``."""
-        hover_n = self.scenario.nominal.hover_thrust_n
-        field = min(1.0, max(0.0, target.thrust_n / hover_n * self.hover_throttle))
-        return replace(target, thrust_n=field * target.max_thrust_n)
+    def _neighbour_states(self, core: ControllerCore, state: np.ndarray,
+                          in_formation: bool) -> dict[int, np.ndarray]:
+        """The states the core reads: our own, and each neighbour's position as last heard —
+        or, in take-off and landing (``in_formation``) and for a neighbour not heard for a
+        second, where the formation puts it relative to us (no consensus force)."""
+        now = time.monotonic()
+        with self._lock:
+            heard = dict(self._neighbours)
+        own = self._offsets[self.uav - 1]
+        states = {}
+        for j in core.sources:
+            position = state[:3] - own + self._offsets[j - 1]
+            if not in_formation and j in heard and now - heard[j][1] < _NEIGHBOUR_STALE_S:
+                position = heard[j][0]
+            states[j] = np.concatenate([position, np.zeros(9)])
+        states[self.uav] = state
+        return states
 
-    def _climb_rate(self, target: AttitudeTarget, state: np.ndarray) -> AttitudeTarget:
-        m, g = self.scenario.nominal.mass_kg, self.scenario.nominal.g
-        accel = target.thrust_n * math.cos(target.roll_rad) * math.cos(target.pitch_rad) / m - g
-        climb = float(state[5]) + accel * self.period_s
-        field = 0.5 + 0.5 * max(-1.0, min(1.0, climb / _CLIMB_RATE_MAX_M_S))
-        return replace(target, thrust_n=field * target.max_thrust_n)
+    def _fly(self, core: ControllerCore | None, tick_offset: int,
+             until: Callable[[int, np.ndarray], bool], *, ticks: int | None = None,
+             idle_s: float = 0.0, in_formation: bool = True, stoppable: bool = True) -> int:
+        """Fly ``core``'s reference tick by tick on the vehicle's clock until ``until(k, state)``
+        (or ``ticks`` ticks, or a Ctrl-C when ``stoppable``); returns the ticks flown.  Before
+        ``idle_s`` the vehicle is sent a level, idle target; without a core, nothing (the
+        autopilot flies: its LAND mode).
 
-    def _fly_phase(self, core: ControllerCore, ticks: int | None, tick_offset: int,
-                   done: Any = None) -> int:
-        """Track ``core``'s reference; returns the ticks flown.  ``done(k, state)`` may end it."""
+        Raises
+        ------
+        PhaseError
+            The link is lost for ``_LINK_GIVE_UP_S``, or the vehicle restarted.
+        """
+        vehicle = self.vehicle
         start_ms: int | None = None
-        k_last = -1
+        k_last, heard = -1, time.monotonic()
         while True:
-            if not self._pump(0.05):
-                if self.stop.is_set() and done is None:
+            if not vehicle.pump(0.05):
+                if time.monotonic() - heard > _LINK_GIVE_UP_S:
+                    raise PhaseError(f"link lost for {_LINK_GIVE_UP_S:g} s")
+                if stoppable and self.stop.is_set():
                     return k_last + 1
                 continue
-            local, attitude = self._local, self._attitude
+            heard = time.monotonic()
+            local = vehicle.local
             if start_ms is None:
                 start_ms = local.time_boot_ms
+            if local.time_boot_ms + 1000 < start_ms:
+                raise PhaseError("the vehicle restarted (its boot time went back)")
             k = round((local.time_boot_ms - start_ms) / (self.period_s * 1000.0))
             if k <= k_last:
                 continue
             if ticks is not None and k >= ticks:
                 return k_last + 1
-            state = state_from_telemetry(attitude, local)
-            with self._lock:
-                others = dict(self._neighbours)
-            states = {j: np.concatenate([others.get(j, state[:3]), np.zeros(9)])
-                      for j in core.sources}
-            states[self.uav] = state
-            publications = core.on_tick(k, states)
-            frame_payload = publications[-1].payload
-            self.stream.write(bytes(MavlinkFrame.FromString(frame_payload).frame))
+            state = self._scenario_state()
             tick = tick_offset + k
+            self._tick = tick
             parts = [(f"uav/{self.uav}/state", tick,
                       state_payload(tick, tick * self.period_s, self.uav, state, False))]
-            parts += [(pub.topic, tick, _retick(pub.topic, pub.payload, tick))
-                      for pub in publications]
+            if core is None:
+                pass
+            elif k * self.period_s < idle_s:
+                level = AttitudeTarget.level(0.0, self.scenario.nominal.max_thrust_n,
+                                             float(state[8]))
+                frame = core.link.attitude_target(tick, tick * self.period_s, level)
+                self.stream.write(bytes(MavlinkFrame.FromString(frame).frame))
+            else:
+                states = self._neighbour_states(core, state, in_formation)
+                publications = core.on_tick(k, states)
+                self.stream.write(bytes(MavlinkFrame.FromString(publications[-1].payload).frame))
+                parts += [(pub.topic, tick, _retick(pub.topic, pub.payload, tick))
+                          for pub in publications]
             self.publisher.put(bundle_payload(parts))
             k_last = k
-            if done is not None and done(k, state):
-                return k + 1
-            if self.stop.is_set() and done is None:
+            if until(k, state) or (stoppable and self.stop.is_set()):
                 return k + 1
 
-    def fly(self) -> dict[str, Any]:
-        """The whole sequence; returns what happened (ticks per phase, drops)."""
-        graph = self.scenario.formation(self.spec.n_uavs)
-        offset = graph.reference_offset(self.uav - 1)
-        start = self.scenario.trajectory.sample(0.0).position_m
-        self.connect()
-        self.arm_in_guided()
-        takeoff_core = self._core(_hold(self.scenario, start))
-
+    def take_off(self) -> tuple[int, bool]:
+        """Spool up, climb, go to the start point, hold it until "go" (or "abort", or a failure
+        of this phase); returns the ticks flown and whether the scenario may begin."""
+        start = self._start_point()
+        rest = self._position()
+        plan = takeoff_path(rest, start, _SAFE_HEIGHT_M, _CLIMB_M_S,
+                            min(_TRANSFER_M_S, 0.67 * self.scenario.limits.velocity_max_m_s),
+                            start_s=_SPOOL_S)
+        deadline_s = plan.duration_s + _TAKEOFF_MARGIN_S
+        core = self._core(_following(self.scenario, plan.trajectory, self._offsets[self.uav - 1]))
         ready = False
+        failure = ""
 
         def at_start(k: int, state: np.ndarray) -> bool:
-            # Hold the start point until every pilot is there: sil fly then says "go", and all
-            # begin the scenario together (their neighbours' references are of the same time).
-            nonlocal ready
-            near = np.linalg.norm(state[:3] - (start + offset)) < _TAKEOFF_TOLERANCE_M
-            if not ready and ((k * self.period_s >= 0.5 and near
-                               and np.linalg.norm(state[3:6]) < 0.3) or k * self.period_s > 20.0):
+            nonlocal ready, failure
+            t = k * self.period_s
+            distance = float(np.linalg.norm(state[:3] - start))
+            if not ready and t >= plan.duration_s and distance < _READY_DISTANCE_M \
+                    and float(np.linalg.norm(state[3:6])) < _READY_SPEED_M_S:
                 ready = True
-                self._event("ready", "at the start point", k)
-            return self._go.is_set() or self.stop.is_set()
+                self._event("ready", f"at the start point after {t:.1f} s")
+            if not ready and t > deadline_s:
+                failure = (f"not at its start point {deadline_s:.0f} s after arming "
+                           f"({distance:.2f} m away)")
+                return True
+            return self._go.is_set() or self._abort.is_set()
 
-        self._event("takeoff", f"to the start point {np.round(start + offset, 3).tolist()}")
-        takeoff = self._fly_phase(takeoff_core, None, 0, at_start)
-        # Every pilot's scenario starts at the same log tick, given with "go".
-        base = max(self._go_tick, takeoff)
+        self._event("takeoff", f"to the start point {np.round(start, 3).tolist()} "
+                    f"({plan.duration_s - _SPOOL_S:.1f} s path)")
+        try:
+            flown = self._fly(core, 0, at_start, idle_s=_SPOOL_S)
+        except PhaseError as exc:
+            failure = str(exc)
+            flown = self._tick + 1
+        if failure:
+            self._outcome("takeoff", False, failure)
+            return flown, False
+        if self.stop.is_set():
+            self._outcome("takeoff", ready, "" if ready else "interrupted before ready")
+            return flown, False
+        if self._abort.is_set() and not self._go.is_set():
+            self._outcome("takeoff", ready, "aborted: another vehicle failed")
+            return flown, False
+        self._outcome("takeoff", True, f"at the start point, {plan.duration_s:.1f} s path")
+        return flown, True
+
+    def fly_scenario(self, base: int) -> int:
+        """The scenario from log tick ``base``; returns the ticks flown."""
         n = round((self.spec.duration_s or self.scenario.duration_s) / self.period_s)
         self._event("flying", f"the scenario, {n} ticks", base)
-        flown = self._fly_phase(self._core(self.scenario), n, base) if not self.stop.is_set() \
-            else 0
-        land_point = self.scenario.trajectory.sample(flown * self.period_s).position_m.copy()
-        ground = float(self.scenario.initial_positions(self.spec.n_uavs)[self.uav - 1, 2])
-        land_point[2] = ground - offset[2]
-        self._event("landing", "descending to the ground", base + flown)
+        core = self._core(self.scenario)
+        bound = self.options.tracking_bound_m
+        squares, count, above_since = 0.0, 0, None
+        abort = ""
 
-        def landed(k: int, state: np.ndarray) -> bool:
-            return (state[2] - ground < _LANDED_CLEARANCE_M and abs(state[5]) < 0.3) \
-                or k * self.period_s > 30.0
+        def watch(k: int, state: np.ndarray) -> bool:
+            nonlocal squares, count, above_since, abort
+            output = core.last_output
+            if output is None:
+                return False
+            error = float(np.linalg.norm(state[:3] - output.reference_m))
+            squares, count = squares + error * error, count + 1
+            t = k * self.period_s
+            if error > _ABORT_FACTOR * bound:
+                above_since = t if above_since is None else above_since
+                if t - above_since >= _ABORT_AFTER_S:
+                    abort = (f"tracking error above {_ABORT_FACTOR * bound:g} m for "
+                             f"{_ABORT_AFTER_S:g} s at t = {t:.1f} s: cut short")
+                    return True
+            else:
+                above_since = None
+            return False
 
+        try:
+            flown = self._fly(core, base, watch, ticks=n, in_formation=False)
+        except PhaseError as exc:
+            self._outcome("scenario", False, str(exc))
+            return self._tick + 1 - base
+        rms = math.sqrt(squares / count) if count else math.nan
+        detail = f"{flown} / {n} ticks, tracking RMS {rms:.3f} m"
+        if abort:
+            self._outcome("scenario", False, f"{abort}; {detail}")
+        elif self.stop.is_set() and flown < n:
+            self._outcome("scenario", False, f"interrupted; {detail}")
+        elif not rms <= bound:
+            self._outcome("scenario", False, f"{detail} > the bound {bound:g} m")
+        else:
+            self._outcome("scenario", True, detail)
+        return flown
+
+    def land(self, base: int) -> int:
+        """Descend to the flare height, then the autopilot's landing; returns the ticks flown."""
         self.stop.clear()  # a Ctrl-C ends the flight, not the landing
-        landing = self._fly_phase(self._core(_hold(self.scenario, land_point)), None,
-                                  base + flown, landed)
-        result = self._command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0)
-        self._event("disarmed" if result == mavlink2.MAV_RESULT_ACCEPTED else "disarm_refused",
-                    f"after landing (result {result})", base + flown + landing)
-        return {"takeoff_ticks": takeoff, "flight_ticks": flown, "landing_ticks": landing,
+        speed = min(_DESCENT_M_S, self.scenario.limits.velocity_max_m_s)
+        self._event("landing", f"descending at {speed:g} m/s", base)
+        position = self._position()
+        plan: FlightPath = landing_path(position, self._ground_z, _FLARE_HEIGHT_M, speed)
+        core = self._core(_following(self.scenario, plan.trajectory, self._offsets[self.uav - 1]))
+        flare = self._ground_z + _FLARE_HEIGHT_M + 0.15
+        deadline_s = plan.duration_s + _TAKEOFF_MARGIN_S
+
+        def low(k: int, state: np.ndarray) -> bool:
+            return (k * self.period_s >= plan.duration_s and state[2] <= flare) \
+                or k * self.period_s > deadline_s or not self.vehicle.armed
+
+        try:
+            flown = self._fly(core, base, low, stoppable=False)
+            self._land_mode()
+            flown += self._fly(None, base + flown, lambda k, s: not self.vehicle.armed
+                               or k * self.period_s > _LAND_TIMEOUT_S, stoppable=False)
+        except (PhaseError, VehicleError) as exc:
+            self._outcome("landing", False, str(exc))
+            return self._tick + 1 - base
+        on_ground = float(self._position()[2]) - self._ground_z
+        if on_ground > 0.3:
+            self._outcome("landing", False, f"still {on_ground:.2f} m above the ground")
+        else:
+            self._outcome("landing", True, f"{flown * self.period_s:.1f} s, "
+                          f"{'disarmed by the autopilot' if not self.vehicle.armed else 'armed'}")
+        return flown
+
+    def _land_mode(self) -> None:
+        vehicle = self.vehicle
+        if vehicle.is_px4:
+            result = vehicle.command(mavlink2.MAV_CMD_NAV_LAND)
+        else:
+            result = vehicle.command(mavlink2.MAV_CMD_DO_SET_MODE,
+                                     mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, _LAND)
+        if result != mavlink2.MAV_RESULT_ACCEPTED:
+            raise PhaseError(f"the vehicle refused to land (result {result})")
+        self._event("land_mode", "the autopilot lands")
+
+    def disarm(self) -> None:
+        """Check the disarm; disarm (retrying a refusal once a second) if still armed."""
+        vehicle = self.vehicle
+        if not vehicle.armed:
+            self._event("disarmed", "by the autopilot after landing")
+            self._outcome("disarm", True, "by the autopilot's land detector")
+            return
+        result = -1
+        for attempt in range(1, _DISARM_TRIES + 1):
+            try:
+                result = vehicle.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0)
+            except VehicleError as exc:
+                self._outcome("disarm", False, str(exc))
+                return
+            if result == mavlink2.MAV_RESULT_ACCEPTED:
+                self._event("disarmed", f"after landing (attempt {attempt})")
+                self._outcome("disarm", True, f"accepted at attempt {attempt}")
+                return
+            self._event("disarm_refused", f"result {result}, attempt {attempt}")
+            vehicle.wait_for(lambda: not vehicle.armed, 1.0)
+            if not vehicle.armed:
+                self._outcome("disarm", True, "by the autopilot after a refusal")
+                return
+        self._outcome("disarm", False, f"refused {_DISARM_TRIES} times (result {result})")
+
+    def fly(self) -> dict[str, Any]:
+        """The whole sequence; returns what happened (each phase's outcome, ticks, drops)."""
+        ticks = {"takeoff": 0, "scenario": 0, "landing": 0}
+        try:
+            self._phase("connect", self.connect)
+            self._phase("configure", self.configure)
+            self._phase("frame", self.place)
+            self._phase("arm", self.arm_in_guided)
+        except PhaseError:
+            return self._result(ticks)
+        takeoff, go = self.take_off()
+        ticks["takeoff"] = takeoff
+        base = takeoff
+        if go:
+            # Every pilot's scenario starts at the same log tick, given with "go".
+            base = max(self._go_tick, takeoff)
+            ticks["scenario"] = self.fly_scenario(base)
+        ticks["landing"] = self.land(base + ticks["scenario"])
+        if self.vehicle.link_lost:
+            self._outcome("disarm", False, "no link to the vehicle")
+        else:
+            self.disarm()
+        return self._result(ticks)
+
+    def _result(self, ticks: dict[str, int]) -> dict[str, Any]:
+        return {"phases": dict(self.outcomes), "ticks": ticks,
+                "ok": all(v.startswith("ok") for v in self.outcomes.values()),
                 "drops": dict(self.stream.drops), "connects": self.stream.connects}
 
     def close(self) -> None:
         """Stop the heartbeats, close the link and the Zenoh declarations."""
-        self._beating.set()
-        self._beat_thread.join(timeout=2.0)
-        self._subscriber.undeclare()
-        self._go_subscriber.undeclare()
+        self.vehicle.close()
+        for handle in self._handles:
+            handle.undeclare()
         self.publisher.undeclare()
-        self.stream.close()
-
-
-def _finite(*values: float) -> bool:
-    return all(math.isfinite(v) for v in values)
 
 
 def _retick(topic: str, payload: bytes, tick: int) -> bytes:

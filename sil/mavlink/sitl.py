@@ -19,7 +19,6 @@ the formation then takes off vertically.  ``--spread same`` puts every instance 
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import shutil
 import signal
@@ -29,6 +28,8 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from bridge.geodetic import displaced
 
 __all__ = [
     "BINARY_ENV",
@@ -45,7 +46,6 @@ BINARY_ENV = "SIL_ARDUCOPTER"
 #: ArduPilot's SITL reference location (CMAC, Canberra) at sea level, facing east.  Sea level:
 #: ArduPilot compensates thrust for air density, which would shift the hover throttle at 584 m.
 DEFAULT_REFERENCE = (-35.363261, 149.165230, 0.0, 90.0)
-_EARTH_RADIUS_M = 6378137.0
 _BASE_PORT = 5760
 
 
@@ -71,10 +71,10 @@ def find_arducopter(explicit: Path | None = None) -> Path:
 
 
 def home_at(reference: Sequence[float], east_m: float, north_m: float) -> str:
-    """``LAT,LON,ALT,YAW`` of the point ``east_m``, ``north_m`` from ``reference`` (flat earth)."""
+    """``LAT,LON,ALT,YAW`` of the point ``east_m``, ``north_m`` from ``reference`` (ArduPilot's
+    flat earth, :mod:`bridge.geodetic`)."""
     lat, lon, alt, yaw = reference
-    lat2 = lat + math.degrees(north_m / _EARTH_RADIUS_M)
-    lon2 = lon + math.degrees(east_m / (_EARTH_RADIUS_M * math.cos(math.radians(lat))))
+    lat2, lon2 = displaced(lat, lon, north_m, east_m)
     return f"{lat2:.8f},{lon2:.8f},{alt:g},{yaw:g}"
 
 

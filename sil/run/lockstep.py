@@ -23,6 +23,7 @@ from controller.scenario import Scenario
 from controller.tunings import Tuning
 from fmu.plant import QuadrotorPlant, open_fleet
 from interfaces.types import POSITION, AttitudeTarget
+from sil.run.autopilot import GUIDED_NOGPS, LAND, ArduCopterRules
 from sil.run.envelope import fleet_out_of_bounds
 from sil.run.protocol import (
     CompanionLink,
@@ -135,8 +136,12 @@ class _VehicleSlot:
     last_command_s: float = 0.0
     failsafe: bool = False
     lost: bool = False
-    grounded: bool = False  # disarmed on the ground: not flown, no command timeout
+    grounded: bool = False  # disarmed: motors stopped, the ground holds it, no command timeout
     peaks: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    #: A MAVLink vehicle's ArduCopter rules (``None``: the target is flown as decoded).
+    rules: ArduCopterRules | None = None
+    mode: int = GUIDED_NOGPS
+    params: dict[str, float] = field(default_factory=dict)
 
 
 @dataclass
@@ -145,6 +150,8 @@ class WorldStep:
 
     publications: list[Publication] = field(default_factory=list)
     stop_reason: str = ""
+    #: UAVs whose vehicle disarmed itself (landed in LAND mode) in this step.
+    auto_disarmed: list[int] = field(default_factory=list)
 
 
 class WorldCore:
@@ -263,7 +270,7 @@ class WorldCore:
         return self.event("controller_lost", reason, uav)
 
     def set_grounded(self, uav: int, grounded: bool) -> None:
-        """Hold UAV ``uav`` where it is (disarmed on the ground), or release it (armed).
+        """Stop UAV ``uav``'s motors (disarmed: the ground holds it), or start them (armed).
 
         A released vehicle flies the failsafe target (level, hover thrust) until its first
         command, and its command timeout starts now.
@@ -273,6 +280,25 @@ class WorldCore:
         slot.target = self._failsafe_target
         slot.last_command_s = self.time_s
         slot.failsafe = False
+        self._fleet.set_motors(uav - 1, not grounded)
+
+    def emulate_autopilots(self, parameters: dict[str, float]) -> None:
+        """Fly every UAV as an ArduCopter-like MAVLink vehicle (:mod:`sil.run.autopilot`):
+        thrust semantics, LAND mode, land detector; each starts with ``parameters``."""
+        nominal = self.scenario.nominal
+        for slot in self._slots:
+            slot.rules = ArduCopterRules(nominal.mass_kg, nominal.g, nominal.max_thrust_n)
+            slot.params = dict(parameters)
+
+    def set_vehicle_status(self, uav: int, mode: int, params: dict[str, float]) -> None:
+        """UAV ``uav``'s flight mode and parameters, as its MAVLink link last set them."""
+        slot = self._slots[uav - 1]
+        slot.mode, slot.params = mode, params
+
+    def landed(self, uav: int) -> bool:
+        """Whether UAV ``uav``'s land detector says it is landed (always, without rules)."""
+        rules = self._slots[uav - 1].rules
+        return True if rules is None else rules.landed
 
     def is_failsafe(self, uav: int) -> bool:
         """Whether UAV ``uav`` flies the failsafe target now."""
@@ -316,22 +342,15 @@ class WorldCore:
                         uav,
                     )
                 )
-        held = {
-            i: (self._plants[i].snapshot(), self._fleet.states[i].copy())
-            for i, slot in enumerate(self._slots) if slot.grounded
-        }
+        flown = [self._flown_target(i, slot) for i, slot in enumerate(self._slots)]
         try:
-            peaks = self._fleet.fly([slot.target for slot in self._slots], t)
-            for i, (blob, state) in held.items():  # on the ground: nothing moved
-                self._plants[i].restore(blob)
-                self._fleet.states[i] = state
-                peaks[i] = 0.0
-                self._fleet.state_peaks[i] = np.abs(state[[3, 4, 5, 9, 10]])
+            peaks = self._fleet.fly(flown, t)
         except VehiclePlantError as exc:
             result.stop_reason = f"UAV {exc.index + 1}: plant error at t = {t:.2f} s: {exc}"
             return result
         for i, slot in enumerate(self._slots):
             slot.peaks = peaks[i].copy()
+            self._detect_landing(i, slot, result)
             result.publications.append(
                 Publication(
                     uav_topic(i + 1, "inputs"),
@@ -350,6 +369,28 @@ class WorldCore:
         if reason:
             result.stop_reason = f"UAV {index + 1}: {reason} at t = {self.time_s:.2f} s"
         return result
+
+    def _flown_target(self, index: int, slot: _VehicleSlot) -> AttitudeTarget:
+        """What vehicle ``index`` flies this period: its target, through its rules if any."""
+        if slot.rules is None or slot.grounded:
+            return slot.target
+        return slot.rules.flown_target(slot.target, self._fleet.states[index], slot.mode,
+                                       slot.params, self.period_s)
+
+    def _detect_landing(self, index: int, slot: _VehicleSlot, result: WorldStep) -> None:
+        """A vehicle with rules: update its land detector; in LAND mode, landed, it disarms."""
+        if slot.rules is None:
+            return
+        was = slot.rules.landed
+        thrust = 0.0 if slot.grounded else float(slot.peaks[0])
+        landed = slot.rules.detect_landing(self._fleet.states[index], thrust, self.period_s)
+        if landed and not was:
+            result.publications.append(self.event("landed", "land detector", index + 1))
+            if slot.mode == LAND and not slot.grounded:
+                self.set_grounded(index + 1, True)
+                result.auto_disarmed.append(index + 1)
+                result.publications.append(self.event("disarmed", "landed in LAND mode",
+                                                      index + 1))
 
     def _accept(
         self, uav: int, slot: _VehicleSlot, payload: bytes, result: WorldStep

@@ -101,6 +101,8 @@ _MESSAGES: dict[str, list[tuple]] = {
         # the states whose bounds the tick had to soften, and by how much (m/s, rad, rad/s)
         ("softened_states", _T.TYPE_STRING, _T.LABEL_REPEATED),
         ("slack", _T.TYPE_DOUBLE, _T.LABEL_REPEATED),
+        # the controller's collective thrust U1 [N], before an autopilot's mapping of the field
+        ("thrust_n", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
     ],
     "VehicleInputs": [
         ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),

@@ -127,7 +127,7 @@ def diagnostics_payload(tick: int, uav: int, output: CompanionOutput) -> bytes:
         ref_z=float(output.reference_m[2]),
         consensus_x=float(output.consensus_n[0]), consensus_y=float(output.consensus_n[1]),
         consensus_z=float(output.consensus_n[2]), softened_states=list(d.softened),
-        slack=list(d.slack),
+        slack=list(d.slack), thrust_n=float(output.target.thrust_n),
     )
     return message.SerializeToString(deterministic=True)
 

@@ -23,6 +23,7 @@ from controller.translational import TranslationalController, TranslationalLimit
 from controller.tunings import Tuning
 from fmu.plant import PlantError, QuadrotorPlant
 from interfaces.types import POSITION, AttitudeTarget
+from sil.run.ground import Ground
 
 __all__ = [
     "CONTROLLER_KINDS",
@@ -226,6 +227,9 @@ class Fleet:
         self.states = np.array([plant.read_outputs() for plant in plants])
         self._inputs = np.zeros((n, 4))
         self._last_disturbance: list[np.ndarray | None] = [None] * n
+        #: Whether each vehicle's motors run (a disarmed vehicle's are stopped).
+        self.motors = np.ones(n, dtype=bool)
+        self.ground = Ground(scenario.plant.g)
         #: Attitude-loop QPs that could not be solved, per vehicle (since the start).
         self.attitude_failures = np.zeros(n, dtype=int)
         #: Attitude-loop steps of the last :meth:`fly` whose state bounds were softened, per
@@ -245,13 +249,24 @@ class Fleet:
                 zip(self.attitude_state_names, self.attitude_slack[index], strict=True)
                 if eps > 0.0}
 
+    def set_motors(self, index: int, running: bool) -> None:
+        """Start or stop vehicle ``index``'s motors (a stopped vehicle's attitude loop starts
+        afresh when they run again)."""
+        if running and not self.motors[index] and self._bank is not None:
+            self._bank.reset(index, self.states[index])
+        self.motors[index] = running
+
     def _apply_disturbances(self, t: float) -> None:
-        """Set each plant's disturbance inputs for time ``t`` (only when they change)."""
+        """Set each plant's disturbance inputs for time ``t``, with the ground's reaction for a
+        vehicle that touches it (only when they change)."""
         per_uav = self.scenario.per_uav_impulses
         shared = None if per_uav else self.scenario.disturbance_at(t)
+        touching = self.states[:, 2] < self.ground.rest_depth_m
         for i, port in enumerate(self._disturbance_ports):
             disturbance = self.scenario.disturbance_at(t, i + 1) if per_uav else shared
             assert disturbance is not None
+            if touching[i]:
+                disturbance = disturbance + self.ground.contact(self.states[i])
             last = self._last_disturbance[i]
             if last is None or not np.array_equal(disturbance, last):
                 port.set(disturbance)
@@ -287,6 +302,7 @@ class Fleet:
                 )
             self._inputs[:, 0] = thrust
             self._inputs[:, 1:] = torques
+            self._inputs[~self.motors] = 0.0
             for i, plant in enumerate(self.plants):
                 self._controls[i].set(self._inputs[i])
                 try:

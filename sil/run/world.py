@@ -176,11 +176,18 @@ class WorldServer:
         if self.options.mavlink is None:
             return
         from bridge.vehicle_links import VehicleLink, vehicle_endpoint
+        from sil.run.autopilot import ardupilot_parameters
         from sil.run.messages import MavlinkFrame
 
         core = self.core
         core.track_reference = False
-        heights = core.states()[:, 2]
+        nominal = self.spec.scenario().nominal
+        parameters = ardupilot_parameters(nominal.hover_thrust_n / nominal.max_thrust_n)
+        core.emulate_autopilots(parameters)
+        # Each vehicle's local frame is where it stands at the start, on the ground (a real
+        # vehicle's EKF origin is where it booted): a pilot must place them in one frame.
+        origins = core.states()[:, :3].copy()
+        origins[:, 2] = 0.0
 
         def on_arm(uav: int, armed: bool) -> None:
             self._inbox.put(("arm", (uav, armed)))
@@ -196,8 +203,14 @@ class WorldServer:
                 self._claims.granted[uav] = os.urandom(16)
             self._links.append(VehicleLink(
                 uav, vehicle_endpoint(self.options.mavlink, uav), core.period_s,
-                float(heights[uav - 1]), on_arm, on_command,
+                on_arm, on_command, parameters=parameters, origin_m=origins[uav - 1],
             ))
+
+    def _sync_vehicles(self) -> None:
+        """Each MAVLink vehicle's mode and parameters to the world, its landed state back."""
+        for link in self._links:
+            self.core.set_vehicle_status(link.uav, link.mode, dict(link.params))
+            link.landed = self.core.landed(link.uav)
 
     def _serve(
         self, session: zenoh.Session, keys: Keys, spec: RunSpec, ready: Callable[[], None] | None
@@ -323,10 +336,15 @@ class WorldServer:
                 for uav, (_, payload) in latest.items():
                     commands.setdefault(uav, payload)
                 latest.clear()
+            if self._links:
+                self._sync_vehicles()
             step = core.step(commands)
             # The step's reports travel with the next tick's states (one message per tick).
             self._carried = [(k, pub) for pub in step.publications]
+            for uav in step.auto_disarmed:
+                self._links[uav - 1].set_disarmed()
             if self._links:
+                self._sync_vehicles()
                 states = core.states()
                 for i, link in enumerate(self._links):
                     link.send_tick(core.tick, core.time_s, states[i], core.is_failsafe(i + 1))

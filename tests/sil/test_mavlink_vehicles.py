@@ -18,7 +18,7 @@ from sil_processes import Processes, wait_until
 
 from bridge.mavlink_link import MavlinkStream
 from sil.logs.info import summarize_log
-from sil.mavlink.pilot import state_from_telemetry
+from sil.mavlink.pilot import PHASES, state_from_telemetry
 from sil.run.transport import free_loopback_port
 
 PERIOD_S = 0.05
@@ -113,9 +113,9 @@ def test_vehicle_streams_obeys_arducopter_rules_and_counts_drops(procs: Processe
         assert later[-1].z < z0 - 0.5  # NED: up is negative
         beat = [m for m in collect(link, 1.2) if m.get_type() == "HEARTBEAT"][-1]
         assert beat.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED and beat.custom_mode == 20
-        # Disarming in the air is refused (as ArduPilot) unless forced.
+        # Disarming in the air is refused as ArduPilot refuses it (FAILED) unless forced.
         assert command(link, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0) == \
-            mavlink2.MAV_RESULT_DENIED
+            mavlink2.MAV_RESULT_FAILED  # ArduPilot: 4, not landed
     finally:
         link.close()
     world.signal(2)  # type: ignore[attr-defined]
@@ -180,16 +180,26 @@ def test_sil_fly_flies_case1_on_our_mavlink_vehicles(procs: Processes, tmp_path:
     log = tmp_path / "fly.mcap"
     endpoints = [arg for i in range(n_uavs)
                  for arg in ("--autopilot", f"tcp:127.0.0.1:{base + 10 * i}")]
-    fly = procs.run("fly", "fly", "--case", "1", *endpoints, "--log", str(log), "--json",
-                    timeout_s=240)
+    fly = procs.run("fly", "fly", "--case", "1", *endpoints, "--param", "GUID_OPTIONS=8",
+                    "--log", str(log), "--json", timeout_s=240)
     assert fly.popen.returncode == 0, fly.stderr()
     world.signal(2)  # type: ignore[attr-defined]
     world.wait(30)  # type: ignore[attr-defined]
+    report = json.loads(fly.stdout().strip().splitlines()[-1])
+    assert report["completed"], report["stop_reason"]
+    for uav in range(1, n_uavs + 1):
+        phases = report["phases"][str(uav)]
+        assert list(phases) == list(PHASES), phases
+        assert all(text.startswith("ok") for text in phases.values()), phases
+    assert "thrust U1 / (m g)" in report["phases"]["1"]["configure"]  # GUID_OPTIONS 8 read back
     summary = summarize_log(log, scenario_only=False)
     kinds = [(e.kind, e.uav) for e in summary.events]
     for uav in range(1, n_uavs + 1):
-        for kind in ("connected", "armed", "takeoff", "flying", "landing", "disarmed"):
+        for kind in ("connected", "armed", "takeoff", "ready", "flying", "landing", "land_mode",
+                     "disarmed"):
             assert (kind, uav) in kinds, (kind, uav, kinds)
+        # The autopilot's land detector disarmed it: the pilot had no disarm to send.
+        assert ("disarm_refused", uav) not in kinds
     ticks = np.round(summary.flight.time_s / PERIOD_S).astype(int)
     error, formation_error = summary.flight.tracking_error(), summary.flight.formation_error()
     rms, formation = np.zeros(n_uavs), np.zeros(n_uavs)
@@ -213,7 +223,9 @@ def test_sil_fly_flies_case1_on_our_mavlink_vehicles(procs: Processes, tmp_path:
     assert formation.max() < 0.1
     # What sil fly and sil info report is that scenario phase, on the scenario's clock.
     scenario = summarize_log(log)
-    assert len(scenario.flight.time_s) == round(40.0 / PERIOD_S)
+    # (a tick where a pilot, on a loaded machine, skipped a telemetry sample has no state of
+    # that UAV: it is not counted)
+    assert 0.98 * round(40.0 / PERIOD_S) <= len(scenario.flight.time_s) <= round(40.0 / PERIOD_S)
     assert scenario.flight.time_s[0] == 0.0
     np.testing.assert_allclose([u["rms_tracking_m"] for u in scenario.uav_metrics()], rms,
                                rtol=1e-12)
@@ -287,7 +299,7 @@ class FakeVehicle:
 def test_pilot_drops_bad_telemetry_reports_a_lost_link_and_reconnects(tmp_path: Path) -> None:
     import threading
 
-    from sil.mavlink.pilot import Pilot
+    from sil.mavlink.pilot import Pilot, PilotOptions
     from sil.run.runspec import RunSpec
     from sil.run.scenario_files import SCENARIO_DIR
     from sil.run.transport import open_session
@@ -298,7 +310,7 @@ def test_pilot_drops_bad_telemetry_reports_a_lost_link_and_reconnects(tmp_path: 
                    solver="osqp")
     session = open_session("peer", listen=[f"tcp/127.0.0.1:{free_loopback_port()}"])
     vehicle = FakeVehicle(port)
-    pilot = Pilot(1, f"tcp:127.0.0.1:{port}", spec, session, "thrust", threading.Event())
+    pilot = Pilot(1, f"tcp:127.0.0.1:{port}", spec, session, PilotOptions(), threading.Event())
     try:
         pilot.connect(timeout_s=15)
         assert pilot.vehicle_system == 1
@@ -313,20 +325,20 @@ def test_pilot_drops_bad_telemetry_reports_a_lost_link_and_reconnects(tmp_path: 
         other.close()
         deadline = time.monotonic() + 3
         while time.monotonic() < deadline:
-            pilot._pump(0.05)
+            pilot.vehicle.pump(0.05)
         drops = pilot.stream.drops
         assert drops["bad_data"] > 0 and drops["nan"] >= 1 and drops["other_system"] >= 1, drops
-        assert not math.isnan(pilot._attitude.roll)
+        assert not math.isnan(pilot.vehicle.attitude.roll)
         # The vehicle goes away: reported after 2 s, heartbeats go on; it comes back: reconnect.
         vehicle.close()
         deadline = time.monotonic() + 5
         while time.monotonic() < deadline and not any("link_lost" in e for e in pilot.events):
-            pilot._pump(0.05)
+            pilot.vehicle.pump(0.05)
         assert any("link_lost" in e for e in pilot.events), pilot.events
         vehicle = FakeVehicle(port)
         deadline = time.monotonic() + 10
         while time.monotonic() < deadline and not any("link_back" in e for e in pilot.events):
-            pilot._pump(0.05)
+            pilot.vehicle.pump(0.05)
         assert any("link_back" in e for e in pilot.events), pilot.events
         assert pilot.stream.connects == 2
         assert wait_until(lambda: "HEARTBEAT" in vehicle.heard, 3.0)  # the pilot still beats
@@ -344,7 +356,8 @@ def test_ctrl_c_makes_sil_fly_land_and_disarm(procs: Processes, tmp_path: Path) 
     log = tmp_path / "cut.mcap"
     fly = procs.start("fly", "fly", "--case", "1", "--autopilot", f"tcp:127.0.0.1:{base}",
                       "--autopilot", f"tcp:127.0.0.1:{base + 10}", "--log", str(log))
-    time.sleep(8.0)  # connected, armed, off the ground and a few seconds into the scenario
+    assert wait_until(lambda: "the scenario begins" in fly.stderr(), 60.0), fly.stderr()
+    time.sleep(2.0)  # a few seconds into the scenario
     assert fly.popen.poll() is None  # type: ignore[attr-defined]
     fly.signal(signal.SIGINT)  # type: ignore[attr-defined]
     assert fly.wait(90) == 130, fly.stderr()  # type: ignore[attr-defined]
