@@ -42,6 +42,12 @@ def checkout_state() -> set[str] | None:
     return lines
 
 
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--arducopter", default=None, metavar="PATH",
+                     help="ArduCopter SITL binary for the tests that fly it (default: "
+                          "$SIL_ARDUCOPTER; without either they skip)")
+
+
 def pytest_sessionstart(session: pytest.Session) -> None:
     session.config.stash[_BEFORE] = checkout_state()
 

@@ -82,6 +82,14 @@ def _add_pilot_options(parser: argparse.ArgumentParser) -> None:
         help="fly the scenario's z = 0 this high above UAV 1's ground, 0-100 m "
              "(default: %(default)s)")
     parser.add_argument(
+        "--inner-loop", choices=("auto", "tuning"), default="auto",
+        help="the TS's model of the autopilot's attitude loop: from its ATC_INPUT_TC where it "
+             "reports one, or the tuning's own (default: %(default)s)")
+    parser.add_argument(
+        "--body-rates", choices=("auto", "send", "zero"), default="auto",
+        help="the SET_ATTITUDE_TARGET body rates: zero into an input shaper (auto), or forced "
+             "(default: %(default)s)")
+    parser.add_argument(
         "--tracking-bound", type=positive_float, default=1.0, metavar="M",
         help="the scenario phase fails above this tracking RMS [m], and is cut short above "
              "3 times it for 2 s (default: %(default)s)")
@@ -130,7 +138,8 @@ def _fly_spec(args: argparse.Namespace) -> Any:
 def _pilot_args(args: argparse.Namespace) -> list[str]:
     """``sil fly``'s pilot options, as each ``sil pilot`` takes them."""
     out = ["--thrust-mode", args.thrust_mode, "--altitude-offset", repr(args.altitude_offset),
-           "--tracking-bound", repr(args.tracking_bound)]
+           "--tracking-bound", repr(args.tracking_bound), "--inner-loop", args.inner_loop,
+           "--body-rates", args.body_rates]
     if args.hover_throttle is not None:
         out += ["--hover-throttle", repr(args.hover_throttle)]
     for name, value in args.param:
@@ -143,7 +152,8 @@ def _pilot_options(args: argparse.Namespace) -> Any:
 
     return PilotOptions(thrust_mode=args.thrust_mode, hover_throttle=args.hover_throttle,
                         parameters=tuple(args.param), altitude_offset_m=args.altitude_offset,
-                        tracking_bound_m=args.tracking_bound)
+                        tracking_bound_m=args.tracking_bound, inner_loop=args.inner_loop,
+                        body_rates=args.body_rates)
 
 
 def cmd_fly(args: argparse.Namespace) -> int:

@@ -23,7 +23,7 @@ import numpy as np
 
 from sil.logs.impulses import isolated_impulses, worst_over_uavs
 from sil.logs.reader import LogContents, read_log
-from sil.logs.report import flight_metrics
+from sil.logs.report import flight_metrics, larger
 from sil.logs.summary import flight_from_contents
 from sil.run.closed_loop import FlightResult
 from sil.run.messages import RunEvent, Timing
@@ -155,8 +155,8 @@ def run_metrics(summary: LogSummary, isolate: bool = True) -> dict[str, Any]:
                             else 0.0),
         "peak_tilt_rad": max((max(r["peak_roll_rad"], r["peak_pitch_rad"]) for r in rows),
                              default=0.0),
-        "peak_thrust_n": max((r["peak_thrust_n"] for r in rows), default=0.0),
-        "peak_u2_u3_n": max((max(r["peak_u2"], r["peak_u3"]) for r in rows), default=0.0),
+        "peak_thrust_n": larger(*(r["peak_thrust_n"] for r in rows)),
+        "peak_u2_u3_n": larger(*(v for r in rows for v in (r["peak_u2"], r["peak_u3"]))),
         "rms_thrust_effort_n": float(np.sqrt(np.mean((thrust - hover) ** 2))) if thrust.size
         else 0.0,
         "rms_tilt_command_rad": float(np.sqrt(np.mean(tilt**2))) if tilt.size else 0.0,

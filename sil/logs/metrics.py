@@ -173,3 +173,46 @@ def bound_metrics(values: np.ndarray, bound: float, dt: float) -> BoundMetrics:
     excess = np.maximum(worst - bound, 0.0) if math.isfinite(bound) else np.zeros_like(worst)
     return BoundMetrics(bound, float(values.max()), float(np.count_nonzero(excess > 0.0) * dt),
                         float(excess.sum() * dt))
+
+
+#: How much of a flight's end :func:`sustained_oscillation` looks at [s].
+OSCILLATION_WINDOW_S = 20.0
+
+
+@dataclass(frozen=True)
+class Oscillation:
+    """What is left moving at the end of a flight, where it should have settled.
+
+    Attributes
+    ----------
+    window_s : float
+        The final stretch measured (``OSCILLATION_WINDOW_S``, or the second half of a shorter
+        flight).
+    tilt_std_rad : float
+        Standard deviation of roll and pitch about their means over it (the larger of the two).
+    error_std_m : float
+        Standard deviation of the horizontal tracking error (each axis about its mean, the
+        larger of the two).
+    """
+
+    window_s: float
+    tilt_std_rad: float
+    error_std_m: float
+
+
+def sustained_oscillation(time_s: np.ndarray, tilt_rad: np.ndarray,
+                          horizontal_error_m: np.ndarray) -> Oscillation:
+    """:class:`Oscillation` of one vehicle: ``tilt_rad`` (K, 2) roll and pitch, and
+    ``horizontal_error_m`` (K, 2) position minus reference in x and y, sampled at ``time_s``.
+
+    A settled flight on a straight, constant-speed reference (Case 1 after 20 s) holds a constant
+    tilt and error, so both deviations are near zero; a limit cycle — the wobble of a TS whose
+    model of its inner loop is wrong — shows in both, whatever its period below the window."""
+    t = np.asarray(time_s, dtype=float)
+    if t.size < 2:
+        return Oscillation(0.0, 0.0, 0.0)
+    window = min(OSCILLATION_WINDOW_S, 0.5 * float(t[-1] - t[0]))
+    late = t >= t[-1] - window
+    tilt = np.asarray(tilt_rad, dtype=float)[late]
+    error = np.asarray(horizontal_error_m, dtype=float)[late]
+    return Oscillation(window, float(tilt.std(axis=0).max()), float(error.std(axis=0).max()))

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +13,13 @@ from rich.console import Console
 from rich.table import Table
 
 from interfaces.types import ANGLES, VELOCITY
-from sil.logs.metrics import BAND_FLOOR_M, BAND_FRACTION, BoundMetrics, bound_metrics
+from sil.logs.metrics import (
+    BAND_FLOOR_M,
+    BAND_FRACTION,
+    BoundMetrics,
+    bound_metrics,
+    sustained_oscillation,
+)
 from sil.run.closed_loop import FlightResult
 
 __all__ = [
@@ -61,7 +67,7 @@ def flight_metrics(result: FlightResult) -> list[dict[str, Any]]:
     rows = []
     for i in range(result.n_uavs):
         angles = np.abs(result.states[:, i, ANGLES])
-        peaks = result.peak_inputs[:, i].max(axis=0) if len(result.peak_inputs) else np.zeros(4)
+        peaks = [_known_peak(result.peak_inputs[:, i, a]) for a in range(4)]
         speed = _bounded(result, i, VELOCITY, slice(0, 3), lim.velocity_max_m_s)
         rate = _bounded(result, i, slice(9, 11), slice(3, 5), lim.roll_pitch_rate_max_rad_s)
         rows.append(
@@ -71,19 +77,35 @@ def flight_metrics(result: FlightResult) -> list[dict[str, Any]]:
                 "rms_formation_m": float(np.sqrt(np.mean(form[:, i] ** 2))) if len(form) else 0.0,
                 "peak_roll_rad": float(angles[:, 0].max()) if len(angles) else 0.0,
                 "peak_pitch_rad": float(angles[:, 1].max()) if len(angles) else 0.0,
-                "peak_thrust_n": float(peaks[0]),
-                "peak_u2": float(peaks[1]),
-                "peak_u3": float(peaks[2]),
-                "peak_u4": float(peaks[3]),
+                "peak_thrust_n": peaks[0],
+                "peak_u2": peaks[1],
+                "peak_u3": peaks[2],
+                "peak_u4": peaks[3],
                 "qp_failures": int(failures[i]),
                 "softened_ticks": int(softened[i]),
                 "attitude_softened_steps": (int(result.attitude_softened[:, i].sum())
                                             if result.attitude_softened is not None else 0),
                 "speed": speed.as_dict(),
                 "roll_pitch_rate": rate.as_dict(),
+                "oscillation": asdict(sustained_oscillation(
+                    result.time_s, result.states[:, i, 6:8],
+                    result.states[:, i, 0:2] - result.references[:, i, 0:2])),
             }
         )
     return rows
+
+
+def _known_peak(values: np.ndarray) -> float | None:
+    """The largest of the finite ``values``; None when none is known (a ``sil fly`` log has
+    no torques: the autopilot's are its own)."""
+    finite = values[np.isfinite(values)]
+    return float(finite.max()) if finite.size else (0.0 if not values.size else None)
+
+
+def larger(*values: float | None) -> float | None:
+    """The largest of the known ``values`` (None when none is)."""
+    known = [v for v in values if v is not None]
+    return max(known) if known else None
 
 
 def bounds_left(result: FlightResult, rows: list[dict[str, Any]]) -> list[str]:
@@ -100,10 +122,10 @@ def bounds_left(result: FlightResult, rows: list[dict[str, Any]]) -> list[str]:
                 lines.append(f"{who}: {name} {m['peak']:.3f} {unit} > {m['bound']:g} for "
                              f"{m['time_above_s']:.2f} s")
         for name, value, bound in (("U1", row["peak_thrust_n"], lim.thrust_max_n),
-                                   ("|U2|,|U3|", max(row["peak_u2"], row["peak_u3"]),
+                                   ("|U2|,|U3|", larger(row["peak_u2"], row["peak_u3"]),
                                     lim.roll_pitch_input_max),
                                    ("|U4|", row["peak_u4"], lim.yaw_input_max)):
-            if value > bound * (1.0 + 1e-9):
+            if value is not None and value > bound * (1.0 + 1e-9):
                 lines.append(f"{who}: input {name} {value:.3f} > {bound:g}")
     return lines
 
@@ -140,11 +162,11 @@ def summary_groups(limits: Any) -> list[tuple[str, list[Column]]]:
             Column("|roll| max\nrad", lambda r: f"{r['peak_roll_rad']:.3f}"),
             Column("|pitch| max\nrad", lambda r: f"{r['peak_pitch_rad']:.3f}"),
             Column(f"U1 max N\n<= {limits.thrust_max_n:g}",
-                   lambda r: f"{r['peak_thrust_n']:.2f}"),
+                   lambda r: format_number(r["peak_thrust_n"], ".2f")),
             Column(f"|U2|,|U3| max N\n<= {limits.roll_pitch_input_max:g}",
-                   lambda r: f"{max(r['peak_u2'], r['peak_u3']):.3f}"),
+                   lambda r: format_number(larger(r["peak_u2"], r["peak_u3"]), ".3f")),
             Column(f"|U4| max N m\n<= {limits.yaw_input_max:g}",
-                   lambda r: f"{r['peak_u4']:.4f}"),
+                   lambda r: format_number(r["peak_u4"], ".4f")),
         ]),
     ]
 
@@ -202,9 +224,10 @@ def print_flight_summary(result: FlightResult, console: Console | None = None) -
         console.print(f"[bold red]stopped early:[/] {result.stop_reason}")
 
 
-def format_number(value: float, spec: str) -> str:
-    """``value`` formatted, or "-" when it is not a number (no reference: no tracking error)."""
-    return "-" if value != value else format(value, spec)
+def format_number(value: float | None, spec: str) -> str:
+    """``value`` formatted, or "-" when it is not a number or not known (no reference: no
+    tracking error; a ``sil fly`` log: no torques)."""
+    return "-" if value is None or value != value else format(value, spec)
 
 
 def print_info(summary: Any, info: dict[str, Any], console: Console | None = None) -> None:
@@ -287,8 +310,8 @@ def print_comparison(rows: list[dict[str, Any]], console: Console | None = None,
     add("roll/pitch rate max/above s",
         lambda r: f"{r['peak_rate_rad_s']:.3f}/{r['rate_time_above_s']:.2f}")
     add("tilt max rad", lambda r: f"{r['peak_tilt_rad']:.3f}")
-    add("U1 max N", lambda r: f"{r['peak_thrust_n']:.2f}")
-    add("|U2|,|U3| max N", lambda r: f"{r['peak_u2_u3_n']:.3f}")
+    add("U1 max N", lambda r: format_number(r["peak_thrust_n"], ".2f"))
+    add("|U2|,|U3| max N", lambda r: format_number(r["peak_u2_u3_n"], ".3f"))
     add("effort: RMS U1 - mg N", lambda r: f"{r['rms_thrust_effort_n']:.3f}")
     add("effort: RMS tilt cmd rad", lambda r: f"{r['rms_tilt_command_rad']:.3f}")
     add("softened TS ticks/RS steps *",

@@ -133,7 +133,8 @@ def flight_from_contents(
         np.array([targets.get(t, np.zeros((n, len(TARGET_FIELDS)))) for t in ticks]).reshape(
             len(ticks), n, len(TARGET_FIELDS)
         ),
-        np.array([peaks.get(t, np.zeros((n, 4))) for t in ticks]).reshape(len(ticks), n, 4),
+        np.array([peaks.get(t, _commanded_peaks(thrusts.get(t, {}), n) if flown_by_pilots
+                            else np.zeros((n, 4))) for t in ticks]).reshape(len(ticks), n, 4),
         [[d or empty for d in diags.get(t, [None] * n)] for t in ticks],
         completed=completed,
         stop_reason=stop_reason or ("" if completed else "the log ends before the run's end"),
@@ -143,6 +144,15 @@ def flight_from_contents(
                            .reshape(len(ticks), n) if peaks else None),
     )
     return result, events
+
+
+def _commanded_peaks(thrusts: dict[int, float], n: int) -> np.ndarray:
+    """A ``sil fly`` tick's input peaks: the controller's U1 [N]; the torques are the
+    autopilot's own and not known (NaN)."""
+    row = np.full((n, 4), np.nan)
+    for uav, thrust in thrusts.items():
+        row[uav, 0] = thrust
+    return row
 
 
 def phase_outcomes(log: LogContents) -> dict[int, dict[str, str]]:

@@ -124,6 +124,12 @@ class PilotOptions:
         The scenario phase fails above this tracking RMS.
     connect_timeout_s : float
         How long to wait for the vehicle's telemetry and EKF origin (wall clock).
+    inner_loop : {"auto", "tuning"}
+        The TS's model of the attitude loop: from the autopilot's parameters where it reports
+        them (``auto``), or the tuning's own.
+    body_rates : {"auto", "send", "zero"}
+        The target's body rates: as the settings decide (``auto``: zero into an input shaper),
+        or forced.
     """
 
     thrust_mode: str = "auto"
@@ -132,6 +138,8 @@ class PilotOptions:
     altitude_offset_m: float = 1.0
     tracking_bound_m: float = 1.0
     connect_timeout_s: float = 120.0
+    inner_loop: str = "auto"
+    body_rates: str = "auto"
 
 
 def state_from_telemetry(attitude: Any, local: Any) -> np.ndarray:
@@ -284,7 +292,9 @@ class Pilot:
         params = vehicle.read_parameters(names)
         self.semantics = command_semantics(autopilot, params, options.thrust_mode,
                                           options.hover_throttle)
-        loop = attitude_loop(autopilot, params)
+        if options.body_rates != "auto":
+            self.semantics = replace(self.semantics, body_rates=options.body_rates == "send")
+        loop = attitude_loop(autopilot, params) if options.inner_loop == "auto" else None
         if loop is not None:
             self.tuning = replace(self.tuning, ts_inner_loop=loop)
         model = self.tuning.ts_inner_loop
@@ -579,6 +589,10 @@ class Pilot:
     def disarm(self) -> None:
         """Check the disarm; disarm (retrying a refusal once a second) if still armed."""
         vehicle = self.vehicle
+        if vehicle.link_lost and not vehicle.wait_for(lambda: not vehicle.link_lost, 5.0):
+            # No heartbeat: "not armed" would be a guess.
+            self._outcome("disarm", False, "link lost: the vehicle's armed state is unknown")
+            return
         if not vehicle.armed:
             self._event("disarmed", "by the autopilot after landing")
             self._outcome("disarm", True, "by the autopilot's land detector")

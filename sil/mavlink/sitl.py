@@ -67,7 +67,7 @@ def find_arducopter(explicit: Path | None = None) -> Path:
         raise SitlError(f"no ArduCopter SITL binary: give --binary PATH or set {BINARY_ENV}")
     if not candidate.is_file() or not os.access(candidate, os.X_OK):
         raise SitlError(f"{candidate} is not an executable ArduCopter SITL binary")
-    return candidate
+    return candidate.resolve()  # each instance runs in its own working directory
 
 
 def home_at(reference: Sequence[float], east_m: float, north_m: float) -> str:

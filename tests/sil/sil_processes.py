@@ -32,7 +32,11 @@ def unique_run_id(tag: str) -> str:
 
 
 def pids_with(text: str) -> list[int]:
-    """PIDs of the processes (other than this one) whose command line contains ``text``."""
+    """PIDs of the processes (other than this one) whose command line contains ``text``.
+
+    The command line's arguments are joined by single spaces (and end with one), so that
+    ``text`` may span several arguments: ``"pilot --uav 2 "``.
+    """
     found = []
     needle = text.encode()
     for entry in os.listdir("/proc"):
@@ -40,7 +44,7 @@ def pids_with(text: str) -> list[int]:
             continue
         try:
             with open(f"/proc/{entry}/cmdline", "rb") as handle:
-                cmdline = handle.read()
+                cmdline = handle.read().replace(b"\0", b" ")
         except OSError:
             continue
         if needle in cmdline:

@@ -125,3 +125,26 @@ def test_a_pilot_killed_mid_flight_is_reported_and_the_others_go_on(procs: Proce
               if e.kind == "phase" and e.uav == 1}
     assert all(" ok" in text for text in phases.values()), phases
     assert np.all(np.isfinite(summary.flight.states))
+
+
+def test_a_vehicle_gone_mid_flight_fails_every_phase_after_it(procs: Processes,
+                                                              tmp_path: Path) -> None:
+    """The vehicles' world stops in the scenario and does not come back: the scenario, landing
+    and disarm fail with the reason (a disarm that cannot be checked is not a success), and
+    sil fly exits 1."""
+    base = free_port_block()
+    world = start_world(procs, base, 1, "--realtime", "2")
+    fly = procs.start("fly", "fly", "--case", "1", *endpoints(base, 1), "--duration", "16",
+                      "--param", "GUID_OPTIONS=8", "--log", str(tmp_path / "gone.mcap"),
+                      "--json")
+    assert wait_until(lambda: "the scenario begins" in fly.stderr(), 60.0), fly.stderr()
+    world.signal(signal.SIGKILL)  # type: ignore[attr-defined]
+    assert fly.wait(120) == 1, fly.stderr()  # type: ignore[attr-defined]
+    err = fly.stderr()  # type: ignore[attr-defined]
+    assert "Traceback" not in err
+    report = json.loads(fly.stdout().strip().splitlines()[-1])  # type: ignore[attr-defined]
+    phases = report["phases"]["1"]
+    assert phases["scenario"].startswith("failed: link lost"), phases
+    assert phases["disarm"] in ("failed: link lost: the vehicle's armed state is unknown",
+                                "failed: no link to the vehicle"), phases
+    assert "sil fly: failed: UAV 1 disarm failed: " in err, err

@@ -160,7 +160,9 @@ def test_our_vehicles_read_the_thrust_field_as_arducopter_does() -> None:
     flown = rules.flown_target(target(hover_field * VEHICLE.max_thrust_n, 0.3, 0.0), state, 20,
                                thrust_params, 0.05)
     assert flown.thrust_n == pytest.approx(weight / math.cos(0.3))
-    # GUID_OPTIONS 0: a climb rate; 0.5 holds (hover thrust when still), 1 climbs.
+    # GUID_OPTIONS 0: a climb rate; 0.5 holds (hover thrust when still), 1 climbs (in the air;
+    # on the ground a zero climb rate keeps the motors at idle, as tested below).
+    rules = ArduCopterRules(VEHICLE.mass_kg, VEHICLE.g, VEHICLE.max_thrust_n, landed=False)
     hold = rules.flown_target(target(0.5 * VEHICLE.max_thrust_n), state, 20, params, 0.05)
     assert hold.thrust_n == pytest.approx(weight, rel=1e-6)
     up = rules.flown_target(target(VEHICLE.max_thrust_n), state, 20, params, 0.05)
