@@ -16,12 +16,14 @@ import numpy as np
 
 __all__ = [
     "body_rates_to_euler_rates",
+    "enu_to_body_frd",
     "enu_to_ned",
     "euler_from_rotation",
     "euler_rates_to_body_rates",
     "euler_to_quaternion_ned_frd",
     "flu_to_frd",
     "frd_to_flu",
+    "mavlink_kinematics",
     "ned_euler_from_quaternion",
     "ned_to_enu",
     "quaternion_from_ned_euler",
@@ -178,3 +180,43 @@ def quaternion_from_ned_euler(roll: float, pitch: float, yaw: float) -> tuple[fl
     cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
     return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
+
+
+def mavlink_kinematics(
+    state: Sequence[float], origin_enu: Sequence[float] = (0.0, 0.0, 0.0)
+) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+    """A simulator state (ENU / FLU, Euler angles and their rates) as MAVLink sees it.
+
+    Plain floats, for a per-frame path (an autopilot's physics at hundreds of hertz).
+
+    Parameters
+    ----------
+    state : sequence of 12 float
+        ``x y z vx vy vz phi theta psi phi_dot theta_dot psi_dot`` (:mod:`interfaces.types`).
+    origin_enu : sequence of 3 float
+        The local origin (home) in the simulator's world frame [m].
+
+    Returns
+    -------
+    position_ned, velocity_ned, quaternion_wxyz, body_rates_frd : tuple of float
+        Position relative to ``origin_enu`` and velocity in NED, the attitude of the FRD body
+        in NED, the body angular rates in FRD.
+    """
+    x, y, z, vx, vy, vz, roll, pitch, yaw = (float(v) for v in state[:9])
+    p, q, r = euler_rates_to_body_rates(roll, pitch, state[9:12]).tolist()
+    ox, oy, oz = (float(v) for v in origin_enu)
+    quaternion = _quaternion_from_rotation(_swap_frames(_rotation_from_euler(roll, pitch, yaw)))
+    # T_NED_ENU swaps x and y and negates z; T_FRD_FLU negates y and z.
+    return ((y - oy, x - ox, oz - z), (vy, vx, -vz), quaternion, (p, -q, -r))
+
+
+def enu_to_body_frd(roll: float, pitch: float, yaw: float, v_enu: Sequence[float]
+                    ) -> tuple[float, float, float]:
+    """A world ENU vector in the body FRD frame of the simulator attitude ``roll, pitch, yaw``
+    (``T_FRD_FLU R^T v``), as plain floats."""
+    R = _rotation_from_euler(roll, pitch, yaw)
+    a, b, c = (float(v) for v in v_enu)
+    fx = R[0][0] * a + R[1][0] * b + R[2][0] * c
+    fy = R[0][1] * a + R[1][1] * b + R[2][1] * c
+    fz = R[0][2] * a + R[1][2] * b + R[2][2] * c
+    return (fx, -fy, -fz)

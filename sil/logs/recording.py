@@ -82,6 +82,7 @@ _RAW_TYPE = {
     "inputs": "VehicleInputs",
     "heartbeat": "Heartbeat",
     "timing": "Timing",
+    "motors": "MotorOutputs",
     "clock": "Clock",
     "event": "RunEvent",
 }

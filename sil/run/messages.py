@@ -16,6 +16,8 @@ key                          type                  sent by
 ``uav/<i>/heartbeat``        Heartbeat             controller i, 1 Hz: MAVLink HEARTBEAT bytes
 ``uav/<i>/inputs``           VehicleInputs         world, each tick: actuator peaks, failsafe
 ``uav/<i>/timing``           Timing                controller i (wall clock: not deterministic)
+``uav/<i>/motors``           MotorOutputs          the ArduPilot JSON physics, each tick: PWM,
+                                                   rotor speeds, FMU inputs, frame counts
 ``clock``                    Clock                 world, each tick
 ``event``                    RunEvent              world: faults, failsafe, refusals, the end
 ===========================  ====================  =============================================
@@ -50,6 +52,7 @@ __all__ = [
     "ControllerDiagnostics",
     "Heartbeat",
     "MavlinkFrame",
+    "MotorOutputs",
     "RunEvent",
     "StateBatch",
     "Timing",
@@ -134,6 +137,33 @@ _MESSAGES: dict[str, list[tuple]] = {
         ("solve_time_us", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),  # the whole controller tick
         ("qp_time_us", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),  # its QP solves (0: unconstrained)
     ],
+    # What an autopilot's PWM did to one vehicle (sil world --autopilot-physics), per TS tick.
+    "MotorOutputs": [
+        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
+        ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
+        ("time_s", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),  # the vehicle's physics time
+        ("pwm_us", _T.TYPE_UINT32, _T.LABEL_REPEATED),  # motor 1..4, last frame of the tick
+        ("peak_pwm_us", _T.TYPE_UINT32, _T.LABEL_REPEATED),  # motor 1..4, over the tick
+        ("rotor_speed_rad_s", _T.TYPE_DOUBLE, _T.LABEL_REPEATED),  # motor 1..4
+        # the FMU's inputs of the last frame: U1 [N], U2, U3 [N], U4 [N m], Omega_r [rad/s]
+        ("thrust_n", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("u2", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("u3", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("u4", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("omega_r", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        # the specific force sent as imu.accel_body (FRD, m/s^2)
+        ("accel_x", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("accel_y", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("accel_z", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
+        ("on_ground", _T.TYPE_BOOL, _T.LABEL_OPTIONAL),
+        ("frame_rate_hz", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
+        ("frame_count", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
+        # since the start: frames stepped, skipped by SITL (lost), repeated, SITL restarts
+        ("frames", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
+        ("frames_lost", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
+        ("frames_duplicate", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
+        ("resets", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
+    ],
     "Clock": [
         ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
         ("time_s", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
@@ -188,3 +218,4 @@ VehicleInputs = message_class("VehicleInputs")
 StateBatch = message_class("StateBatch")
 Heartbeat = message_class("Heartbeat")
 Bundle = message_class("Bundle")
+MotorOutputs = message_class("MotorOutputs")
