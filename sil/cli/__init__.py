@@ -16,6 +16,7 @@ from sil.cli.common import (
     EXIT_USAGE,
     UsageError,
     positive_float,
+    positive_int,
     run_id,
     uav_count,
 )
@@ -108,6 +109,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     world = sub.add_parser("world", help="serve a run: the vehicles, the clock, the Zenoh hub")
     add_run_arguments(world)
+    world.set_defaults(argv=None)
     world.add_argument("--listen", default="tcp/127.0.0.1:7447", metavar="ENDPOINT",
                        help="Zenoh endpoint to listen on (default: %(default)s; "
                             "tcp/0.0.0.0:PORT to accept other machines)")
@@ -123,6 +125,20 @@ def build_parser() -> argparse.ArgumentParser:
                        help="make every UAV a MAVLink vehicle (ArduCopter-like) listening on "
                             "PORT + 10 (i - 1) (default tcp:127.0.0.1:5760, as SITL); paced to "
                             "the wall clock, runs until --duration or Ctrl-C")
+    world.add_argument("--autopilot-physics", choices=("ardupilot",), default=None,
+                       help="no controllers, no hub: every UAV's plant FMU is the physics of an "
+                            "ArduCopter SITL (sil sitl --model json), UAV i on UDP 9002 + 10 I; "
+                            "logs to --log, until --duration physics seconds or Ctrl-C "
+                            "(default: none)")
+    world.add_argument("--frame", choices=("x", "+"), default="x",
+                       help="with --autopilot-physics: the airframe's motor layout, ArduPilot's "
+                            "QUAD X or + (default: %(default)s)")
+    world.add_argument("--first-instance", type=int, default=0, metavar="I",
+                       help="with --autopilot-physics: the SITL --instance of UAV 1, the others "
+                            "follow (default: %(default)s)")
+    world.add_argument("--log", type=Path, default=None, metavar="PATH",
+                       help="with --autopilot-physics: the MCAP log to write (default: "
+                            "logs/<run id>.mcap)")
     world.add_argument("--wait-for", action="append", default=[], choices=("gcs",),
                        help="also wait for this process before the first tick (repeatable; "
                             "default: none)")
@@ -161,7 +177,15 @@ def build_parser() -> argparse.ArgumentParser:
     sitl.add_argument("--binary", type=Path, default=None, metavar="PATH",
                       help="the arducopter SITL binary (default: $SIL_ARDUCOPTER)")
     sitl.add_argument("--model", default="+", metavar="MODEL",
-                      help="SITL's --model: + or quad (X) built-in physics (default: %(default)s)")
+                      help="SITL's --model: + or quad (X) built-in physics, or json: the plant "
+                           "FMU of sil world --autopilot-physics ardupilot with the paper's "
+                           "airframe (default: %(default)s)")
+    sitl.add_argument("--frame", choices=("x", "+"), default="x",
+                      help="with --model json: the airframe's motor layout, ArduPilot's QUAD X "
+                           "or + (default: %(default)s)")
+    sitl.add_argument("--rate", type=positive_int, default=None, metavar="HZ",
+                      help="physics frames per second, SITL's --rate (default: 400 with "
+                           "--model json, SITL's own otherwise)")
     sitl.add_argument("--speedup", type=positive_float, default=1.0, metavar="S",
                       help="simulation speed-up of every instance (default: %(default)g)")
     sitl.add_argument("--case", default="1", choices=available_cases(),

@@ -152,7 +152,15 @@ def cmd_pilot(args: argparse.Namespace) -> int:
 
 def cmd_sitl(args: argparse.Namespace) -> int:
     """``sil sitl``: ArduCopter SITL instances at the scenario's start points, until Ctrl-C."""
-    from sil.mavlink.sitl import SitlError, SitlFleet, find_arducopter, home_at
+    from sil.mavlink.sitl import (
+        JSON_FRAME_RATE_HZ,
+        SitlError,
+        SitlFleet,
+        find_arducopter,
+        home_at,
+        json_model,
+    )
+    from sil.run.json_physics import json_port
     from sil.run.scenario_files import load_case
 
     try:
@@ -169,21 +177,37 @@ def cmd_sitl(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
         binary = find_arducopter(args.binary)
-        with SitlFleet(binary, homes, args.model, args.speedup,
-                       first_instance=args.first_instance) as fleet:
+        model, defaults, extra = args.model, None, []
+        if args.model.lower() == "json":
+            if args.spread != "start":
+                raise UsageError("--model json puts every vehicle at its start point (its home):"
+                                 " --spread same does not apply")
+            model, defaults, extra = json_model(binary, args.frame,
+                                                args.rate or JSON_FRAME_RATE_HZ)
+        elif args.rate:
+            extra = ["--rate", str(args.rate)]
+        with SitlFleet(binary, homes, model, args.speedup, defaults=defaults,
+                       first_instance=args.first_instance, extra_args=extra) as fleet:
             for uav, sitl in enumerate(fleet.instances, start=1):
-                print(f"UAV {uav}: {sitl.endpoint} (system {sitl.sysid}, home {sitl.home})",
-                      flush=True)
+                physics = (f", physics on udp:127.0.0.1:{json_port(sitl.instance)}"
+                           if defaults else "")
+                print(f"UAV {uav}: {sitl.endpoint} (system {sitl.sysid}, home {sitl.home}"
+                      f"{physics})", flush=True)
             deadline = time.monotonic() + (args.duration or math.inf)
+            reported: set[int] = set()
             try:
                 while not stop.wait(0.5) and time.monotonic() < deadline:
                     dead = fleet.dead()
-                    if dead:
-                        print(f"sil sitl: error: instance of UAV {dead[0]} exited",
-                              file=sys.stderr)
+                    for uav in sorted(set(dead) - reported):  # reported once; the others go on
+                        print(f"sil sitl: error: instance of UAV {uav} exited", file=sys.stderr,
+                              flush=True)
+                        reported.add(uav)
+                    if len(dead) == len(fleet.instances):
                         return 1
             except KeyboardInterrupt:
                 pass
+            if reported:
+                return 1
     except SitlError as exc:
         raise UsageError(str(exc)) from None
     return 0

@@ -243,6 +243,10 @@ def cmd_world(args: argparse.Namespace) -> int:
     from sil.run.world import WorldOptions, WorldServer, install_stop_handlers
 
     check_config(args.zenoh_config)
+    if args.autopilot_physics is not None:
+        from sil.cli.physics import serve_autopilot_physics
+
+        return serve_autopilot_physics(args)
     if args.mavlink is not None:
         _check_vehicle_base(args.mavlink)
         # Vehicles flown from outside run on the wall clock, until --duration or Ctrl-C.

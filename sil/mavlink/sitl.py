@@ -10,6 +10,11 @@ The binary is ArduPilot's (GPL-3.0), never part of this project: it is found thr
 ``--binary PATH`` or the environment variable ``SIL_ARDUCOPTER``; its default parameter files
 (``copter.parm``, and ``copter-X.parm`` for the X frame) are the ones beside it.
 
+``--model json`` (:func:`json_model`) flies the instances on our plant FMU instead of SITL's
+built-in physics: ``--model JSON:127.0.0.1``, ``--rate 400`` physics frames per second, and the
+paper's airframe (``sil/mavlink/params/json-quad-x.parm`` or ``-plus.parm``, loaded after
+``copter.parm``); ``sil world --autopilot-physics ardupilot`` answers on UDP ``9002 + 10 I``.
+
 Homes: by default every UAV's home is its start point of the scenario, placed from a reference
 location (``--home``; facing east, yaw 90, so that the paper's yaw 0 (ENU east) needs no turn):
 the formation then takes off vertically.  ``--spread same`` puts every instance at the reference
@@ -33,11 +38,14 @@ from pathlib import Path
 __all__ = [
     "BINARY_ENV",
     "DEFAULT_REFERENCE",
+    "JSON_FRAME_RATE_HZ",
+    "JSON_PARAMETERS",
     "SitlError",
     "SitlFleet",
     "SitlInstance",
     "find_arducopter",
     "home_at",
+    "json_model",
 ]
 
 #: The environment variable that names the ArduCopter SITL binary.
@@ -45,6 +53,14 @@ BINARY_ENV = "SIL_ARDUCOPTER"
 #: ArduPilot's SITL reference location (CMAC, Canberra) at sea level, facing east.  Sea level:
 #: ArduPilot compensates thrust for air density, which would shift the hover throttle at 584 m.
 DEFAULT_REFERENCE = (-35.363261, 149.165230, 0.0, 90.0)
+#: Our airframe's ArduCopter parameters for the JSON model, by frame (after ``copter.parm``).
+JSON_PARAMETERS = {
+    "x": Path(__file__).resolve().parent / "params" / "json-quad-x.parm",
+    "+": Path(__file__).resolve().parent / "params" / "json-quad-plus.parm",
+}
+#: Physics frames per second of the JSON model (SITL's ``--rate``): ArduCopter's loop rate.
+#: SITL's own default, 1200, flies as well but 2-3 times slower.
+JSON_FRAME_RATE_HZ = 400
 _EARTH_RADIUS_M = 6378137.0
 _BASE_PORT = 5760
 
@@ -68,6 +84,26 @@ def find_arducopter(explicit: Path | None = None) -> Path:
     if not candidate.is_file() or not os.access(candidate, os.X_OK):
         raise SitlError(f"{candidate} is not an executable ArduCopter SITL binary")
     return candidate
+
+
+def json_model(binary: Path, frame: str = "x", rate_hz: int = JSON_FRAME_RATE_HZ,
+               host: str = "127.0.0.1") -> tuple[str, list[Path], list[str]]:
+    """``--model``, ``--defaults`` files and extra arguments of an instance on our physics.
+
+    Parameters
+    ----------
+    binary : Path
+        The SITL binary (``copter.parm`` is beside it).
+    frame : {"x", "+"}
+    rate_hz : int
+        Physics frames per second (``--rate``).
+    host : str
+        Where the physics listens.
+    """
+    if frame not in JSON_PARAMETERS:
+        raise SitlError(f"frame must be one of {sorted(JSON_PARAMETERS)}, got {frame!r}")
+    return (f"JSON:{host}", [binary.parent / "copter.parm", JSON_PARAMETERS[frame]],
+            ["--rate", str(int(rate_hz))])
 
 
 def home_at(reference: Sequence[float], east_m: float, north_m: float) -> str:

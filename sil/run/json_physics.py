@@ -109,10 +109,14 @@ class AutopilotVehicle:
         The log's tick (the TS period).
     ground : Ground, optional
     fmu_path : Path, optional
+    start_height_m : float
+        Height of the vehicle at the start (and after a SITL restart) [m]: 0 on the ground,
+        above it in free flight (with its rotors stopped).
     """
 
     def __init__(self, uav: int, scenario: Scenario, n_uavs: int, airframe: Airframe,
-                 period_s: float, ground: Ground | None = None, fmu_path: object = None) -> None:
+                 period_s: float, ground: Ground | None = None, fmu_path: object = None,
+                 start_height_m: float = 0.0) -> None:
         self.uav, self.scenario, self.airframe = uav, scenario, airframe
         self.period_s = period_s
         self.params = scenario.plant
@@ -121,7 +125,8 @@ class AutopilotVehicle:
         #: are relative to it.
         self.home_enu_m = np.array([float(start[0]), float(start[1]), 0.0])
         parameters = {**self.params.fmu_parameters(), "x0": self.home_enu_m[0],
-                      "y0": self.home_enu_m[1], "z0": 0.0, "h_internal": H_INTERNAL_S}
+                      "y0": self.home_enu_m[1], "z0": float(start_height_m),
+                      "h_internal": H_INTERNAL_S}
         self.plant = QuadrotorPlant(fmu_path, name=f"uav{uav}", parameters=parameters)  # type: ignore[arg-type]
         self._port = self.plant.bind_inputs(INPUT_NAMES)
         self._initial = self.plant.snapshot()
