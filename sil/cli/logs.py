@@ -190,6 +190,8 @@ def _summary(path: Path, command: str) -> Any:
 
 
 def _info_dict(summary: Any) -> dict[str, Any]:
+    from sil.logs.motors import motor_summary
+
     log, spec = summary.log, summary.spec
     return {
         "log": str(log.path),
@@ -218,6 +220,7 @@ def _info_dict(summary: Any) -> dict[str, Any]:
             for e in summary.faults
         ],
         "uavs_metrics": summary.uav_metrics(),
+        "motors": motor_summary(log, spec.tuning_object().translational_period_s),
     }
 
 

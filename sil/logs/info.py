@@ -57,8 +57,11 @@ class LogSummary:
     @property
     def flown(self) -> str:
         """How the log was flown: lockstep, realtime, or by ``sil fly`` on the wall clock."""
-        if self.log.metadata.get("run", {}).get("flown_by") == "sil fly":
+        flown_by = self.log.metadata.get("run", {}).get("flown_by", "")
+        if flown_by == "sil fly":
             return "sil fly (external vehicles, wall clock)"
+        if flown_by:
+            return flown_by
         if self.spec.realtime_factor is None:
             return "lockstep"
         return f"realtime x{self.spec.realtime_factor:g}"

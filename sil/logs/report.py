@@ -252,6 +252,30 @@ def print_info(summary: Any, info: dict[str, Any], console: Console | None = Non
     print_uav_tables(console, info["uavs_metrics"], groups)
     console.print(SOFTENED_NOTE)
     report_bounds_left(console, summary.flight, info["uavs_metrics"])
+    if info.get("motors"):
+        print_motors(console, info["motors"], summary.flight.scenario.limits)
+
+
+def print_motors(console: Console, rows: list[dict[str, Any]], limits: Any) -> None:
+    """The autopilots' motors (``sil world --autopilot-physics`` logs), take-off to touchdown."""
+    table = Table(title="motors, from take-off to touchdown (each on its own SITL clock)",
+                  box=box.HEAVY_HEAD)
+    for header in ("UAV", "flight\ns", f"U1 max N\n<= {limits.thrust_max_n:g}",
+                   f"|U2|,|U3|\nmax N <= {limits.roll_pitch_input_max:g}",
+                   f"|U4| max N m\n<= {limits.yaw_input_max:g}", "PWM max\nus",
+                   "rotor max\nrad/s"):
+        table.add_column(header, justify="right")
+    for r in rows:
+        table.add_row(
+            str(r["uav"]), f"{r['flight_s']:.1f}", f"{r['peak_thrust_n']:.2f}",
+            f"{r['peak_u2_u3_n']:.3f}", f"{r['peak_u4_nm']:.4f}",
+            str(max(r["peak_pwm_us"])), f"{r['peak_rotor_speed_rad_s']:.0f}",
+        )
+    console.print(table)
+    for r in rows:
+        console.print(f"UAV {r['uav']}: {r['frames']} frames at {r['frame_rate_hz']} Hz, "
+                      f"{r['frames_lost']} lost, {r['frames_duplicate']} duplicate, "
+                      f"{r['resets']} SITL restarts")
 
 
 def comparison_labels(rows: list[dict[str, Any]]) -> list[str]:

@@ -167,3 +167,50 @@ def test_a_killed_sitl_is_reported_and_the_other_flies_on(arducopter: Path, proc
     motors = [decode(m) for m in contents.messages(["/uav/1/motors"])]
     assert motors[-1].frames > 0 and motors[-1].frames_lost == 0
     assert math.isfinite(float(np.mean([m.thrust_n for m in motors])))
+
+
+@pytest.mark.xfail(strict=False, reason=(
+    "sil fly's pilot (issue 14): each SITL's LOCAL_POSITION_NED is relative to its own home, "
+    "so the formation flies offset by the start points (no common frame); ArduCopter refuses "
+    "the disarm (MAV_RESULT 4) before its land detector fires, and the still-armed vehicles fly "
+    "off once the pilots are gone; the rate bound is left while ArduCopter's input shaping "
+    "and the TS oscillate"))
+def test_three_arducopters_on_our_fmus_fly_case1_through_sil_fly(
+        arducopter: Path, procs: Processes, tmp_path: Path) -> None:
+    """Case 1 (10 s of it) by three ArduCopters on our plant FMUs: the physics log (the truth)
+    shows the formation where the scenario puts it, landed and disarmed."""
+    import json
+
+    first = free_instances(3)
+    physics_log, fly_log = tmp_path / "physics.mcap", tmp_path / "fly.mcap"
+    world = procs.start("world", "world", "--autopilot-physics", "ardupilot", "--case", "1",
+                        "--uavs", "3", "--first-instance", str(first), "--log", str(physics_log))
+    assert wait_until(lambda: "ready" in world.stdout(), 60), world.stderr()
+    sitl = procs.start("sitl", "sitl", "--model", "json", "--uavs", "3", "--first-instance",
+                       str(first), "--speedup", "20", "--binary", str(arducopter))
+    assert wait_until(lambda: "UAV 3:" in sitl.stdout(), 60), sitl.stderr()
+    endpoints = [arg for k in range(3)
+                 for arg in ("--autopilot", f"tcp:127.0.0.1:{5760 + 10 * (first + k)}")]
+    try:
+        fly = procs.run("fly", "fly", "--case", "1", "--duration", "10", *endpoints, "--log",
+                        str(fly_log), "--json", timeout_s=300)
+    finally:
+        sitl.signal(signal.SIGTERM)
+        sitl.wait(30)
+        world.signal(signal.SIGTERM)
+        world.wait(30)
+    summary = json.loads(fly.stdout().strip().splitlines()[-1])
+    events = [decode(m) for m in read_log(fly_log).messages(["/event"])]
+    kinds = {(e.kind, e.uav) for e in events}
+    truth = read_log(physics_log)
+    scenario = load_case("1")
+    offsets = scenario.formation(3).offsets_m
+    landed = np.array([[getattr(decode(m), f) for f in "xyz"]
+                       for m in [list(truth.messages([f"/uav/{u}/state"]))[-1]
+                                 for u in (1, 2, 3)]])
+    assert fly.popen.returncode == 0, fly.stderr()
+    assert all(("disarmed", u) in kinds for u in (1, 2, 3)), sorted(kinds)
+    assert np.all(landed[:, 2] < 0.1), landed  # still on the ground when the SITLs stop
+    relative = landed[:, :2] - landed[0, :2]
+    np.testing.assert_allclose(relative, (offsets - offsets[0])[:, :2], atol=0.3)
+    assert max(u["rms_tracking_m"] for u in summary["uavs"]) < 0.3
