@@ -59,6 +59,10 @@ def add_log_commands(sub: Any) -> None:
     info.add_argument("log", type=Path, help="the MCAP flight log (required)")
     info.add_argument("--json", action="store_true",
                       help="print one JSON object instead of the tables")
+    info.add_argument("--scenario-of", type=Path, default=None, metavar="FLY.mcap",
+                      help="with a sil world --autopilot-physics log: also the physics' truth "
+                           "over the scenario phase of this sil fly log of the same vehicles "
+                           "(tracking, formation, peak inputs and PWM; default: none)")
 
     plot = sub.add_parser("plot", help="PNG figures of a flight log (trajectories, tracking ...)")
     plot.add_argument("log", type=Path, help="the MCAP flight log (required)")
@@ -169,11 +173,30 @@ def cmd_info(args: argparse.Namespace) -> int:
     """``sil info``."""
     summary = _summary(args.log, "sil info")
     info = _info_dict(summary)
+    if args.scenario_of is not None:
+        info["scenario_truth"] = _scenario_truth(summary, args.scenario_of)
     if args.json:
         print(json.dumps(info, default=_json_number))
         return 0
     print_info(summary, info)
     return 0
+
+
+def _scenario_truth(summary: Any, fly_path: Path) -> list[dict[str, Any]]:
+    from sil.logs.motors import scenario_truth
+
+    if not any(topic.endswith("/motors") for topic in summary.log.channels):
+        _usage(f"{summary.log.path} is not a sil world --autopilot-physics log")
+    try:
+        fly = read_log(fly_path)
+    except LogError as exc:
+        _usage(str(exc))
+    if fly.metadata.get("run", {}).get("flown_by") != "sil fly":
+        _usage(f"--scenario-of: {fly_path} is not a sil fly log")
+    rows = scenario_truth(summary.log, fly)
+    if not rows:
+        _usage(f"--scenario-of: {fly_path} has no scenario phase found in {summary.log.path}")
+    return rows
 
 
 def _summary(path: Path, command: str) -> Any:

@@ -14,9 +14,12 @@ from typing import Any
 import numpy as np
 
 from sil.logs.reader import LogContents
-from sil.run.messages import MotorOutputs, VehicleInputs
+from sil.run.messages import MotorOutputs, VehicleInputs, VehicleState
 
-__all__ = ["motor_summary"]
+__all__ = ["motor_summary", "scenario_truth"]
+
+#: A vehicle that has been this high has flown: its next contact with the ground is a touchdown.
+_CLIMBED_M = 0.5
 
 
 def motor_summary(log: LogContents, period_s: float) -> list[dict[str, Any]]:
@@ -40,10 +43,14 @@ def motor_summary(log: LogContents, period_s: float) -> list[dict[str, Any]]:
         inputs = {m.tick: m for m in (VehicleInputs.FromString(x.data)
                                       for x in log.messages([f"uav/{uav}/inputs"]))}
         period = period_s
+        heights = {s.tick: s.z for s in (VehicleState.FromString(x.data)
+                                         for x in log.messages([f"uav/{uav}/state"]))}
         first = next((k for k, m in enumerate(motors) if not m.on_ground), None)
         last = len(motors)
-        if first is not None:
-            last = next((k for k in range(first, len(motors)) if motors[k].on_ground), last)
+        if first is not None:  # the first touchdown after it has climbed (not a hop)
+            climbed = next((k for k in range(first, len(motors))
+                            if heights.get(motors[k].tick, 0.0) > _CLIMBED_M), len(motors))
+            last = next((k for k in range(climbed, len(motors)) if motors[k].on_ground), last)
         flying = motors[first:last] if first is not None else []
         peaks = [inputs[m.tick] for m in flying if m.tick in inputs]
         end = motors[-1]
@@ -72,3 +79,94 @@ def motor_summary(log: LogContents, period_s: float) -> list[dict[str, Any]]:
         })
     return rows
 
+
+
+def scenario_truth(physics: LogContents, fly: LogContents) -> list[dict[str, Any]]:
+    """The physics' truth over the scenario phase of a ``sil fly`` log of the same vehicles.
+
+    The two logs have no common clock: the physics log runs on each SITL's own clock, the
+    ``sil fly`` log on each pilot's phase clock.  Each UAV's scenario phase (from its "flying"
+    to its "landing" event) is found in the physics log by matching positions: the telemetry
+    the pilot saw (its vehicle's local frame, whose origin is the home) against the physics'
+    states less the home, over every tick offset; the best offset is kept with its RMS
+    mismatch (the EKF's error, a few centimetres when the match is right).
+
+    Returns
+    -------
+    list of dict
+        Per UAV: ``uav``, ``offset_ticks``, ``match_rms_m``, ``ticks``; over the phase, on the
+        scenario's time: ``rms_tracking_m`` and ``rms_formation_m`` of the true positions in
+        the scenario's frame (reference: the leader's trajectory plus the UAV's formation
+        offset, as ``sil run``), ``peak_speed_m_s``, ``peak_rate_rad_s``, ``peak_thrust_n``,
+        ``peak_u2_u3_n``, ``peak_u4_nm``, ``peak_pwm_us`` (per motor).
+    """
+    from sil.logs.summary import flight_from_contents
+    from sil.run.messages import RunEvent
+    from sil.run.runspec import RunSpec
+
+    spec = RunSpec.from_json(fly.metadata["spec"]["json"])
+    period = spec.tuning_object().translational_period_s
+    scenario = spec.scenario()
+    n = spec.n_uavs
+    events = [RunEvent.FromString(m.data) for m in fly.messages(["event"])]
+    flown, _ = flight_from_contents(fly, scenario_only=False)
+    fly_ticks = np.round(flown.time_s / period).astype(int)
+    graph = scenario.formation(n)
+    rows: list[dict[str, Any]] = []
+    truth: list[np.ndarray] = []
+    for uav in range(1, n + 1):
+        start = next((round(e.time_s / period) for e in events
+                      if e.kind == "flying" and e.uav == uav), None)
+        end = next((round(e.time_s / period) for e in events
+                    if e.kind == "landing" and e.uav == uav), None)
+        states = [VehicleState.FromString(m.data) for m in physics.messages([f"uav/{uav}/state"])]
+        if start is None or end is None or not states or end <= start:
+            return []
+        dense = np.full((max(s.tick for s in states) + 1, 12), np.nan)
+        for s in states:
+            dense[s.tick] = [getattr(s, f) for f in ("x", "y", "z", "vx", "vy", "vz", "phi",
+                                                    "theta", "psi", "phi_dot", "theta_dot",
+                                                    "psi_dot")]
+        home = np.array([dense[0, 0], dense[0, 1], 0.0])
+        phase = (fly_ticks >= start) & (fly_ticks < end)
+        seen = flown.states[phase, uav - 1, :3]
+        length = int(phase.sum())
+        local = dense[:, :3] - home
+        if len(local) < length:
+            return []
+        windows = np.lib.stride_tricks.sliding_window_view(local, length, axis=0)  # (O, 3, L)
+        errors = np.nanmean(np.sum((windows - seen.T[None]) ** 2, axis=1), axis=1)
+        best = int(np.nanargmin(errors))
+        best_err = float(errors[best])
+        truth.append(dense[best:best + length])
+        rows.append({"uav": uav, "offset_ticks": best - int(fly_ticks[phase][0]),
+                     "match_rms_m": math.sqrt(best_err), "ticks": length,
+                     "first_tick": best})
+    length = min(len(t) for t in truth)
+    positions = np.stack([t[:length, :3] for t in truth], axis=1)  # (K, N, 3)
+    times = np.arange(length) * period
+    reference = np.array([scenario.trajectory.sample(t).position_m for t in times])
+    formation = graph.formation_error(positions)
+    for i, row in enumerate(rows):
+        target = reference + graph.reference_offset(i)
+        tracking = np.linalg.norm(positions[:, i] - target, axis=1)
+        first = row.pop("first_tick")
+        ticks = range(first, first + length)
+        uav = row["uav"]
+        inputs = [VehicleInputs.FromString(m.data) for m in physics.messages([f"uav/{uav}/inputs"])]
+        inputs = [p for p in inputs if p.tick in ticks]
+        motors = [MotorOutputs.FromString(m.data) for m in physics.messages([f"uav/{uav}/motors"])]
+        motors = [m for m in motors if m.tick in ticks]
+        state = truth[i][:length]
+        row.update({
+            "rms_tracking_m": float(np.sqrt(np.mean(tracking**2))),
+            "rms_formation_m": float(np.sqrt(np.mean(formation[:, i] ** 2))),
+            "peak_speed_m_s": float(np.nanmax(np.abs(state[:, 3:6]))),
+            "peak_rate_rad_s": float(np.nanmax(np.abs(state[:, 9:11]))),
+            "peak_thrust_n": max((p.peak_thrust_n for p in inputs), default=0.0),
+            "peak_u2_u3_n": max((max(p.peak_u2, p.peak_u3) for p in inputs), default=0.0),
+            "peak_u4_nm": max((p.peak_u4 for p in inputs), default=0.0),
+            "peak_pwm_us": (np.max([list(m.peak_pwm_us) for m in motors], axis=0).tolist()
+                            if motors else [0, 0, 0, 0]),
+        })
+    return rows

@@ -254,6 +254,38 @@ def print_info(summary: Any, info: dict[str, Any], console: Console | None = Non
     report_bounds_left(console, summary.flight, info["uavs_metrics"])
     if info.get("motors"):
         print_motors(console, info["motors"], summary.flight.scenario.limits)
+    if info.get("scenario_truth"):
+        print_scenario_truth(console, info["scenario_truth"], summary.flight.scenario.limits)
+
+
+def print_scenario_truth(console: Console, rows: list[dict[str, Any]], limits: Any) -> None:
+    """The physics' truth over a ``sil fly`` log's scenario phase (``sil info --scenario-of``)."""
+    groups = [
+        ("the truth over the scenario phase (physics matched to the telemetry)", [
+            ("match\nRMS m", lambda r: f"{r['match_rms_m']:.3f}"),
+            ("track\nRMS m", lambda r: f"{r['rms_tracking_m']:.3f}"),
+            ("formation\nRMS m", lambda r: f"{r['rms_formation_m']:.3f}"),
+            (f"|v| max m/s\n<= {limits.velocity_max_m_s:g}",
+             lambda r: f"{r['peak_speed_m_s']:.2f}"),
+            (f"roll/pitch rate\nmax rad/s <= {limits.roll_pitch_rate_max_rad_s:g}",
+             lambda r: f"{r['peak_rate_rad_s']:.2f}"),
+        ]),
+        ("the truth's peak inputs over the scenario phase", [
+            (f"U1 max N\n<= {limits.thrust_max_n:g}", lambda r: f"{r['peak_thrust_n']:.2f}"),
+            (f"|U2|,|U3| max N\n<= {limits.roll_pitch_input_max:g}",
+             lambda r: f"{r['peak_u2_u3_n']:.3f}"),
+            (f"|U4| max N m\n<= {limits.yaw_input_max:g}", lambda r: f"{r['peak_u4_nm']:.4f}"),
+            ("PWM max us\nmotor 1..4", lambda r: " ".join(str(v) for v in r["peak_pwm_us"])),
+        ]),
+    ]
+    for title, columns in groups:
+        table = Table(title=title, box=box.HEAVY_HEAD)
+        table.add_column("UAV", justify="right")
+        for header, _ in columns:
+            table.add_column(header, justify="right")
+        for r in rows:
+            table.add_row(str(r["uav"]), *(cell(r) for _, cell in columns))
+        console.print(table)
 
 
 def print_motors(console: Console, rows: list[dict[str, Any]], limits: Any) -> None:
