@@ -16,12 +16,15 @@ from dataclasses import asdict
 from pathlib import Path
 
 from sil.cli.common import UsageError, check_log_path, ensure_plant
+from sil.run.runspec import RunSpec
 
 __all__ = ["serve_autopilot_physics"]
 
 
-def serve_autopilot_physics(args: argparse.Namespace) -> int:
-    """Serve the physics until ``--duration`` physics seconds of every vehicle, or a signal.
+def serve_autopilot_physics(args: argparse.Namespace, spec: RunSpec,
+                            duration_s: float | None) -> int:
+    """Serve the physics of ``spec`` until every vehicle has flown ``duration_s`` physics
+    seconds (``None``: forever), or a signal.
 
     Returns
     -------
@@ -29,7 +32,6 @@ def serve_autopilot_physics(args: argparse.Namespace) -> int:
         0 when every vehicle flew ``--duration``, 130 when stopped by Ctrl-C or SIGTERM.
     """
     from fmu.motors import Airframe
-    from sil.cli.run import build_spec
     from sil.logs.metadata import run_metadata
     from sil.logs.recorder_node import open_run_log
     from sil.run.json_physics import AutopilotPhysicsServer, PhysicsError
@@ -39,9 +41,7 @@ def serve_autopilot_physics(args: argparse.Namespace) -> int:
                          "MAVLink itself)")
     if args.first_instance < 0:
         raise UsageError(f"--first-instance must be >= 0, got {args.first_instance}")
-    duration = args.duration or math.inf
-    args.duration = None
-    spec = build_spec(args, args.run_id)
+    duration = duration_s or math.inf
     log_path = args.log if args.log is not None else Path("logs") / f"{spec.run_id}.mcap"
     ensure_plant("sil world")
     scenario = spec.scenario()

@@ -246,7 +246,8 @@ def cmd_world(args: argparse.Namespace) -> int:
     if args.autopilot_physics is not None:
         from sil.cli.physics import serve_autopilot_physics
 
-        return serve_autopilot_physics(args)
+        duration, args.duration = args.duration, None  # physics seconds, not the scenario's
+        return serve_autopilot_physics(args, build_spec(args, args.run_id), duration)
     if args.mavlink is not None:
         _check_vehicle_base(args.mavlink)
         # Vehicles flown from outside run on the wall clock, until --duration or Ctrl-C.
