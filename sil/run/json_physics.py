@@ -222,6 +222,10 @@ class AutopilotVehicle:
             self.lost = False
             events.append(self._event(f"autopilot_{what}", f"first frame: {packet.frame_rate_hz}"
                                       f" Hz, {len(packet.pwm_us)} channels"))
+        if (self.frame_rate_hz and packet.frame_rate_hz != self.frame_rate_hz
+                and kind is FrameKind.NEW and not events):
+            events.append(self._event("frame_rate", f"SITL's frame rate is now "
+                                      f"{packet.frame_rate_hz} Hz"))
         self.magic = packet.magic
         if events and publish is not None:
             publish(self.tick, events)

@@ -99,3 +99,33 @@ def test_a_reply_with_a_non_finite_value_is_refused() -> None:
 def test_parse_reply_names_what_sitl_would_not_take(line: bytes, why: str) -> None:
     with pytest.raises(JsonWireError, match=why):
         parse_reply(line)
+
+
+def test_the_fast_mavlink_kinematics_agree_with_the_frame_conversions() -> None:
+    import numpy as np
+
+    from bridge.frames import (
+        enu_to_body_frd,
+        enu_to_ned,
+        euler_rates_to_body_rates,
+        euler_to_quaternion_ned_frd,
+        flu_to_frd,
+        mavlink_kinematics,
+        rotation_from_euler,
+    )
+
+    rng = np.random.default_rng(16)
+    for _ in range(50):
+        state = rng.normal(size=12)
+        origin = rng.normal(size=3)
+        position, velocity, q, rates = mavlink_kinematics(state, origin)
+        np.testing.assert_allclose(position, enu_to_ned(state[:3] - origin), atol=1e-12)
+        np.testing.assert_allclose(velocity, enu_to_ned(state[3:6]), atol=1e-12)
+        np.testing.assert_allclose(q, euler_to_quaternion_ned_frd(*state[6:9]), atol=1e-12)
+        np.testing.assert_allclose(
+            rates, flu_to_frd(euler_rates_to_body_rates(state[6], state[7], state[9:12])),
+            atol=1e-12)
+        v = rng.normal(size=3)
+        np.testing.assert_allclose(enu_to_body_frd(*state[6:9], v),
+                                   flu_to_frd(rotation_from_euler(*state[6:9]).T @ v),
+                                   atol=1e-12)
