@@ -162,7 +162,8 @@ class SitlFleet:
     homes : sequence of str
         ``LAT,LON,ALT,YAW`` of each instance (UAV 1 first).
     model : str
-        ``--model``: ``+``, ``quad`` (X), ``JSON:127.0.0.1`` ...
+        ``--model``: ``+``, ``quad`` (X), ``JSON:127.0.0.1`` ... (our physics: the model,
+        defaults and extra arguments of :func:`json_model`)
     speedup : float
     defaults : sequence of Path
         Parameter files (``--defaults``, comma-joined); default: ``copter.parm`` beside the

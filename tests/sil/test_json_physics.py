@@ -251,16 +251,16 @@ def test_the_server_reports_a_silent_sitl_and_serves_the_others() -> None:
 
 def test_a_busy_port_is_one_line_exit_2(tmp_path: Path) -> None:
     blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    blocker.bind(("127.0.0.1", json_port(28)))
+    blocker.bind(("127.0.0.1", json_port(29)))
     try:
         out = subprocess.run(
             [sys.executable, "-m", "sil.cli", "world", "--autopilot-physics", "ardupilot",
-             "--uavs", "1", "--first-instance", "28", "--log", str(tmp_path / "x.mcap")],
+             "--uavs", "1", "--first-instance", "29", "--log", str(tmp_path / "x.mcap")],
             capture_output=True, text=True, timeout=60, cwd=tmp_path)
     finally:
         blocker.close()
     assert out.returncode == 2, out.stderr
-    assert out.stderr.startswith("sil world: error: UDP port 9282")
+    assert out.stderr.startswith("sil world: error: UDP port 9292")
     assert out.stderr.count("\n") == 1
     assert not (tmp_path / "x.mcap").exists()
 
