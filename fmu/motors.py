@@ -14,6 +14,13 @@ module is the physics in between, per rotor ``i`` (``dt`` is the physics frame):
                                                              discretisation over dt)
     T_i = b w_i^2,   Q_i = d w_i^2                           thrust [N], drag torque [N m]
 
+The paper prints no rotor coefficients (it defers its parameters to its ref. [19]); ``b`` is the
+thrust coefficient of the widely used set its mass, arm and inertias come from (3.13e-5 N s^2),
+``W_MAX`` follows from the paper's thrust bound (``4 b W_MAX^2 = 11.23 N``: 299.5 rad/s) and ``d``
+from its yaw-input bound (two rotors of one spin at ``W_MAX``, the others stopped, give
+``|U4| = 2 d W_MAX^2 = 0.16 N m``: d = 8.92e-7 N m s^2), so that the rotors' authority is the
+paper's input bounds.
+
 ``4 b W_MAX^2`` is the vehicle's maximum collective thrust, so the thrust of a rotor is
 ``T_max / 4 * s_i^2``: exactly ArduPilot's model of a motor with ``MOT_THST_EXPO = 1``,
 ``MOT_SPIN_MIN`` and ``MOT_SPIN_MAX`` at ``SPIN_MIN`` and ``SPIN_MAX``.  ArduPilot's thrust

@@ -173,13 +173,16 @@ def test_a_killed_sitl_is_reported_and_the_other_flies_on(arducopter: Path, proc
     "sil fly's pilot (issue 14): each SITL's LOCAL_POSITION_NED is relative to its own home, "
     "so the formation flies offset by the start points (no common frame); ArduCopter refuses "
     "the disarm (MAV_RESULT 4) before its land detector fires, and the still-armed vehicles fly "
-    "off once the pilots are gone; the rate bound is left while ArduCopter's input shaping "
-    "and the TS oscillate"))
+    "off once the pilots are gone; tracking and formation beyond 0.2 / 0.1 m and the rate bound "
+    "left while ArduCopter's input shaping and the TS oscillate"))
 def test_three_arducopters_on_our_fmus_fly_case1_through_sil_fly(
         arducopter: Path, procs: Processes, tmp_path: Path) -> None:
-    """Case 1 (10 s of it) by three ArduCopters on our plant FMUs: the physics log (the truth)
-    shows the formation where the scenario puts it, landed and disarmed."""
+    """Case 1 (10 s of it) by three ArduCopters on our plant FMUs through ``sil fly``: they arm,
+    take off, fly with tracking RMS <= 0.2 m and formation RMS <= 0.1 m (as the pilots see it,
+    and in truth, from the physics log), land and disarm.  Every unmet condition is listed."""
     import json
+
+    from sil.logs.motors import scenario_truth
 
     first = free_instances(3)
     physics_log, fly_log = tmp_path / "physics.mcap", tmp_path / "fly.mcap"
@@ -199,18 +202,26 @@ def test_three_arducopters_on_our_fmus_fly_case1_through_sil_fly(
         sitl.wait(30)
         world.signal(signal.SIGTERM)
         world.wait(30)
+    assert fly.popen.returncode == 0, fly.stderr()
     summary = json.loads(fly.stdout().strip().splitlines()[-1])
     events = [decode(m) for m in read_log(fly_log).messages(["/event"])]
     kinds = {(e.kind, e.uav) for e in events}
-    truth = read_log(physics_log)
-    scenario = load_case("1")
-    offsets = scenario.formation(3).offsets_m
-    landed = np.array([[getattr(decode(m), f) for f in "xyz"]
-                       for m in [list(truth.messages([f"/uav/{u}/state"]))[-1]
-                                 for u in (1, 2, 3)]])
-    assert fly.popen.returncode == 0, fly.stderr()
-    assert all(("disarmed", u) in kinds for u in (1, 2, 3)), sorted(kinds)
-    assert np.all(landed[:, 2] < 0.1), landed  # still on the ground when the SITLs stop
-    relative = landed[:, :2] - landed[0, :2]
-    np.testing.assert_allclose(relative, (offsets - offsets[0])[:, :2], atol=0.3)
-    assert max(u["rms_tracking_m"] for u in summary["uavs"]) < 0.3
+    physics = read_log(physics_log)
+    truth = scenario_truth(physics, read_log(fly_log))
+    landed = [decode(list(physics.messages([f"/uav/{u}/state"]))[-1]).z for u in (1, 2, 3)]
+    unmet = []
+    for uav in (1, 2, 3):
+        for kind in ("armed", "takeoff", "flying", "landing", "disarmed"):
+            if (kind, uav) not in kinds:
+                unmet.append(f"UAV {uav}: no {kind!r} event")
+    for row in summary["uavs"]:
+        if row["rms_tracking_m"] > 0.2 or row["rms_formation_m"] > 0.1:
+            unmet.append(f"UAV {row['uav']} (telemetry): tracking {row['rms_tracking_m']:.3f} "
+                         f"m, formation {row['rms_formation_m']:.3f} m")
+    for row in truth:
+        if row["rms_tracking_m"] > 0.2 or row["rms_formation_m"] > 0.1:
+            unmet.append(f"UAV {row['uav']} (truth): tracking {row['rms_tracking_m']:.3f} m, "
+                         f"formation {row['rms_formation_m']:.3f} m")
+    unmet += [f"UAV {u}: not on the ground when the SITLs stopped (z = {z:.2f} m)"
+              for u, z in enumerate(landed, start=1) if z > 0.1]
+    assert len(truth) == 3 and not unmet, "\n".join(unmet)
