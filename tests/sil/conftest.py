@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -28,3 +29,22 @@ def run_id(procs: Processes, request: pytest.FixtureRequest) -> str:
     value = unique_run_id("".join(c if c.isalnum() else "-" for c in tag))
     procs.run_ids.append(value)
     return value
+
+
+def _binary(config: pytest.Config) -> Path | None:
+    explicit = config.getoption("--arducopter")
+    named = explicit or os.environ.get("SIL_ARDUCOPTER")
+    return Path(named) if named else None
+
+
+@pytest.fixture(scope="module")
+def arducopter(request: pytest.FixtureRequest) -> Path:
+    """The ArduCopter SITL binary (``pytest --arducopter PATH`` or ``$SIL_ARDUCOPTER``); the
+    test is skipped, saying so, when neither names one."""
+    binary = _binary(request.config)
+    if binary is None:
+        pytest.skip("no ArduCopter SITL binary: set SIL_ARDUCOPTER or pass --arducopter PATH "
+                    "(CI has ../shared/ardupilot/arducopter)")
+    if not (binary.is_file() and os.access(binary, os.X_OK)):
+        pytest.fail(f"{binary} (SIL_ARDUCOPTER / --arducopter) is not an executable")
+    return binary

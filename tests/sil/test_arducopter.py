@@ -42,23 +42,6 @@ SPEEDUP = 5
 FLY_PARAMS = ("--param", "GUID_OPTIONS=8", "--param", "ARMING_CHECK=0")
 
 
-def _binary(config: pytest.Config) -> Path | None:
-    explicit = config.getoption("--arducopter")
-    named = explicit or os.environ.get("SIL_ARDUCOPTER")
-    return Path(named) if named else None
-
-
-@pytest.fixture(scope="module")
-def arducopter(request: pytest.FixtureRequest) -> Path:
-    binary = _binary(request.config)
-    if binary is None:
-        pytest.skip("no ArduCopter SITL binary: set SIL_ARDUCOPTER or pass --arducopter PATH "
-                    "(CI has ../shared/ardupilot/arducopter)")
-    if not (binary.is_file() and os.access(binary, os.X_OK)):
-        pytest.fail(f"{binary} (SIL_ARDUCOPTER / --arducopter) is not an executable")
-    return binary
-
-
 def free_instances(count: int) -> int:
     """A first SITL ``--instance`` whose ports (5760 + 10 I .. + 9) are free for ``count``."""
     for first in range(40, 400, count):
