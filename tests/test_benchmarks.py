@@ -57,3 +57,19 @@ def test_transport_floor_times_real_round_trips_on_any_core_and_on_one() -> None
         row = transport_floor.round_trip(count=200, one_core=one_core)
         assert row["count"] == 200 and 0.0 < row["round_trip_us"] < 1e6 and row["cpu_us"] > 0.0
     assert os.sched_getaffinity(0) == before  # the pin is undone
+
+
+def test_authentication_cost_times_the_round_trip_before_and_with_tags() -> None:
+    """Both variants really cross a process boundary (the far side checks the tags and would
+    exit on a bad one, so the authenticated variant cannot silently skip them)."""
+    from sil.bench import transport_floor
+
+    figures = transport_floor.authentication_cost(count=200, blocks=2)
+    assert figures["count"] == 200
+    assert 0.0 < figures["plain_us"] < 1e6 and 0.0 < figures["authenticated_us"] < 1e6
+    assert figures["added_us"] == figures["authenticated_us"] - figures["plain_us"]
+    assert 0.0 < figures["check_us"] < 1e3
+    share = transport_floor.tick_cost_us(figures, 3)
+    assert share >= 2 * figures["check_us"]
+    line = transport_floor.describe_authentication(figures, 2000.0, 3)
+    assert "with tags" in line and "% of a 3-UAV tick of 2000 µs" in line

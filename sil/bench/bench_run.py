@@ -15,10 +15,14 @@ Measured in one run, on this machine:
   process;
 - what bounds a tick on this machine: a bare Zenoh round trip between two processes (on any
   core, and both on one core: :mod:`sil.bench.transport_floor`), and the lockstep loop alone
-  (world and 1 or 3 controllers, no recorder, no supervisor).
+  (world and 1 or 3 controllers, no recorder, no supervisor);
+- what authentication costs (:func:`sil.bench.transport_floor.authentication_cost`): the round
+  trip before it (the claim in clear) and with the tags, alternating, and the world's checks of
+  the further controllers, as a share of the distributed run's tick.
 
 Targets (2-core machine): Case 2 with 3 UAVs at >= 50x real time excluding start-up, distributed
-within 3x of in-process, start-up <= 3 s, 24 UAVs at >= 5x real time.
+within 3x of in-process, start-up <= 3 s, 24 UAVs at >= 5x real time, authentication <= 5 % of
+a 3-UAV tick.
 """
 
 from __future__ import annotations
@@ -41,6 +45,8 @@ TARGET_REALTIME_FACTOR = 50.0
 TARGET_DISTRIBUTED_RATIO = 3.0
 TARGET_STARTUP_S = 3.0
 TARGET_REALTIME_FACTOR_24 = 5.0
+#: Authenticating commands and states (issue 15) may cost this share of a 3-UAV tick.
+TARGET_AUTHENTICATION_SHARE = 0.05
 
 
 def _rss_kib(pid: int) -> int:
@@ -325,10 +331,13 @@ def run(scaling: Sequence[int] = (3, 6, 12, 24), scaling_duration_s: float = 20.
         floor = {
             "transport": [transport_floor.round_trip(one_core=one) for one in (False, True)],
             "lockstep": [lockstep_floor(n, 2, duration_s) for n in (1, 3)],
+            "authentication": transport_floor.authentication_cost(),
         }
         table = [main] + [distributed(n, 2, scaling_duration_s, log_dir) for n in scaling if n != 3]
     ratio = main["flight_s"] / reference["flight_s"]
     largest = max(table, key=lambda row: row["n_uavs"])
+    authentication = transport_floor.tick_cost_us(floor["authentication"], 3) / (
+        1e3 * main["tick_ms"])
     checks = {
         f"3 UAVs >= {TARGET_REALTIME_FACTOR:g}x real time": main["realtime_factor"]
         >= TARGET_REALTIME_FACTOR,
@@ -338,6 +347,8 @@ def run(scaling: Sequence[int] = (3, 6, 12, 24), scaling_duration_s: float = 20.
         f"{largest['n_uavs']} UAVs >= {TARGET_REALTIME_FACTOR_24:g}x real time": largest[
             "realtime_factor"
         ] >= TARGET_REALTIME_FACTOR_24,
+        f"authentication <= {100 * TARGET_AUTHENTICATION_SHARE:g} % of a 3-UAV tick":
+        authentication <= TARGET_AUTHENTICATION_SHARE,
     }
     return {"main": main, "in_process": reference, "compute": compute, "floor": floor,
             "ratio": ratio, "table": table, "checks": checks}
@@ -377,6 +388,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     for row in figures["floor"]["lockstep"]:
         print(f"    world + {row['n_uavs']} controller(s), no recorder: {row['tick_ms']:.3f} ms "
               f"per tick, {row['realtime_factor']:.1f}x real time")
+    print("    " + transport_floor.describe_authentication(figures["floor"]["authentication"],
+                                                         1e3 * m["tick_ms"], m["n_uavs"]))
     print()
     print(f" UAVs  ticks  ms/tick  x real time  controller RSS MiB  "
           f"CPU ms/tick: world  recorder  per controller   (flight {args.scaling_duration:g} s "

@@ -91,6 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "default: one process per UAV over Zenoh)")
     run.add_argument("--log", type=Path, default=None, metavar="PATH",
                      help="MCAP log to write (default: logs/<run id>.mcap)")
+    run.add_argument("--force", action="store_true",
+                     help="overwrite the log if it exists (default: refuse)")
     run.add_argument("--run-id", type=run_id, default=None, metavar="ID",
                      help="run id: 1-64 letters, digits, '_' or '-' (default: scenario, "
                           "controller, time)")
@@ -139,6 +141,8 @@ def build_parser() -> argparse.ArgumentParser:
     world.add_argument("--log", type=Path, default=None, metavar="PATH",
                        help="with --autopilot-physics: the MCAP log to write (default: "
                             "logs/<run id>.mcap)")
+    world.add_argument("--force", action="store_true",
+                       help="with --log: overwrite it if it exists (default: refuse)")
     world.add_argument("--wait-for", action="append", default=[], choices=("gcs",),
                        help="also wait for this process before the first tick (repeatable; "
                             "default: none)")
@@ -152,6 +156,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_client_arguments(rec, run_required=True)
     rec.add_argument("--log", type=Path, required=True, metavar="PATH",
                      help="MCAP file to write (required)")
+    rec.add_argument("--force", action="store_true",
+                     help="overwrite the log if it exists (default: refuse)")
     rec.add_argument("--command-line", default=None, metavar="TEXT",
                      help="command line to store in the log (default: this one)")
     rec.add_argument("--quiet", action="store_true",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -75,14 +76,22 @@ def run_id(text: str) -> str:
     return text
 
 
-def check_log_path(path: Path) -> None:
-    """Fail early, with the reason, when the log ``path`` cannot be written."""
+def check_log_path(path: Path, force: bool = False) -> None:
+    """Fail early, with the reason, when the log ``path`` cannot be written, or exists and
+    ``force`` (``--force``) was not given; creates nothing but its directory."""
+    if path.is_dir():
+        raise UsageError(f"cannot write the log {path}: it is a directory")
+    if path.exists() and not force:
+        raise UsageError(f"the log {path} exists: give another --log, or --force to "
+                         "overwrite it")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "ab"):
-            pass
     except OSError as exc:
         raise UsageError(f"cannot write the log {path}: {exc.strerror or exc}") from None
+    writable = (os.access(path, os.W_OK) if path.exists()
+                else os.access(path.parent, os.W_OK | os.X_OK))
+    if not writable:
+        raise UsageError(f"cannot write the log {path}: permission denied")
 
 
 def check_config(path: Path | None) -> None:

@@ -106,6 +106,8 @@ def add_fly_commands(sub: Any) -> None:
     _add_pilot_options(fly)
     fly.add_argument("--log", type=Path, default=None, metavar="PATH",
                      help="MCAP log to write (default: logs/<run id>.mcap)")
+    fly.add_argument("--force", action="store_true",
+                     help="overwrite the log if it exists (default: refuse)")
     fly.add_argument("--run-id", type=run_id, default=None, metavar="ID",
                      help="run id: 1-64 letters, digits, '_' or '-' (default: generated)")
     fly.add_argument("--json", action="store_true",
@@ -174,7 +176,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
                          "climb-rate")
     spec = _fly_spec(args)
     log_path = args.log if args.log is not None else Path("logs") / f"{spec.run_id}.mcap"
-    check_log_path(log_path)
+    check_log_path(log_path, args.force)
     try:
         outcome = fly_formation(spec, args.autopilot, log_path, ["sil", *sys.argv[1:]],
                                 _pilot_args(args))

@@ -75,7 +75,7 @@ def serve_autopilot_physics(args: argparse.Namespace, spec: RunSpec,
             )
         except PhysicsError as exc:
             raise UsageError(str(exc)) from None
-        check_log_path(log_path)  # after the ports: a busy one leaves no empty log behind
+        check_log_path(log_path, args.force)  # after the ports: a busy one leaves no log
         log = open_run_log(log_path, spec, metadata)
         print(f"ready udp/127.0.0.1:{server.ports[0]} {spec.run_id}", flush=True)
         for uav, port in enumerate(server.ports, start=1):

@@ -156,7 +156,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         args.duration = args.duration or math.inf  # until --duration or Ctrl-C
     spec = build_spec(args, args.run_id)
     log_path = args.log if args.log is not None else Path("logs") / f"{spec.run_id}.mcap"
-    check_log_path(log_path)
+    check_log_path(log_path, args.force)
     if args.listen is not None and not args.listen.startswith(("tcp/", "tls/", "quic/")):
         raise UsageError(f"--listen takes a Zenoh endpoint such as tcp/127.0.0.1:7447, "
                          f"got {args.listen!r}")
@@ -313,7 +313,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     from sil.run.transport import TransportError
 
     check_config(args.zenoh_config)
-    check_log_path(args.log)
+    check_log_path(args.log, args.force)
     command_line = args.command_line.split() if args.command_line else ["sil", *sys.argv[1:]]
     node = RecorderNode(args.log, [args.connect], args.run, run_metadata(command_line),
                         args.zenoh_config)
@@ -334,6 +334,7 @@ def cmd_gcs(args: argparse.Namespace) -> int:
     """``sil gcs``: follow a run and stream it to ground stations until the world is gone."""
     import zenoh
 
+    from sil.run.authentication import claim_observer_role
     from sil.run.runspec import RunSpec
     from sil.run.transport import Keys, TransportError, open_session
 
@@ -348,6 +349,10 @@ def cmd_gcs(args: argparse.Namespace) -> int:
         if not replies:
             raise UsageError(f"run {args.run} not found at {args.connect}")
         spec = RunSpec.from_json(bytes(replies[0].payload))
+        try:
+            grant = claim_observer_role(session, keys, "observer/gcs")
+        except RuntimeError as exc:
+            raise UsageError(str(exc)) from None
         bridge = open_gcs_bridge(args, spec)
         gone = threading.Event()
 
@@ -357,7 +362,7 @@ def cmd_gcs(args: argparse.Namespace) -> int:
 
         watch = session.liveliness().declare_subscriber(keys.alive("world"), on_world,
                                                          history=True)
-        bridge.subscribe(session, keys)
+        bridge.subscribe(session, keys, grant)
         token = session.liveliness().declare_token(keys.alive("gcs"))
         signal.signal(signal.SIGTERM, lambda *_: gone.set())
         try:

@@ -1,17 +1,21 @@
-"""The recorder process (``sil record``): everything under ``sil/<run>/**`` into one MCAP file.
+"""The recorder process (``sil record``): a run's authenticated traffic into one MCAP file.
 
 Like ``ros2 bag record``, it is just another subscriber.  Bundles (:mod:`sil.run.messages`) are
-recorded as the topics they carry.  It finalises the file when the run
-ends, on SIGINT or SIGTERM, and leaves a file readable up to its last chunk if it is killed.
+recorded as the topics they carry.  It claims the recorder's role from the world (once per run),
+which hands it the world key and the report secret (:mod:`sil.run.authentication`): it writes
+the world's bundles whose state tag checks and each controller's whose report tag checks, and
+nothing else; what fails is counted and logged as an ``unauthenticated`` event, one per burst.
+It finalises the file when the run ends, on SIGINT or SIGTERM, and leaves a file readable up to
+its last chunk if it is killed.
 """
 
 from __future__ import annotations
 
 import queue
-import re
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
@@ -19,14 +23,19 @@ import zenoh
 
 from sil.logs.recording import FlightRecorder
 from sil.logs.tick_log import TickOrderedLog
+from sil.run.authentication import (
+    ObserverGrant,
+    RejectionCounter,
+    authentic,
+    claim_observer_role,
+)
 from sil.run.messages import RunEvent
-from sil.run.protocol import split_bundle, split_state_batch
+from sil.run.protocol import event_payload, split_bundle, split_state_batch
 from sil.run.runspec import RunSpec
-from sil.run.transport import Keys, open_session, unpack_tick
+from sil.run.transport import Keys, open_session
 
 __all__ = ["RecorderNode", "open_run_log"]
 
-_CONTROLLER_KEY = re.compile(r"uav/[0-9]+/tick")
 
 
 def open_run_log(
@@ -114,29 +123,32 @@ class RecorderNode:
         session = open_session("client", connect=self.connect, config_file=self.zenoh_config)
         try:
             spec = self._spec(session)
+            grant = claim_observer_role(session, self.keys, "recorder")
             log = open_run_log(self.path, spec, self.metadata)
             try:
-                return self._record(session, log)
+                return self._record(session, log, spec, grant)
             finally:
                 log.close()
         finally:
             session.close()
 
-    def _record(self, session: zenoh.Session, log: TickOrderedLog) -> int:
+    def _record(self, session: zenoh.Session, log: TickOrderedLog, spec: RunSpec,
+                grant: ObserverGrant) -> int:
         keys = self.keys
+        period = spec.tuning_object().translational_period_s
+        rejections = RejectionCounter()
 
         def on_sample(sample: zenoh.Sample) -> None:
-            key = keys.relative(str(sample.key_expr))
-            if key == "world" or _CONTROLLER_KEY.fullmatch(key):
-                try:
-                    parts = split_bundle(bytes(sample.payload))
-                except Exception:  # not a bundle (protobuf raises DecodeError): not recorded
-                    return
-                for part in parts:
-                    self._inbox.put(part)
+            found = authentic(keys, grant, spec.n_uavs, sample)
+            if found is None:
+                self._inbox.put(("unauthenticated", -1, str(sample.key_expr).encode()))
                 return
-            tick, _ = unpack_tick(bytes(sample.attachment) if sample.attachment else None)
-            self._inbox.put((key, tick, bytes(sample.payload)))
+            try:
+                parts = split_bundle(found[2])
+            except Exception:  # authentic but not a bundle (protobuf raises DecodeError)
+                return
+            for part in parts:
+                self._inbox.put(part)
 
         def on_world(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.DELETE:
@@ -155,6 +167,15 @@ class RecorderNode:
                 if topic == "world-lost":
                     self._say("sil record: the world is gone; closing the log")
                     return 3
+                if topic == "unauthenticated":
+                    # Logged at the last authentic tick: a forged message's own tick is not.
+                    source = keys.relative(payload.decode(errors="replace"))[:80]
+                    if rejections.note(source, time.monotonic()):
+                        text = f"{source}: a message failing authentication, not recorded " \
+                               "(burst begins)"
+                        log.add(last_tick, "event",
+                                event_payload(last_tick * period, "unauthenticated", text))
+                    continue
                 if tick < 0:
                     continue  # not a run message (no tick attachment)
                 if topic == "clock":
@@ -171,6 +192,11 @@ class RecorderNode:
         finally:
             subscriber.undeclare()
             world.undeclare()
+            if rejections.totals:
+                counts = rejections.summary()
+                self._say(f"sil record: not recorded, failing authentication: {counts}")
+                log.add(last_tick, "event", event_payload(
+                    last_tick * period, "unauthenticated", f"not recorded: {counts}"))
             log.close()
             token.undeclare()
 

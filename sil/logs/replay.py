@@ -7,6 +7,9 @@ configuration, holds the world's liveliness token, and publishes the log's raw t
 controller's (``attitude_target``, ``diag``, ``timing``, ``heartbeat``) in a bundle on
 ``uav/<i>/tick``.  States go out as the log holds them, one ``uav/<i>/state`` part per UAV, not
 as the live run's ``states`` batch.  So ``sil record`` (or any subscriber) sees the flight again.
+As the world does, it makes the run's world key and report secret, grants them to the recorder
+and to observers (``claim/recorder``, ``claim/observer/<role>``, each once) and tags every
+bundle (:mod:`sil.run.authentication`); it grants no UAV: nothing flies a replay.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from dataclasses import dataclass
 import zenoh
 
 from sil.logs.reader import LogContents, LogError
+from sil.run.authentication import TAG_SIZE, ObserverRoles, new_key, report_key, tag
 from sil.run.protocol import bundle_payload
 from sil.run.runspec import RunSpec
 from sil.run.transport import Keys, pack_tick
@@ -103,12 +107,32 @@ class Replayer:
             f"{self.keys.root}/info",
             lambda query: query.reply(str(query.key_expr), self.spec.to_json().encode()),
         )
+        self._world_key, self._report_secret = new_key(), new_key()
+        self._roles = ObserverRoles(self._world_key, self._report_secret)
+        self._claims = session.declare_queryable(f"{self.keys.root}/claim/**", self._on_claim)
         self._token = session.liveliness().declare_token(self.keys.alive("world"))
 
+    def _on_claim(self, query: zenoh.Query) -> None:
+        role = self.keys.relative(str(query.key_expr)).removeprefix("claim/")
+        reply = (self._roles.grant(role) if role == "recorder" or role.startswith("observer/")
+                 else {"granted": False, "reason": "a replay has no vehicle to fly"})
+        query.reply(str(query.key_expr), json.dumps(reply).encode())
+
+    def _tags(self, key: str, tick: int, payload: bytes) -> bytes:
+        """The world's state tag, or a controller's (no command tag: nothing flies a replay)
+        zeros and report tag."""
+        run = self.keys.run_id
+        if key == self.keys.world:
+            return tag(self._world_key, "state", run, 0, tick, payload)
+        uav = int(key.split("/")[-2])
+        return bytes(TAG_SIZE) + tag(report_key(self._report_secret, uav), "report", run, uav,
+                                     tick, payload)
+
     def close(self) -> None:
-        """Withdraw the info queryable and the liveliness token."""
+        """Withdraw the queryables and the liveliness token."""
         time.sleep(0.2)  # let the last samples leave before the token goes
         self._token.undeclare()
+        self._claims.undeclare()
         self._queryable.undeclare()
 
     def _publisher(self, key: str) -> zenoh.Publisher:
@@ -155,7 +179,9 @@ class Replayer:
                 break
             tick = round(time_ns / self.period_ns)
             for key, parts in bundles:
-                self._publisher(key).put(bundle_payload(parts), attachment=pack_tick(tick))
+                payload = bundle_payload(parts)
+                self._publisher(key).put(payload,
+                                         attachment=pack_tick(tick, self._tags(key, tick, payload)))
                 if tap is not None:
                     tap(parts)
                 stats.bundles += 1

@@ -15,6 +15,7 @@ import numpy as np
 import zenoh
 
 from bridge.gcs import GcsTelemetry
+from sil.run.authentication import ObserverGrant, authentic
 from sil.run.messages import MavlinkFrame
 from sil.run.protocol import decode_state, decode_state_batch, split_bundle
 from sil.run.transport import Keys
@@ -36,6 +37,7 @@ class GcsBridge:
 
     def __init__(self, telemetry: GcsTelemetry, n_uavs: int) -> None:
         self.telemetry, self.n_uavs = telemetry, n_uavs
+        self.rejected = 0  # bundles dropped: their tag did not check
         self._targets: list[bytes | None] = [None] * n_uavs
         self._pending: dict[int, tuple[float, np.ndarray, list[bool], set[int]]] = {}
         self._lock = threading.Lock()
@@ -74,12 +76,18 @@ class GcsBridge:
         for old in [k for k in self._pending if k < tick - 8]:
             del self._pending[old]  # a UAV's state that never came (filtered out, lost)
 
-    def subscribe(self, session: zenoh.Session, keys: Keys) -> None:
-        """Follow the run ``keys`` on ``session`` (the world's and the controllers' bundles)."""
+    def subscribe(self, session: zenoh.Session, keys: Keys, grant: ObserverGrant) -> None:
+        """Follow the run ``keys`` on ``session`` (the world's and the controllers' bundles,
+        those whose tags check under ``grant``'s keys; the rest is counted in
+        :attr:`rejected`)."""
 
         def on_bundle(sample: zenoh.Sample) -> None:
+            found = authentic(keys, grant, self.n_uavs, sample)
+            if found is None:
+                self.rejected += 1
+                return
             try:
-                parts = split_bundle(bytes(sample.payload))
+                parts = split_bundle(found[2])
             except Exception:  # not a bundle (protobuf raises DecodeError): ignored
                 return
             self.feed(parts)

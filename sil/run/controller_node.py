@@ -9,7 +9,6 @@ when the world disappears.
 
 from __future__ import annotations
 
-import json
 import queue
 import signal
 import sys
@@ -19,11 +18,12 @@ from pathlib import Path
 
 import zenoh
 
+from sil.run.authentication import ControllerGrant, GrantError, parse_reply, tag, verify
 from sil.run.lockstep import ControllerCore
 from sil.run.messages import RunEvent
 from sil.run.protocol import bundle_payload, decode_state_batch, split_bundle
 from sil.run.runspec import RunSpec
-from sil.run.transport import Keys, TransportError, open_session, pack_tick
+from sil.run.transport import Keys, TransportError, open_session, pack_tick, unpack_tick
 
 __all__ = ["ControllerError", "ControllerNode", "discover_run"]
 
@@ -89,28 +89,38 @@ class ControllerNode:
         finally:
             session.close()
 
-    def _claim(self, session: zenoh.Session, keys: Keys) -> tuple[bytes, RunSpec]:
+    def _claim(self, session: zenoh.Session, keys: Keys) -> tuple[ControllerGrant, RunSpec]:
         for reply in session.get(keys.claim(self.uav), timeout=10.0):
             if reply.ok is None:
                 raise ControllerError(f"claim of UAV {self.uav} failed: {reply.err.payload}")
-            answer = json.loads(bytes(reply.ok.payload))
+            answer = parse_reply(bytes(reply.ok.payload))
             if not answer.get("granted"):
                 raise ControllerError(f"claim of UAV {self.uav} refused: {answer.get('reason')}")
-            return bytes.fromhex(answer["claim"]), RunSpec.from_json(answer["spec"])
+            try:
+                return ControllerGrant.from_reply(answer), RunSpec.from_json(answer["spec"])
+            except (GrantError, KeyError, TypeError, ValueError) as exc:
+                raise ControllerError(f"claim of UAV {self.uav}: a malformed grant "
+                                      f"({exc})") from None
         raise ControllerError(f"no answer to the claim of UAV {self.uav}: is the world there?")
 
     def _run(self, session: zenoh.Session) -> int:
         run_id = self.run_id or discover_run(session)
         keys = Keys(run_id)
-        claim, spec = self._claim(session, keys)
+        grant, spec = self._claim(session, keys)
+        forged = [0]  # world bundles dropped: their state tag did not check under W
         core = ControllerCore(
             self.uav, spec.n_uavs, spec.scenario(), spec.tuning_object(),
             spec.controller, spec.solver,  # type: ignore[arg-type]
         )
 
         def on_world(bundle: zenoh.Sample) -> None:
+            payload = bytes(bundle.payload)
+            tick, tags = unpack_tick(bytes(bundle.attachment) if bundle.attachment else None)
+            if not verify(tags, grant.world_key, "state", run_id, 0, tick, payload):
+                forged[0] += 1
+                return
             try:
-                parts = split_bundle(bytes(bundle.payload), nested=False)
+                parts = split_bundle(payload, nested=False)
             except Exception:  # not a bundle (protobuf raises DecodeError): ignored
                 return
             for topic, _, payload in parts:
@@ -155,12 +165,15 @@ class ControllerNode:
                 # Lockstep sends tick k + 1 only after our answer to k; in realtime a tick that
                 # never arrived is skipped, not waited for.
                 publications = core.on_state_batch(tick, states)
-                publisher.put(
-                    bundle_payload((pub.topic, tick, pub.payload) for pub in publications),
-                    attachment=pack_tick(tick, claim),
-                )
+                payload = bundle_payload((pub.topic, tick, pub.payload) for pub in publications)
+                tags = (tag(grant.command_key, "command", run_id, self.uav, tick, payload)
+                        + tag(grant.report_key, "report", run_id, self.uav, tick, payload))
+                publisher.put(payload, attachment=pack_tick(tick, tags))
                 next_tick = tick + 1
         finally:
+            if forged[0]:
+                self._say(f"sil controller {self.uav}: dropped {forged[0]} world messages "
+                          "failing authentication")
             token.undeclare()
             for handle in handles:
                 handle.undeclare()

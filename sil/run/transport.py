@@ -30,7 +30,7 @@ __all__ = [
 
 RUN_ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 _TICK = struct.Struct("<Q")
-_TICK_CLAIM = struct.Struct("<Q16s")
+_ATTACHMENT_SIZES = (_TICK.size, _TICK.size + 16, _TICK.size + 32)
 
 
 class TransportError(RuntimeError):
@@ -88,23 +88,19 @@ def open_session(
         ) from None
 
 
-def pack_tick(tick: int, claim: bytes = b"") -> bytes:
-    """Attachment carrying the tick number (and, for commands, the UAV claim)."""
-    if claim:
-        return _TICK_CLAIM.pack(tick, claim)
-    return _TICK.pack(tick)
+def pack_tick(tick: int, tags: bytes = b"") -> bytes:
+    """Attachment carrying the tick number and the message's authentication tags
+    (:mod:`sil.run.authentication`: the world's state tag; a controller's command and report
+    tags)."""
+    return _TICK.pack(tick) + tags
 
 
 def unpack_tick(attachment: bytes | None) -> tuple[int, bytes]:
-    """``(tick, claim)`` from an attachment; ``(-1, b"")`` when there is none or it is malformed."""
-    if attachment is None:
+    """``(tick, tags)`` from an attachment; ``(-1, b"")`` when there is none or it is
+    malformed (tags are 0, 1 or 2 tags of 16 bytes)."""
+    if attachment is None or len(attachment) not in _ATTACHMENT_SIZES:
         return -1, b""
-    if len(attachment) == _TICK_CLAIM.size:
-        tick, claim = _TICK_CLAIM.unpack(attachment)
-        return int(tick), claim
-    if len(attachment) == _TICK.size:
-        return int(_TICK.unpack(attachment)[0]), b""
-    return -1, b""
+    return int(_TICK.unpack_from(attachment)[0]), bytes(attachment[_TICK.size:])
 
 
 @dataclass(frozen=True)

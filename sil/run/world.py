@@ -12,7 +12,6 @@ it enters failsafe.
 from __future__ import annotations
 
 import json
-import os
 import queue
 import signal
 import sys
@@ -24,6 +23,15 @@ from pathlib import Path
 
 import zenoh
 
+from sil.run.authentication import (
+    ControllerGrant,
+    ObserverRoles,
+    RejectionCounter,
+    new_key,
+    report_key,
+    tag,
+    verify,
+)
 from sil.run.lockstep import Publication, WorldCore
 from sil.run.protocol import NESTED_BUNDLE, bundle_payload, split_bundle
 from sil.run.runspec import RunSpec
@@ -53,7 +61,7 @@ class WorldOptions:
 
 @dataclass
 class _Claims:
-    granted: dict[int, bytes] = field(default_factory=dict)
+    granted: dict[int, bytes] = field(default_factory=dict)  # UAV -> its command key K_i
     alive: set[int] = field(default_factory=set)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -82,6 +90,10 @@ class WorldServer:
         self._say = say or (lambda text: print(text, file=sys.stderr, flush=True))
         self._inbox: queue.SimpleQueue[tuple[str, object]] = queue.SimpleQueue()
         self._claims = _Claims()
+        # W and R (sil.run.authentication): made here, sent only in grants' private replies.
+        self._world_key, self._report_secret = new_key(), new_key()
+        self._observers = ObserverRoles(self._world_key, self._report_secret, options.wait_for)
+        self._rejections = RejectionCounter()
         self._stop = threading.Event()
         self._failed = ""  # set (with the reason) when --fail-fast ends the run
         self._recorder_alive = threading.Event()
@@ -96,9 +108,15 @@ class WorldServer:
 
     # ------------------------------------------------------------------ zenoh callbacks
     def _on_claim(self, query: zenoh.Query) -> None:
+        """``claim/<i>``: UAV i's controller (K_i, P_i, W); ``claim/recorder`` and
+        ``claim/observer/<role>`` (a role the world waits for): W and R.  Each once."""
         key = str(query.key_expr)
+        what = self.keys.relative(key).removeprefix("claim/")
+        if what == "recorder" or what.startswith("observer/"):
+            query.reply(key, json.dumps(self._grant_role(what)).encode())
+            return
         try:
-            uav = int(key.rsplit("/", 1)[1])
+            uav = int(what)
         except ValueError:
             query.reply_err(b"bad claim key")
             return
@@ -109,27 +127,46 @@ class WorldServer:
             elif uav in self._claims.granted:
                 reply = {"granted": False, "reason": f"UAV {uav} already has a controller"}
             else:
-                claim = os.urandom(16)
+                claim = new_key()
                 self._claims.granted[uav] = claim
-                reply = {"granted": True, "claim": claim.hex(), "spec": self.spec.to_json()}
+                grant = ControllerGrant(claim, report_key(self._report_secret, uav),
+                                        self._world_key)
+                reply = {"granted": True, **grant.to_reply(), "spec": self.spec.to_json()}
         if not reply["granted"]:
             self._inbox.put(("refused", (uav, str(reply["reason"]))))
         query.reply(key, json.dumps(reply).encode())
+
+    def _grant_role(self, role: str) -> dict[str, object]:
+        reply = self._observers.grant(role)
+        if not reply["granted"]:
+            self._inbox.put(("refused", (0, str(reply["reason"]))))
+        return reply
 
     def _on_info(self, query: zenoh.Query) -> None:
         query.reply(str(query.key_expr), self.spec.to_json().encode())
 
     def _on_command(self, sample: zenoh.Sample) -> None:
+        """A controller's bundle: flown only when its command tag checks under K_i."""
         try:
             uav = int(str(sample.key_expr).split("/")[-2])
-            parts = split_bundle(bytes(sample.payload))
-        except Exception:  # a bad key or not a bundle (protobuf raises DecodeError): ignored
+        except ValueError:  # not uav/<i>/tick
             return
-        tick, claim = unpack_tick(bytes(sample.attachment) if sample.attachment else None)
+        payload = bytes(sample.payload)
+        tick, tags = unpack_tick(bytes(sample.attachment) if sample.attachment else None)
+        with self._claims.lock:
+            key = self._claims.granted.get(uav)
+        if tick < 0 or not verify(tags[:16], key, "command", self.keys.run_id, uav, tick,
+                                  payload):
+            self._inbox.put(("forged", f"UAV {uav} commands"))
+            return
+        try:
+            parts = split_bundle(payload)
+        except Exception:  # authentic but not a bundle (protobuf raises DecodeError): ignored
+            return
         target = f"uav/{uav}/attitude_target"
-        for topic, _, payload in parts:
+        for topic, _, part in parts:
             if topic == target:
-                self._inbox.put(("command", (uav, tick, claim, payload)))
+                self._inbox.put(("command", (uav, tick, part)))
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         role = self.keys.relative(str(sample.key_expr)).removeprefix("alive/")
@@ -195,12 +232,12 @@ class WorldServer:
         def on_command(uav: int, frame: bytes) -> None:
             tick = core.tick
             payload = MavlinkFrame(tick=tick, uav=uav, frame=frame).SerializeToString()
-            self._inbox.put(("command", (uav, tick, self._claims.granted[uav], payload)))
+            self._inbox.put(("command", (uav, tick, payload)))  # its link holds the claim
 
         for uav in range(1, self.spec.n_uavs + 1):
             core.set_grounded(uav, True)
             with self._claims.lock:
-                self._claims.granted[uav] = os.urandom(16)
+                self._claims.granted[uav] = new_key()  # no Zenoh controller can claim it
             self._links.append(VehicleLink(
                 uav, vehicle_endpoint(self.options.mavlink, uav), core.period_s,
                 on_arm, on_command, parameters=parameters, origin_m=origins[uav - 1],
@@ -216,7 +253,7 @@ class WorldServer:
         self, session: zenoh.Session, keys: Keys, spec: RunSpec, ready: Callable[[], None] | None
     ) -> int:
         handles = [
-            session.declare_queryable(f"{keys.root}/claim/*", self._on_claim),
+            session.declare_queryable(f"{keys.root}/claim/**", self._on_claim),
             session.declare_queryable(f"{keys.root}/info", self._on_info),
             session.declare_subscriber(keys.all_controllers, self._on_command),
             session.liveliness().declare_subscriber(
@@ -235,7 +272,9 @@ class WorldServer:
                 parts.insert(0, (NESTED_BUNDLE, tick, carried))
                 self._carried = []
             if parts:
-                publisher.put(bundle_payload(parts), attachment=pack_tick(tick))
+                payload = bundle_payload(parts)
+                state_tag = tag(self._world_key, "state", keys.run_id, 0, tick, payload)
+                publisher.put(payload, attachment=pack_tick(tick, state_tag))
 
         token = session.liveliness().declare_token(keys.alive("world"))
         if ready is not None:
@@ -268,7 +307,7 @@ class WorldServer:
                 publish(0, early)
                 return True
             for kind, item in self._drain(timeout=0.05):
-                if kind == "refused":
+                if kind in ("refused", "forged"):
                     self._handle(kind, item, 0, {}, {}, hold)
         if not self._stop.is_set():
             with self._claims.lock:
@@ -365,12 +404,7 @@ class WorldServer:
     ) -> None:
         core = self.core
         if kind == "command":
-            uav, tick, claim, payload = item  # type: ignore[misc]
-            with self._claims.lock:
-                owner = self._claims.granted.get(uav)
-            if owner is None or claim != owner:
-                publish(k, [core.event("command_refused", "command without this UAV's claim", uav)])
-                return
+            uav, tick, payload = item  # type: ignore[misc]
             if tick == k:
                 commands[uav] = payload
             elif tick < k and self.spec.realtime_factor is not None:
@@ -391,8 +425,14 @@ class WorldServer:
             publish(k, [core.event("armed" if armed else "disarmed", "MAVLink vehicle link", uav)])
         elif kind == "refused":
             uav, reason = item  # type: ignore[misc]
-            self._say(f"sil world: refused a second controller: {reason}")
+            self._say(f"sil world: refused a claim: {reason}")
             publish(k, [core.event("claim_refused", reason, uav)])
+        elif kind == "forged":
+            source = str(item)
+            if self._rejections.note(source, time.monotonic()):  # one event per burst
+                self._say(f"sil world: dropped {source} failing authentication")
+                publish(k, [core.event("unauthenticated", f"{source} failing authentication "
+                                                          "dropped (burst begins)")])
 
     def _finish(self, publish: Callable[[int, list[Publication]], None], status: int) -> None:
         for link in self._links:
@@ -400,6 +440,10 @@ class WorldServer:
                 counts = ", ".join(f"{why} {n}" for why, n in sorted(link.drops.items()))
                 self._say(f"sil world: UAV {link.uav} MAVLink link dropped: {counts}")
                 publish(self.core.tick, [self.core.event("link_drops", counts, link.uav)])
+        if self._rejections.totals:
+            counts = self._rejections.summary()
+            self._say(f"sil world: dropped, failing authentication: {counts}")
+            publish(self.core.tick, [self.core.event("unauthenticated", f"dropped: {counts}")])
         text = {0: "completed", 1: "stopped", 130: "interrupted"}.get(status, "failed")
         publish(self.core.tick, [self.core.event("end", text)])
         if self._recorder_alive.is_set():

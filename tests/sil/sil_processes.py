@@ -107,13 +107,18 @@ class Processes:
     run_ids: list[str] = field(default_factory=list)
 
     def start(self, name: str, *args: str) -> Proc:
-        """Start ``python -m sil.cli ARGS`` in the repository root."""
+        """Start ``python -m sil.cli ARGS`` in the working directory."""
+        return self.start_python(name, *SIL[1:], *args)
+
+    def start_python(self, name: str, *args: str) -> Proc:
+        """Start ``python ARGS`` (a script of the tests, ``-m`` a module) in the working
+        directory."""
         slug = f"{len(self.procs):02d}-{name.replace(' ', '-')}"
         out, err = self.directory / f"{slug}.out", self.directory / f"{slug}.err"
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         with open(out, "wb") as stdout, open(err, "wb") as stderr:
             popen = subprocess.Popen(
-                [*SIL, *args], cwd=WORK_DIR, stdin=subprocess.DEVNULL, stdout=stdout,
+                [sys.executable, *args], cwd=WORK_DIR, stdin=subprocess.DEVNULL, stdout=stdout,
                 stderr=stderr, env=env,
             )
         proc = Proc(name, popen, out, err)

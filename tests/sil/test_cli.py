@@ -122,3 +122,26 @@ def test_unwritable_plot_path_is_refused(tmp_path: Path) -> None:
     out = sil("analyze", "--plot", str(blocker / "poles.png"))
     assert out.returncode == 2
     assert len(out.stderr.strip().splitlines()) == 1
+
+
+def test_an_existing_log_is_never_overwritten_unless_asked(tmp_path: Path) -> None:
+    """Issue 15, 6: the second run to the same --log is refused with one line and leaves the
+    first log as it was; --force overwrites it.  A log that cannot be written is refused
+    before anything starts."""
+    log = tmp_path / "once.mcap"
+    first = sil("run", "--inprocess", "--duration", "0.5", "--log", str(log))
+    assert first.returncode == 0, first.stderr
+    written = log.read_bytes()
+    again = sil("run", "--inprocess", "--duration", "0.5", "--log", str(log))
+    assert again.returncode == 2
+    assert again.stderr.strip() == (f"sil run: error: the log {log} exists: give another --log, "
+                                    "or --force to overwrite it")
+    assert log.read_bytes() == written
+    forced = sil("run", "--inprocess", "--duration", "0.5", "--log", str(log), "--force")
+    assert forced.returncode == 0, forced.stderr
+    blocked = tmp_path / "a-file"
+    blocked.write_text("not a directory")
+    refused = sil("run", "--inprocess", "--duration", "0.5", "--log", str(blocked / "x.mcap"))
+    assert refused.returncode == 2
+    assert refused.stderr.startswith(f"sil run: error: cannot write the log {blocked / 'x.mcap'}")
+    assert refused.stderr.count("\n") == 1

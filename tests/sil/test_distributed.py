@@ -137,6 +137,17 @@ def wait_for_listening(run: Proc, timeout_s: float = 60.0) -> None:
     )
 
 
+def start_listening_run(procs: Processes, run_id: str, log_path: Path,
+                        *args: str) -> tuple[Proc, str]:
+    """``sil run ARGS --json`` logging to ``log_path``, its world on a free loopback port;
+    returns it once it listens, and the endpoint."""
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    run = procs.start("sil run", "run", *args, "--log", str(log_path), "--run-id", run_id,
+                      "--listen", endpoint, "--json")
+    wait_for_listening(run)
+    return run, endpoint
+
+
 def wait_for_ready(world: Proc, timeout_s: float = 60.0) -> None:
     """Wait for ``sil world``'s ``ready`` line on stdout."""
     ok = wait_until(lambda: "ready " in world.stdout() or world.popen.poll() is not None,
@@ -536,11 +547,8 @@ def test_bad_input_is_one_line_and_exit_2(procs: Processes, tmp_path: Path, case
 def test_realtime_paces_the_flight_to_the_wall_clock(procs: Processes, run_id: str,
                                                      tmp_path: Path, watchers):
     log_path = tmp_path / "run.mcap"
-    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
-    run = procs.start("sil run", "run", "--uavs", "3", "--case", "2", "--duration", "4",
-                      "--realtime", "5", "--log", str(log_path), "--run-id", run_id,
-                      "--listen", endpoint, "--json")
-    wait_for_listening(run)
+    run, endpoint = start_listening_run(procs, run_id, log_path, "--uavs", "3", "--case", "2",
+                                        "--duration", "4", "--realtime", "5")
     watcher = watchers(endpoint, run_id)
     assert run.wait(60) == 0, run.stderr()
     assert json.loads(run.stdout().strip().splitlines()[-1])["completed"] is True

@@ -144,7 +144,10 @@ def test_a_vehicle_gone_mid_flight_fails_every_phase_after_it(procs: Processes,
     assert "Traceback" not in err
     report = json.loads(fly.stdout().strip().splitlines()[-1])  # type: ignore[attr-defined]
     phases = report["phases"]["1"]
-    assert phases["scenario"].startswith("failed: link lost"), phases
+    # The world went at "the scenario begins": the pilot was in its take-off (waiting for the
+    # go) or in the scenario.
+    flying = phases.get("scenario", phases.get("takeoff", ""))
+    assert flying.startswith("failed: link lost"), phases
     assert phases["disarm"] in ("failed: link lost: the vehicle's armed state is unknown",
                                 "failed: no link to the vehicle"), phases
     assert "sil fly: failed: UAV 1 disarm failed: " in err, err
