@@ -4,6 +4,12 @@ A log whose writer finished has a summary: metadata, attachments and channel cou
 its indexes. A log whose writer was killed has none: it is read front to back up to its last
 complete chunk, :attr:`LogContents.truncated` is set and a warning says where it stops.
 
+Every chunk's CRC is checked (MCAP's ``uncompressed_crc``).  A chunk that fails it, or does not
+decompress, is *corrupt*, not the end of the file: it is skipped, with a warning naming it and
+the stretch of log time it held, and the chunks after it are read
+(:attr:`LogContents.corrupt_chunks`).  A record whose framing is broken in a file that still
+ends with MCAP's magic is corruption too, and an error (no way to find the next record).
+
 Messages are returned in log-time order (ties in file order) in both cases.
 """
 
@@ -96,6 +102,8 @@ class LogContents:
         were read.
     warnings : list of str
         One line per problem met while reading.
+    corrupt_chunks : list of int
+        File offsets of the chunks that failed their CRC (skipped by :meth:`messages`).
     """
 
     path: Path
@@ -105,6 +113,7 @@ class LogContents:
     channels: dict[str, ChannelInfo]
     truncated: bool
     warnings: list[str] = field(default_factory=list)
+    corrupt_chunks: list[int] = field(default_factory=list)
     _chunk_starts: list[tuple[int, int]] = field(default_factory=list, repr=False)
 
     @property
@@ -128,7 +137,7 @@ class LogContents:
         wanted = None if topics is None else {t if t.startswith("/") else f"/{t}" for t in topics}
         with open(self.path, "rb") as stream:
             yield from _ordered_messages(stream, wanted, self._chunk_starts, self.truncated,
-                                         self.path)
+                                         self.path, set(self.corrupt_chunks))
 
 
 def read_log(path: str | os.PathLike[str]) -> LogContents:
@@ -166,6 +175,8 @@ def read_log(path: str | os.PathLike[str]) -> LogContents:
                 contents = _from_summary(stream, path)
         if contents is None:
             contents = _from_scan(stream, path)
+        else:
+            _check_chunks(stream, contents)
     info = contents.metadata.get(METADATA_NAME)
     if info is None or not info.get("format", "").startswith(LOG_FORMAT.split("/")[0]):
         raise LogError(f"{path} was not written by formation-sil (no {METADATA_NAME!r} metadata)")
@@ -255,7 +266,9 @@ _ERRORS = _READ_ERRORS + _zstd_errors()
 def _from_summary(stream: IO[bytes], path: Path) -> LogContents | None:
     """The contents of a finished log from its summary (``None``: no usable summary)."""
     try:
-        reader = SeekingReader(stream, validate_crcs=True)
+        # The data section's CRC is not checked here: one bad chunk would hide the summary;
+        # each chunk's own CRC is (_check_chunks).
+        reader = SeekingReader(stream, validate_crcs=False)
         summary = reader.get_summary()
         if summary is None or summary.statistics is None:
             return None
@@ -272,6 +285,40 @@ def _from_summary(stream: IO[bytes], path: Path) -> LogContents | None:
     starts = sorted((c.chunk_start_offset, c.message_start_time) for c in summary.chunk_indexes)
     return LogContents(path, header.library, metadata, attachments, channels, False,
                        _chunk_starts=starts)
+
+
+def _chunk_problem(chunk: Chunk) -> str:
+    """Why ``chunk`` cannot be read ("" when it can): CRC or decompression."""
+    try:
+        breakup_chunk(chunk, validate_crc=True)
+    except _ERRORS as exc:
+        return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return ""
+
+
+def _corrupt_warning(path: Path, number: int, total: int, offset: int, chunk: Chunk,
+                     why: str) -> str:
+    return (f"{path}: chunk {number} of {total} (byte {offset}) is corrupt ({why}): its "
+            f"messages from t = {chunk.message_start_time / 1e9:.2f} s to "
+            f"{chunk.message_end_time / 1e9:.2f} s are not read; the chunks after it are")
+
+
+def _check_chunks(stream: IO[bytes], contents: LogContents) -> None:
+    """Check every chunk of a finished log; note the corrupt ones (offsets and warnings)."""
+    starts = [offset for offset, _ in contents._chunk_starts]
+    for number, offset in enumerate(starts, start=1):
+        stream.seek(offset)
+        try:
+            record = next(iter(StreamReader(stream, skip_magic=True, emit_chunks=True,
+                                            validate_crcs=False).records))
+        except (StopIteration, *_ERRORS) as exc:
+            raise LogError(f"{contents.path} is corrupt: chunk {number} of {len(starts)} (byte "
+                           f"{offset}) cannot be parsed ({exc})") from None
+        why = _chunk_problem(record) if isinstance(record, Chunk) else "not a chunk"
+        if why:
+            contents.corrupt_chunks.append(offset)
+            contents.warnings.append(_corrupt_warning(contents.path, number, len(starts),
+                                                      offset, record, why))
 
 
 def _merge_channel(
@@ -295,6 +342,7 @@ def _from_scan(stream: IO[bytes], path: Path) -> LogContents:
     counts: dict[int, int] = {}
     starts: list[tuple[int, int]] = []
     complete, error = False, None
+    corrupt: list[tuple[int, Chunk, str]] = []
     n_messages = 0
     good_offset = len(_MAGIC)
     records = StreamReader(stream, emit_chunks=True, validate_crcs=True).records
@@ -302,8 +350,13 @@ def _from_scan(stream: IO[bytes], path: Path) -> LogContents:
         for record in records:
             inner: list[Any] = [record]
             if isinstance(record, Chunk):
-                inner = breakup_chunk(record, validate_crc=True)  # all or nothing
                 starts.append((good_offset, record.message_start_time))
+                why = _chunk_problem(record)
+                if why:  # framed, but its content is damaged: skip it, read on
+                    corrupt.append((good_offset, record, why))
+                    inner = []
+                else:
+                    inner = breakup_chunk(record, validate_crc=True)
             for rec in inner:
                 if isinstance(rec, Message):
                     counts[rec.channel_id] = counts.get(rec.channel_id, 0) + 1
@@ -328,17 +381,24 @@ def _from_scan(stream: IO[bytes], path: Path) -> LogContents:
     if header is None:
         reason = f": {error}" if error is not None else ""
         raise LogError(f"{path} is a corrupt MCAP file (no readable header){reason}")
-    warnings = []
+    warnings = [_corrupt_warning(path, starts.index((offset, chunk.message_start_time)) + 1,
+                                 len(starts), offset, chunk, why)
+                for offset, chunk, why in corrupt]
     if not complete:
+        size = stream.seek(0, os.SEEK_END)
+        stream.seek(-len(_MAGIC), os.SEEK_END)
+        if size > good_offset + len(_MAGIC) and stream.read(len(_MAGIC)) == _MAGIC:
+            # The file was finished (it ends with the magic) but a record cannot be parsed.
+            raise LogError(f"{path} is corrupt at byte {good_offset}: {error}")
         warnings.append(
             f"{path} is truncated (the writer did not finish): read {n_messages} messages "
-            f"in {len(starts)} complete chunks, up to byte {good_offset}"
+            f"in {len(starts) - len(corrupt)} complete chunks, up to byte {good_offset}"
         )
     info: dict[str, ChannelInfo] = {}
     for channel in channels.values():
         _merge_channel(info, channel, schemas.get(channel.schema_id), counts.get(channel.id, 0))
     return LogContents(path, header.library, metadata, attachments, info, not complete,
-                       warnings, _chunk_starts=starts)
+                       warnings, [offset for offset, _, _ in corrupt], _chunk_starts=starts)
 
 
 def _ordered_messages(
@@ -347,6 +407,7 @@ def _ordered_messages(
     chunk_starts: list[tuple[int, int]],
     truncated: bool,
     path: Path,
+    corrupt: set[int],
 ) -> Iterator[LogMessage]:
     """Merge the chunks' messages into log-time order, one chunk in memory at a time.
 
@@ -390,8 +451,10 @@ def _ordered_messages(
                 limit = later_min[min(chunk_number, len(chunk_starts))]
                 while heap and heap[0][0] <= limit:
                     yield heapq.heappop(heap)[2]
+                offset = chunk_starts[chunk_number][0] if chunk_number < len(chunk_starts) else -1
                 chunk_number += 1
-                take(breakup_chunk(record, validate_crc=True))
+                if offset not in corrupt:  # a corrupt chunk is skipped, as read_log warned
+                    take(breakup_chunk(record, validate_crc=True))
             elif isinstance(record, DataEnd | Footer):
                 break
             else:

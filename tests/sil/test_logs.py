@@ -24,7 +24,7 @@ from pymavlink.generator.mavcrc import x25crc
 from sil_processes import SIL, WORK_DIR, Processes, unique_run_id, wait_until
 
 from sil.logs.plots import COMPARISON_FIGURES, FLIGHT_FIGURES
-from sil.logs.reader import read_log
+from sil.logs.reader import LogError, read_log
 from sil.run.messages import MavlinkFrame
 from sil.run.protocol import split_bundle
 from sil.run.transport import Keys, free_loopback_port, open_session
@@ -364,3 +364,69 @@ def test_verify_of_a_log_with_a_lost_controller(logs: dict[str, Path], tmp_path:
     checked = 3 * TICKS - len(late)
     assert f"{checked} SET_ATTITUDE_TARGET commands checked" in out.stdout
     assert f"{len(late)} reproduced without a recorded one" in out.stdout
+
+
+@pytest.fixture(scope="module")
+def long_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A 20 s flight: several chunks."""
+    path = tmp_path_factory.mktemp("long") / "long.mcap"
+    out = sil("run", "--inprocess", "--case", "2", "--duration", "20", "--log", str(path))
+    assert out.returncode == 0, out.stderr
+    return path
+
+
+def chunk_offsets(path: Path) -> list[tuple[int, int]]:
+    from mcap.reader import SeekingReader
+
+    with open(path, "rb") as stream:
+        summary = SeekingReader(stream).get_summary()
+    return sorted((c.chunk_start_offset, c.chunk_length) for c in summary.chunk_indexes)
+
+
+@pytest.mark.parametrize("finished", [True, False])
+def test_a_corrupt_middle_chunk_is_skipped_with_a_warning_not_called_truncated(
+        long_log: Path, tmp_path: Path, finished: bool) -> None:
+    """Issue 15, 9: one byte flipped inside a middle chunk: the chunks after it are read, the
+    warning names the chunk and the time it held; a finished log is not "truncated", a cut
+    one is, and says both."""
+    chunks = chunk_offsets(long_log)
+    assert len(chunks) >= 5
+    offset, length = chunks[len(chunks) // 2]
+    data = bytearray(long_log.read_bytes())
+    data[offset + length // 2] ^= 0xFF
+    if not finished:
+        data = data[: chunks[-1][0] + 10]  # cut inside the last chunk
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    whole = read_log(long_log)
+    contents = read_log(damaged)
+    assert contents.truncated is not finished
+    assert contents.corrupt_chunks == [offset]
+    number = len(chunks) // 2 + 1
+    assert any(f"chunk {number} of " in w and "is corrupt" in w and "are not read" in w
+               for w in contents.warnings), contents.warnings
+    assert finished == (not any("truncated" in w for w in contents.warnings))
+    read = [(m.topic, m.log_time_ns) for m in contents.messages()]
+    every = [(m.topic, m.log_time_ns) for m in whole.messages()]
+    if finished:  # read past the damage, to the end
+        assert max(t for _, t in read) == max(t for _, t in every)
+    assert 0 < len(read) < len(every)
+    assert set(read) <= set(every)
+    out = sil("info", str(damaged))
+    assert out.returncode == 0 and "is corrupt" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_broken_framing_in_a_finished_log_is_one_line_and_exit_2(long_log: Path,
+                                                                tmp_path: Path) -> None:
+    """A chunk's length field destroyed: no next record can be found; the file still ends
+    with MCAP's magic, so it is corrupt, not truncated."""
+    offset, _ = chunk_offsets(long_log)[2]
+    data = bytearray(long_log.read_bytes())
+    data[offset + 1:offset + 9] = b"\xff" * 8
+    broken = tmp_path / "broken.mcap"
+    broken.write_bytes(bytes(data))
+    with pytest.raises(LogError, match="is corrupt"):
+        read_log(broken)
+    out = sil("info", str(broken))
+    assert out.returncode == 2 and out.stderr.count("\n") == 1
+    assert "is corrupt" in out.stderr and "truncated" not in out.stderr
