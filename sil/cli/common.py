@@ -53,12 +53,10 @@ def positive_float(text: str) -> float:
     return value
 
 
-#: At most this many UAVs: each is a MAVLink system, and system ids are 1..255.
-MAX_UAVS = 255
-
-
 def uav_count(text: str) -> int:
     """``argparse`` type: a formation size, 1..255 (MAVLink system ids)."""
+    from sil.run.runspec import MAX_UAVS
+
     value = positive_int(text)
     if value > MAX_UAVS:
         raise argparse.ArgumentTypeError(

@@ -19,6 +19,7 @@ import heapq
 import importlib
 import json
 import os
+import re
 import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -184,7 +185,38 @@ def read_log(path: str | os.PathLike[str]) -> LogContents:
         contents.warnings.append(
             f"{path}: log format {info['format']!r}, this reader knows {LOG_FORMAT!r}"
         )
+    _check_metadata(contents)
     return contents
+
+
+_UAV_TOPIC = re.compile(r"/uav/([0-9]{1,6})/")
+
+
+def _check_metadata(contents: LogContents) -> None:
+    """What the log says of itself against what it holds, before any reader sizes anything by
+    it: ``n_uavs`` an integer of 1..255, the run configuration's the same, and no channel of a
+    UAV beyond it (a crafted ``n_uavs: "100000"`` is refused, not allocated)."""
+    from sil.run.runspec import MAX_UAVS, RunSpec
+
+    path = contents.path
+    text = contents.metadata[METADATA_NAME].get("n_uavs", "")
+    if not (text.isdigit() and 1 <= int(text) <= MAX_UAVS):
+        raise LogError(f"{path}: its metadata says n_uavs = {text[:20]!r}, not 1..{MAX_UAVS}")
+    n = int(text)
+    spec = contents.metadata.get("spec", {}).get("json")
+    if spec is not None:
+        try:
+            declared = RunSpec.from_json(spec).n_uavs
+        except ValueError as exc:
+            raise LogError(f"{path}: its run configuration is unreadable: {exc}") from None
+        if declared != n:
+            raise LogError(f"{path}: its metadata says {n} UAVs, its run configuration "
+                           f"{declared}")
+    beyond = sorted({int(m.group(1)) for topic in contents.channels
+                     if (m := _UAV_TOPIC.match(topic)) and not 1 <= int(m.group(1)) <= n})
+    if beyond:
+        raise LogError(f"{path}: its metadata says {n} UAVs but it holds channels of UAV "
+                       f"{beyond[0]}")
 
 
 def decode(msg: LogMessage) -> Any:

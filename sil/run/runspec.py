@@ -13,6 +13,11 @@ from controller.scenario import Scenario
 from controller.tunings import Tuning, get_tuning
 from sil.run.scenario_files import SCENARIO_DIR, load_case, load_scenario_file
 
+#: At most this many UAVs: each is a MAVLink system, and system ids are 1..255.
+MAX_UAVS = 255
+#: A scenario file larger than this is not one (a log or a peer that says so is refused).
+MAX_SCENARIO_BYTES = 1 << 20
+
 __all__ = ["RunSpec"]
 
 
@@ -56,6 +61,23 @@ class RunSpec:
     formation_shape: str | None = None
     formation_size_m: float | None = None
     topology: str | None = None
+
+    def __post_init__(self) -> None:
+        # What arrives in a log or a grant is checked before anything is sized by it.
+        if not (isinstance(self.n_uavs, int) and not isinstance(self.n_uavs, bool)
+                and 1 <= self.n_uavs <= MAX_UAVS):
+            raise ValueError(f"n_uavs must be an integer in 1..{MAX_UAVS}, got {self.n_uavs!r}")
+        for name in ("run_id", "scenario_toml", "scenario_source", "controller", "tuning",
+                     "solver"):
+            if not isinstance(getattr(self, name), str):
+                raise ValueError(f"{name} must be a string")
+        if len(self.scenario_toml) > MAX_SCENARIO_BYTES:
+            raise ValueError(f"the scenario is larger than {MAX_SCENARIO_BYTES} bytes")
+        for name in ("duration_s", "realtime_factor", "formation_size_m"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, int | float)
+                                          and not isinstance(value, bool) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
 
     @classmethod
     def create(
@@ -121,5 +143,20 @@ class RunSpec:
 
     @classmethod
     def from_json(cls, text: str | bytes) -> RunSpec:
-        """Parse :meth:`to_json` output."""
-        return cls(**json.loads(text))
+        """Parse :meth:`to_json` output.
+
+        Raises
+        ------
+        ValueError
+            Not a run configuration: not JSON, unknown or missing fields, values out of range.
+        """
+        try:
+            fields = json.loads(text)
+        except (ValueError, RecursionError) as exc:
+            raise ValueError(f"not a run configuration: {exc}") from None
+        if not isinstance(fields, dict):
+            raise ValueError("not a run configuration: not a JSON object")
+        try:
+            return cls(**fields)
+        except TypeError as exc:
+            raise ValueError(f"not a run configuration: {exc}") from None

@@ -187,10 +187,11 @@ def test_verify_on_a_machine_with_other_kernels(logs: dict[str, Path]) -> None:
 
 
 def rewrite_log(source: Path, target: Path, alter: dict[tuple[str, int], bytes] | None = None,
-                drop: set[tuple[str, int]] | None = None) -> None:
+                drop: set[tuple[str, int]] | None = None,
+                metadata: dict[str, dict[str, str]] | None = None) -> None:
     """Copy an MCAP log, replacing the ``(topic, log time)`` payloads of ``alter``, minus
-    the messages of ``drop``."""
-    alter, drop = alter or {}, drop or set()
+    the messages of ``drop``, with the records of ``metadata`` updated."""
+    alter, drop, metadata = alter or {}, drop or set(), metadata or {}
     with open(source, "rb") as src, open(target, "wb") as dst:
         reader = make_reader(src)
         header = reader.get_header()
@@ -207,8 +208,8 @@ def rewrite_log(source: Path, target: Path, alter: dict[tuple[str, int], bytes] 
             channel_ids[channel.id] = writer.register_channel(
                 channel.topic, channel.message_encoding, schema_ids[channel.schema_id]
             )
-        for metadata in reader.iter_metadata():
-            writer.add_metadata(metadata.name, metadata.metadata)
+        for record in reader.iter_metadata():
+            writer.add_metadata(record.name, {**record.metadata, **metadata.get(record.name, {})})
         for _, channel, message in reader.iter_messages(log_time_order=False):
             if (channel.topic, message.log_time) in drop:
                 continue
@@ -430,3 +431,30 @@ def test_broken_framing_in_a_finished_log_is_one_line_and_exit_2(long_log: Path,
     out = sil("info", str(broken))
     assert out.returncode == 2 and out.stderr.count("\n") == 1
     assert "is corrupt" in out.stderr and "truncated" not in out.stderr
+
+
+@pytest.mark.parametrize("metadata", [
+    {"formation-sil": {"n_uavs": "100000"}},
+    {"formation-sil": {"n_uavs": "many"}},
+    {"formation-sil": {"n_uavs": "2"}},  # the log holds channels of UAV 3
+    {"spec": {"json": '{"n_uavs": 100000}'}},
+    {"spec": {"json": "[" * 100000}},
+])
+@pytest.mark.parametrize("command", [["info"], ["compare"], ["plot"], ["replay", "--verify"]])
+def test_a_crafted_log_is_refused_before_anything_is_allocated(
+        logs: dict[str, Path], tmp_path: Path, metadata: dict, command: list[str]) -> None:
+    """Issue 15, 7: metadata that lies about the log (a metadata bomb) is one line and exit 2
+    in every reader, under a 1 GiB address-space limit (no reader may try to allocate by it)."""
+    import resource
+
+    crafted = tmp_path / "crafted.mcap"
+    rewrite_log(logs["rmpc"], crafted, metadata=metadata)
+    extra = ["--out", str(tmp_path / "p")] if command == ["plot"] else []
+    limit = 4 << 30  # numpy, zenoh and the FMU toolchain reserve address space of their own
+    out = subprocess.run([*SIL, *command, str(crafted), *extra], cwd=WORK_DIR,
+                         capture_output=True, text=True, timeout=120,
+                         preexec_fn=lambda: resource.setrlimit(resource.RLIMIT_AS,
+                                                               (limit, limit)))
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr, out.stderr
+    assert str(crafted) in out.stderr
