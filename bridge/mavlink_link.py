@@ -2,8 +2,12 @@
 
 :class:`MavlinkStream` is either end of a link — ``tcpin:HOST:PORT`` (listen, one peer at a
 time, as an autopilot SITL's serial port) or ``tcp:HOST:PORT`` (connect, and reconnect when the
-peer comes back).  Incoming bytes go through pymavlink's parser in robust mode: garbage, bad
-CRCs and unknown messages are dropped and counted (:attr:`MavlinkStream.drops`), never raised.
+peer comes back).  A listening end is never held hostage: a new connection takes the port from
+a peer that has sent no valid MAVLink message for :data:`IDLE_PEER_S` (an idle or
+garbage-only client, as ArduPilot SITL's serial port takes a new connection), and is refused
+(closed, counted) while the current peer is talking.  Incoming bytes go through pymavlink's
+parser in robust mode: garbage, bad CRCs and unknown messages are dropped and counted
+(:attr:`MavlinkStream.drops`), never raised.
 """
 
 from __future__ import annotations
@@ -19,9 +23,11 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-__all__ = ["LinkError", "MavlinkStream", "parse_endpoint"]
+__all__ = ["IDLE_PEER_S", "LinkError", "MavlinkStream", "parse_endpoint"]
 
 _RECONNECT_S = 0.5
+#: A listening end's peer silent (no valid message) this long gives way to a new connection.
+IDLE_PEER_S = 2.0
 
 
 class LinkError(ValueError):
@@ -80,6 +86,7 @@ class MavlinkStream:
         self.connects = 0
         self._lock = threading.Lock()
         self._peer: socket.socket | None = None
+        self._last_valid = 0.0  # when the peer last sent a valid message (monotonic)
         self._listen: socket.socket | None = None
         self._next_attempt = 0.0
         if self.kind == "tcpin":
@@ -117,11 +124,37 @@ class MavlinkStream:
                 peer = socket.create_connection((self.host, self.port), timeout=0.5)
         except (BlockingIOError, OSError):
             return
+        self._take(peer)
+
+    def _take(self, peer: socket.socket) -> None:
         peer.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         peer.setblocking(False)
         self._peer = peer
         self._parser = self._new_parser()  # a new peer starts a new byte stream
+        self._last_valid = time.monotonic()  # a newcomer has IDLE_PEER_S to say something
         self.connects += 1
+
+    def _challenge(self) -> None:
+        """A connection waiting on the listening socket while a peer is attached: it replaces
+        a peer idle for IDLE_PEER_S, or is refused."""
+        if self._listen is None or self._peer is None:
+            return
+        try:
+            ready, _, _ = select.select([self._listen], [], [], 0.0)
+            if not ready:
+                return
+            newcomer, _ = self._listen.accept()
+        except (BlockingIOError, OSError, ValueError):
+            return
+        if time.monotonic() - self._last_valid < IDLE_PEER_S:
+            self.drops["connection_refused"] += 1
+            with contextlib.suppress(OSError):
+                newcomer.close()
+            return
+        self.drops["idle_peer_replaced"] += 1
+        with contextlib.suppress(OSError):
+            self._peer.close()
+        self._take(newcomer)
 
     def _detach(self) -> None:
         if self._peer is not None:
@@ -134,6 +167,7 @@ class MavlinkStream:
         """Messages received within ``timeout_s`` (empty when none or no peer)."""
         with self._lock:
             self._attach()
+            self._challenge()
             peer = self._peer
         if peer is None:
             if self._listen is not None:
@@ -172,6 +206,8 @@ class MavlinkStream:
                 self.drops["bad_data"] += 1
             else:
                 out.append(message)
+        if out:
+            self._last_valid = time.monotonic()
         return out
 
     def write(self, data: bytes) -> bool:

@@ -433,22 +433,43 @@ def test_broken_framing_in_a_finished_log_is_one_line_and_exit_2(long_log: Path,
     assert "is corrupt" in out.stderr and "truncated" not in out.stderr
 
 
-@pytest.mark.parametrize("metadata", [
+BOMBS = [
     {"formation-sil": {"n_uavs": "100000"}},
     {"formation-sil": {"n_uavs": "many"}},
     {"formation-sil": {"n_uavs": "2"}},  # the log holds channels of UAV 3
     {"spec": {"json": '{"n_uavs": 100000}'}},
     {"spec": {"json": "[" * 100000}},
-])
+]
+
+
+@pytest.fixture(scope="module")
+def bombs(logs: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
+    """Copies of a log whose metadata lies about it (metadata bombs)."""
+    directory = tmp_path_factory.mktemp("bombs")
+    out = []
+    for k, metadata in enumerate(BOMBS):
+        crafted = directory / f"crafted-{k}.mcap"
+        rewrite_log(logs["rmpc"], crafted, metadata=metadata)
+        out.append(crafted)
+    return out
+
+
+def test_every_metadata_bomb_is_refused_by_the_reader(bombs: list[Path]) -> None:
+    """Issue 15, 7: metadata is checked against the log before anything is sized by it."""
+    for crafted in bombs:
+        with pytest.raises(LogError) as caught:
+            read_log(crafted)
+        assert str(crafted) in str(caught.value) and "\n" not in str(caught.value)
+
+
 @pytest.mark.parametrize("command", [["info"], ["compare"], ["plot"], ["replay", "--verify"]])
-def test_a_crafted_log_is_refused_before_anything_is_allocated(
-        logs: dict[str, Path], tmp_path: Path, metadata: dict, command: list[str]) -> None:
-    """Issue 15, 7: metadata that lies about the log (a metadata bomb) is one line and exit 2
-    in every reader, under a 1 GiB address-space limit (no reader may try to allocate by it)."""
+def test_a_crafted_log_is_one_line_and_exit_2_in_every_reader(
+        bombs: list[Path], tmp_path: Path, command: list[str]) -> None:
+    """The n_uavs = 100000 bomb, under an address-space limit: no reader may try to allocate
+    by it."""
     import resource
 
-    crafted = tmp_path / "crafted.mcap"
-    rewrite_log(logs["rmpc"], crafted, metadata=metadata)
+    crafted = bombs[0]
     extra = ["--out", str(tmp_path / "p")] if command == ["plot"] else []
     limit = 4 << 30  # numpy, zenoh and the FMU toolchain reserve address space of their own
     out = subprocess.run([*SIL, *command, str(crafted), *extra], cwd=WORK_DIR,

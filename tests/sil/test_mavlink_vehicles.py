@@ -154,6 +154,41 @@ def test_vehicle_endpoint_takes_a_new_connection_and_the_client_reconnects(
         second.close()
 
 
+def test_an_idle_client_never_holds_a_vehicle_hostage(procs: Processes) -> None:
+    """Issue 15, 5: a TCP client that connects and says nothing (or only garbage) gives way to
+    the next connection after IDLE_PEER_S; a talking client is not taken over by a newcomer."""
+    base = free_port_block()
+    world = start_world(procs, base, 1, "--realtime", "2", "--duration", "30")
+    idle = socket.create_connection(("127.0.0.1", base))
+    idle.sendall(b"\x00garbage, never a MAVLink frame\xff" * 4)
+    try:
+        pilot = MavlinkStream(f"tcp:127.0.0.1:{base}", 255, 190)
+        heartbeat = mavlink2.MAVLink_heartbeat_message(18, 8, 0, 0, 0, 3)
+        try:
+            def heard() -> bool:
+                pilot.send(heartbeat)
+                return any(m.get_type() == "HEARTBEAT" for m in collect(pilot, 0.2))
+
+            assert wait_until(heard, 10.0), "the vehicle stayed with the idle client"
+            # The newcomer now talks: a second one is refused, the first keeps the vehicle.
+            intruder = socket.create_connection(("127.0.0.1", base))
+            intruder.settimeout(5.0)
+            for _ in range(10):
+                pilot.send(heartbeat)
+                collect(pilot, 0.1)
+            assert intruder.recv(100) == b""  # closed by the vehicle
+            intruder.close()
+            assert any(m.get_type() == "HEARTBEAT" for m in collect(pilot, 1.0))
+        finally:
+            pilot.close()
+    finally:
+        idle.close()
+    world.signal(2)  # type: ignore[attr-defined]
+    assert world.wait(30) == 130  # type: ignore[attr-defined]
+    # Refused: the pilot's attempts in the idle client's first 2 s, then the intruder.
+    assert "idle_peer_replaced 1" in world.stderr() and "connection_refused" in world.stderr()
+
+
 def test_state_from_telemetry_inverts_the_vehicle_frames() -> None:
     from bridge.gcs import Home, state_messages
 
