@@ -361,9 +361,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="simulated seconds of the main flight (default: Case 2's 60)")
     parser.add_argument("--scaling", type=int, nargs="*", default=[3, 6, 12, 24], metavar="N",
                         help="formation sizes of the scaling table (default: 3 6 12 24)")
-    parser.add_argument("--scaling-duration", type=float, default=20.0, metavar="S",
-                        help="simulated seconds of the scaling runs (default: 20)")
+    parser.add_argument("--scaling-duration", type=float, default=None, metavar="S",
+                        help="simulated seconds of the scaling runs (default: 20, or --duration "
+                             "when it is shorter)")
     args = parser.parse_args(argv)
+    if args.scaling_duration is None:
+        args.scaling_duration = min(20.0, args.duration) if args.duration else 20.0
     figures = run(args.scaling, args.scaling_duration, args.duration)
     m, r = figures["main"], figures["in_process"]
     flown = args.duration if args.duration is not None else 60.0

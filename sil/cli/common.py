@@ -10,6 +10,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 __all__ = [
+    "EXIT_PROCESS_DIED",
     "EXIT_USAGE",
     "UsageError",
     "check_config",
@@ -25,6 +26,9 @@ __all__ = [
 
 #: Exit status of every user error (bad option, bad value, unreadable file, busy port ...).
 EXIT_USAGE = 2
+#: Exit status of ``sil run`` when a process of the run died (the world or the recorder killed,
+#: the recorder failing); the line before the summary says which and how.
+EXIT_PROCESS_DIED = 3
 
 
 class UsageError(Exception):

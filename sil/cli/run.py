@@ -12,6 +12,7 @@ from pathlib import Path
 from controller.qp_problem import SOLVER_NAMES
 from controller.scenario import ScenarioError
 from sil.cli.common import (
+    EXIT_PROCESS_DIED,
     UsageError,
     check_config,
     check_log_path,
@@ -223,16 +224,20 @@ def _run_distributed(
         vehicle_links=args.vehicle_links,
     )
     try:
-        status, interrupted = run.fly()
+        status, interrupted, died = run.fly()
     except RunStartError as exc:
         raise UsageError(str(exc)) from None
-    if status == 2:
+    for line in died:
+        print(f"sil run: {line}", file=sys.stderr)
+    if status == 2 and not died:
         return 2
     try:
         code = print_summary(log_path, args.json)
     except Exception as exc:  # a log that cannot be read is reported, not raised
         print(f"sil run: error: cannot read the log {log_path}: {exc}", file=sys.stderr)
-        return 1
+        return EXIT_PROCESS_DIED if died else 1
+    if died:
+        return EXIT_PROCESS_DIED
     return 130 if interrupted else (status if status else code)
 
 

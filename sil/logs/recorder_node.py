@@ -166,6 +166,10 @@ class RecorderNode:
                 topic, tick, payload = item
                 if topic == "world-lost":
                     self._say("sil record: the world is gone; closing the log")
+                    log.add(last_tick, "event", event_payload(
+                        last_tick * period, "world_lost",
+                        "the world's liveliness ended before the run's end event: the log "
+                        "ends here"))
                     return 3
                 if topic == "unauthenticated":
                     # Logged at the last authentic tick: a forged message's own tick is not.

@@ -96,7 +96,7 @@ class DistributedRun:
     def _config_args(self) -> list[str]:
         return ["--zenoh-config", str(self.zenoh_config)] if self.zenoh_config else []
 
-    def fly(self) -> tuple[int, bool]:
+    def fly(self) -> tuple[int, bool, list[str]]:
         """Start every process, wait for the world to finish, stop everyone.
 
         Returns
@@ -105,6 +105,10 @@ class DistributedRun:
             The world's exit status (130 when interrupted).
         interrupted : bool
             Whether Ctrl-C or SIGTERM ended the run.
+        died : list of str
+            One line per process of the run that died (the world or the recorder killed by a
+            signal, the recorder exiting with an error), e.g. "the world was killed by signal
+            9".
 
         Raises
         ------
@@ -117,6 +121,7 @@ class DistributedRun:
         stop_progress = threading.Event()
         progress: threading.Thread | None = None
         interrupted = False
+        died: list[str] = []
 
         def on_term(signum: int, frame: object) -> None:
             raise KeyboardInterrupt
@@ -143,7 +148,10 @@ class DistributedRun:
                 ])
             progress = _progress(connect, spec, self.zenoh_config, stop_progress)
             status = launcher.wait(world)
-            launcher.wait(recorder, 60.0)
+            recorded = launcher.wait(recorder, 60.0)
+            died = [text for text in (_death("the world", status),
+                                      _death("the recorder", recorded, ok=(0, 3) if status == 0
+                                             else (0, 3, 130))) if text]
         except KeyboardInterrupt:
             interrupted = True
             launcher.signal_all(signal.SIGINT, ["world"])
@@ -162,7 +170,20 @@ class DistributedRun:
                 progress.join(timeout=10.0)
             launcher.stop_all(grace_s=10.0)
             signal.signal(signal.SIGTERM, previous)
-        return status, interrupted
+        return status, interrupted, died
+
+
+def _death(who: str, status: int | None, ok: tuple[int, ...] = (0, 1, 2, 130)) -> str:
+    """How ``who`` ended, when it died ("" when its status is an ordinary one)."""
+    if status is None:
+        return f"{who} did not end within 60 s of the world"
+    if status < 0:
+        try:
+            name = signal.Signals(-status).name
+        except ValueError:
+            name = f"signal {-status}"
+        return f"{who} was killed by {name} (signal {-status})"
+    return "" if status in ok else f"{who} exited with status {status}"
 
 
 def _progress(connect: str, spec: RunSpec, zenoh_config: Path | None,

@@ -173,6 +173,8 @@ class WorldServer:
         present = sample.kind == zenoh.SampleKind.PUT
         if role == "recorder":
             (self._recorder_alive if present else self._recorder_done).set()
+            if not present and not self._stop.is_set() and not self.core.finished:
+                self._inbox.put(("recorder_lost", None))
             return
         if not role.startswith("controller/"):
             with self._claims.lock:
@@ -427,6 +429,12 @@ class WorldServer:
             uav, reason = item  # type: ignore[misc]
             self._say(f"sil world: refused a claim: {reason}")
             publish(k, [core.event("claim_refused", reason, uav)])
+        elif kind == "recorder_lost":
+            # Nobody can log this; it is said, and the run goes on (the others are not
+            # stopped by one process's fault): the log ends at the recorder's last chunk.
+            self._say("sil world: the recorder is gone (its liveliness ended): the run goes on "
+                      "unrecorded")
+            publish(k, [core.event("recorder_lost", "the run goes on unrecorded")])
         elif kind == "forged":
             source = str(item)
             if self._rejections.note(source, time.monotonic()):  # one event per burst

@@ -1,4 +1,4 @@
-"""``sil fly`` against real ArduCopter SITL instances (``sil sitl``), three at once, speed-up 5.
+"""``sil fly`` against real ArduCopter SITL instances (``sil sitl``), three at once, speed-up 3.
 
 The binary is ArduPilot's, never part of the project: it is found through ``--arducopter PATH``
 (pytest option) or ``$SIL_ARDUCOPTER`` (``.ci/run`` points it at ``../shared/ardupilot/``); the
@@ -38,7 +38,7 @@ from bridge.geodetic import north_east_offset
 from sil.mavlink.pilot import PHASES
 from sil.run.scenario_files import load_case
 
-SPEEDUP = 5
+SPEEDUP = 3  # 5 flies as well on an idle machine; 3 leaves the pilots room under load
 FLY_PARAMS = ("--param", "GUID_OPTIONS=8", "--param", "ARMING_CHECK=0")
 
 
@@ -202,8 +202,8 @@ def test_a_misconfigured_arducopter_is_refused_before_take_off(procs: Processes,
 def test_three_arducopters_fly_case1_close_to_the_sil(procs: Processes, fleet: Fleet,
                                                       tmp_path: Path) -> None:
     """Every phase succeeds (disarm by the land detector included), the bounds above hold, and
-    the ground station sees the triangle on Earth (from GLOBAL_POSITION_INT, not the pilots'
-    frame)."""
+    the ground station sees the triangle on Earth where the vehicles landed (from
+    GLOBAL_POSITION_INT, not the pilots' frame)."""
     code, report, err = fly(procs, fleet, tmp_path / "case1.mcap", "--case", "1")
     assert code == 0, err
     assert report["completed"], report["stop_reason"]
@@ -220,21 +220,19 @@ def test_three_arducopters_fly_case1_close_to_the_sil(procs: Processes, fleet: F
         assert metrics["speed"]["held"], metrics["speed"]
         assert metrics["oscillation"]["tilt_std_rad"] <= math.radians(1.0), metrics
         assert metrics["oscillation"]["error_std_m"] <= 0.02, metrics
-    # On Earth: mid-scenario, each vehicle's place relative to UAV 1 is its formation offset.
-    graph = load_case("1").formation(3)
+    # On Earth, after the landing (vertical, at the scenario's last point): each vehicle's place
+    # relative to UAV 1 is its formation offset.  Measured on the ground, where the vehicles
+    # are still: in flight the instances' clocks, each running at the speed-up on its own, may
+    # be a few ticks apart at one wall-clock instant, worth decimetres at 1 m/s.
     watch = fleet.watch
-    samples = [np.array(g) for g in watch.globals_]
-    moment = samples[0][np.argmax(samples[0][:, 3]), 0]  # UAV 1 at its highest: the scenario
-    positions = []
-    for s in samples:
-        row = s[np.argmin(np.abs(s[:, 0] - moment))]
-        positions.append(row)
+    assert wait_until(lambda: not any(watch.armed), 10.0)  # all disarmed at the end
+    time.sleep(1.0)  # a last GLOBAL_POSITION_INT on the ground
+    graph = load_case("1").formation(3)
+    final = [g[-1] for g in watch.globals_]
     for i in (1, 2):
-        north, east = north_east_offset(positions[0][1], positions[0][2], positions[i][1],
-                                        positions[i][2])
+        north, east = north_east_offset(final[0][1], final[0][2], final[i][1], final[i][2])
         offset = graph.reference_offset(i)
         assert math.hypot(east - offset[0], north - offset[1]) < 0.3, (i, east, north, offset)
-    assert wait_until(lambda: not any(watch.armed), 10.0)  # all disarmed at the end
 
 
 def test_a_pilot_killed_mid_flight_leaves_its_arducopter_to_guid_timeout(

@@ -497,6 +497,40 @@ def test_killed_world_makes_everyone_exit(procs: Processes, run_id: str, tmp_pat
     messages = list(log.messages())
     clock = [m for m in messages if m.topic == "/clock"]
     assert len(clock) < round(60 / PERIOD_S)
+    assert events_of(log_path)[-1].kind == "world_lost"  # the recorder says why it ends
+    assert_nothing_left(run_id)
+
+
+def _child(run_id: str, role: str) -> int:
+    pids = [pid for pid in pids_with(f"-m sil.cli {role} ") if pid in pids_with(run_id)]
+    assert len(pids) == 1, (role, pids)
+    return pids[0]
+
+
+@pytest.mark.parametrize("role", ["world", "record"])
+def test_a_killed_process_is_named_with_its_signal_and_exit_3(procs: Processes, run_id: str,
+                                                              tmp_path: Path, watchers,
+                                                              role: str) -> None:
+    """Issue 15, 12: SIGKILL to the world or the recorder of a ``sil run``: one line says which
+    process died and how, the exit status is 3, the log is readable, and it says why it ends
+    where the other process can (the recorder logs the world's loss; the world, losing its
+    recorder, says so and flies on)."""
+    log_path = tmp_path / "run.mcap"
+    run, endpoint = start_listening_run(procs, run_id, log_path, "--uavs", "3", "--case", "1",
+                                        "--duration", "20", "--realtime", "4")
+    watcher = watchers(endpoint, run_id)
+    assert watcher.wait_for_tick(40, timeout_s=60), "the run did not start"
+    os.kill(_child(run_id, role), signal.SIGKILL)
+    assert run.wait(90) == 3, run.stderr()
+    who = "the world" if role == "world" else "the recorder"
+    assert f"sil run: {who} was killed by SIGKILL (signal 9)" in run.stderr(), run.stderr()
+    assert "Traceback" not in run.stderr()
+    events = events_of(log_path)  # readable to its last chunk
+    if role == "world":
+        assert events[-1].kind == "world_lost"
+    else:
+        assert "the recorder is gone" in run.stderr()
+        assert watcher.last_tick >= round(20 / PERIOD_S) - 2  # the world flew on to the end
     assert_nothing_left(run_id)
 
 
