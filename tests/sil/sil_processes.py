@@ -106,20 +106,20 @@ class Processes:
     procs: list[Proc] = field(default_factory=list)
     run_ids: list[str] = field(default_factory=list)
 
-    def start(self, name: str, *args: str) -> Proc:
-        """Start ``python -m sil.cli ARGS`` in the working directory."""
-        return self.start_python(name, *SIL[1:], *args)
+    def start(self, name: str, *args: str, cwd: Path | None = None) -> Proc:
+        """Start ``python -m sil.cli ARGS`` in the working directory (or ``cwd``)."""
+        return self.start_python(name, *SIL[1:], *args, cwd=cwd)
 
-    def start_python(self, name: str, *args: str) -> Proc:
+    def start_python(self, name: str, *args: str, cwd: Path | None = None) -> Proc:
         """Start ``python ARGS`` (a script of the tests, ``-m`` a module) in the working
-        directory."""
+        directory (or ``cwd``)."""
         slug = f"{len(self.procs):02d}-{name.replace(' ', '-')}"
         out, err = self.directory / f"{slug}.out", self.directory / f"{slug}.err"
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         with open(out, "wb") as stdout, open(err, "wb") as stderr:
             popen = subprocess.Popen(
-                [sys.executable, *args], cwd=WORK_DIR, stdin=subprocess.DEVNULL, stdout=stdout,
-                stderr=stderr, env=env,
+                [sys.executable, *args], cwd=cwd or WORK_DIR, stdin=subprocess.DEVNULL,
+                stdout=stdout, stderr=stderr, env=env,
             )
         proc = Proc(name, popen, out, err)
         self.procs.append(proc)
