@@ -214,11 +214,15 @@ class RecorderNode:
             return
         log.add(tick, topic, payload)
 
-    def _drain_stragglers(self, log: TickOrderedLog, quiet_s: float = 0.3) -> None:
-        """After the end event, take what is still on its way (from other publishers)."""
-        while True:
+    def _drain_stragglers(self, log: TickOrderedLog, quiet_s: float = 0.3,
+                          at_most_s: float = 2.0) -> None:
+        """After the end event, take what is still on its way (from other publishers): until
+        ``quiet_s`` without a message, and never longer than ``at_most_s`` (a flood does not
+        hold the log open)."""
+        deadline = time.monotonic() + at_most_s
+        while (left := deadline - time.monotonic()) > 0.0:
             try:
-                item = self._inbox.get(timeout=quiet_s)
+                item = self._inbox.get(timeout=min(quiet_s, left))
             except queue.Empty:
                 return
             if item is None:

@@ -105,7 +105,7 @@ class Replayer:
         # world's liveliness token, from now until close().
         self._queryable = session.declare_queryable(
             f"{self.keys.root}/info",
-            lambda query: query.reply(str(query.key_expr), self.spec.to_json().encode()),
+            lambda query: query.reply(f"{self.keys.root}/info", self.spec.to_json().encode()),
         )
         self._world_key, self._report_secret = new_key(), new_key()
         self._roles = ObserverRoles(self._world_key, self._report_secret)

@@ -143,7 +143,8 @@ class WorldServer:
         return reply
 
     def _on_info(self, query: zenoh.Query) -> None:
-        query.reply(str(query.key_expr), self.spec.to_json().encode())
+        # Under the run's own key, not the query's: a discovery asks ``sil/*/info``.
+        query.reply(f"{self.keys.root}/info", self.spec.to_json().encode())
 
     def _on_command(self, sample: zenoh.Sample) -> None:
         """A controller's bundle: flown only when its command tag checks under K_i."""

@@ -647,3 +647,20 @@ def test_sigint_to_an_in_process_run_stops_between_ticks_with_a_readable_log(
         log = read_log(log_path)
         assert log.truncated is False, attempt
         assert 0 < log.channels["/clock"].count < round(60 / PERIOD_S)
+
+
+def test_a_controller_finds_the_only_run_without_its_id(procs: Processes, run_id: str,
+                                                        tmp_path: Path) -> None:
+    """``sil controller`` without ``--run`` discovers the one run it reaches (the world
+    answers a ``sil/*/info`` query under its own run's key, not the wildcard's)."""
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
+    world = procs.start("world", "world", "--listen", endpoint, "--run-id", run_id, "--case",
+                        "1", "--uavs", "1", "--duration", "1")
+    wait_for_ready(world)
+    recorder = procs.start("recorder", "record", "--connect", endpoint, "--run", run_id,
+                           "--log", str(tmp_path / "found.mcap"))
+    controller = procs.start("controller", "controller", "--uav", "1", "--connect", endpoint)
+    assert world.wait(60) == 0, world.stderr()
+    assert controller.wait(30) == 0, controller.stderr()
+    assert recorder.wait(30) == 0, recorder.stderr()
+    assert attitude_ticks(tmp_path / "found.mcap", 1) == list(range(20))
