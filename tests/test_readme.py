@@ -3,7 +3,8 @@
 Each ``sh`` block of README.md runs as one ``bash -e`` script in a fresh clone of the repository
 (the README of the working tree copied in, the installed virtual environment linked as
 ``.venv``), in an empty environment: no ``PATH`` entry for the virtual environment, nothing
-activated.  Long flights are shortened with ``--duration`` (the one change made to a command);
+activated.  Long flights are shortened with ``--duration`` (the one change made to a command;
+``sil bench run`` also measures its scaling table for 3 UAVs only, ``--scaling 3``);
 a benchmark may exit 1 (a missed target is its verdict, printed), anything else must exit 0.
 Every log a block names must then read back as a completed flight, and every figure directory
 or file it names must exist.  ``python`` blocks run with the environment's interpreter.  A block
@@ -58,7 +59,10 @@ def shortened(line: str) -> str:
         command = match.group("cmd").rstrip()
         if "--duration" in command or "--mavlink" in command or "--vehicle-links" in command:
             return match.group(0)
-        return command + f" --duration {SHORT_S}" + match.group(0)[len(command):]
+        extra = f" --duration {SHORT_S}"
+        if match.group("sub") == "bench run" and "--scaling" not in command:
+            extra += " --scaling 3"  # the larger formations fly the same code, for minutes
+        return command + extra + match.group(0)[len(command):]
 
     line = _SIL.sub(shorten, line)
     if ".venv/bin/sil bench" in line:
@@ -117,6 +121,8 @@ def test_long_flights_are_shortened_and_benchmarks_may_miss() -> None:
         ".venv/bin/sil world --mavlink --uavs 3 &"
     assert shortened(".venv/bin/sil bench fmu   # cost") == \
         ".venv/bin/sil bench fmu || [ $? -eq 1 ]  # cost"
+    assert shortened(".venv/bin/sil bench run   # wall time") == \
+        f".venv/bin/sil bench run --duration {SHORT_S} --scaling 3 || [ $? -eq 1 ]  # wall time"
 
 
 @pytest.mark.parametrize("block", BLOCKS, ids=_ids())

@@ -88,8 +88,8 @@ def scenario_truth(physics: LogContents, fly: LogContents) -> list[dict[str, Any
     ``sil fly`` log on each pilot's phase clock.  Each UAV's scenario phase (from its "flying"
     to its "landing" event) is found in the physics log by matching positions: the telemetry
     the pilot saw (in its scenario frame, from its EKF) against the physics' states, over every
-    tick offset and up to a constant shift (the EKF origin's altitude, or a pilot that flew in
-    its vehicle's local frame); the best offset is kept with its RMS mismatch after the shift
+    tick offset and up to a constant vertical shift (the scenario frame's altitude offset and
+    the EKF origin's altitude); the best offset is kept with its RMS mismatch after the shift
     (the EKF's error, a few centimetres when the match is right) and the shift.
 
     Returns
@@ -137,7 +137,10 @@ def scenario_truth(physics: LogContents, fly: LogContents) -> list[dict[str, Any
             return []
         windows = np.lib.stride_tricks.sliding_window_view(dense[:, :3], length, axis=0)
         difference = windows - seen.T[None]  # (offsets, 3, L)
-        shift = np.nanmean(difference, axis=2, keepdims=True)
+        # Only a vertical shift is free: a horizontal one would trade for a time offset along
+        # a straight leg (the two are the same there) and the match would slide along it.
+        shift = np.zeros((difference.shape[0], 3, 1))
+        shift[:, 2:] = np.nanmean(difference[:, 2:], axis=2, keepdims=True)
         errors = np.nanmean(np.sum((difference - shift) ** 2, axis=1), axis=1)
         best = int(np.nanargmin(errors))
         best_err = float(errors[best])

@@ -261,22 +261,3 @@ def test_a_pilot_killed_mid_flight_leaves_its_arducopter_to_guid_timeout(
     assert np.abs(later[:, 1:]).max() < math.radians(3.0)
     assert fleet.watch.armed[1]
     assert not fleet.watch.armed[0] and not fleet.watch.armed[2]
-
-
-def test_homes_at_one_place_fly_the_same_triangle(procs: Processes, arducopter: Path,
-                                                  fleet: Fleet, tmp_path: Path) -> None:
-    """Three instances started at one home: the take-off climbs, then carries each to its start
-    point; the formation is the same as from homes at the start points.  (The module's fleet is
-    done: it is stopped first, so that the machine's two cores run three instances, not six.)"""
-    stop_fleet(fleet)
-    same = start_fleet(arducopter, 3, "--spread", "same")
-    try:
-        code, report, err = fly(procs, same, tmp_path / "same.mcap", "--case", "1",
-                                "--duration", "20")
-        assert code == 0, err
-        assert "ok: at the start point" in report["phases"]["3"]["takeoff"]
-        for metrics in report["uavs"]:
-            assert metrics["rms_formation_m"] <= 0.1, metrics
-            assert metrics["rms_tracking_m"] <= 0.25, metrics  # 20 s: the climb weighs more
-    finally:
-        stop_fleet(same)

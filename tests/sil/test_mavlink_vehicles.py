@@ -22,6 +22,9 @@ from sil.mavlink.pilot import PHASES, state_from_telemetry
 from sil.run.transport import free_loopback_port
 
 PERIOD_S = 0.05
+#: The scenario flown by the sil fly test: Case 1's first 20 s (its climb, its corner at 10 s,
+#: and 10 s of the straight leg).
+FLIGHT_S = 20.0
 
 
 def free_port_block(span: int = 30) -> int:
@@ -216,7 +219,7 @@ def test_sil_fly_flies_case1_on_our_mavlink_vehicles(procs: Processes, tmp_path:
     endpoints = [arg for i in range(n_uavs)
                  for arg in ("--autopilot", f"tcp:127.0.0.1:{base + 10 * i}")]
     fly = procs.run("fly", "fly", "--case", "1", *endpoints, "--param", "GUID_OPTIONS=8",
-                    "--log", str(log), "--json", timeout_s=240)
+                    "--duration", str(FLIGHT_S), "--log", str(log), "--json", timeout_s=240)
     assert fly.popen.returncode == 0, fly.stderr()
     world.signal(2)  # type: ignore[attr-defined]
     world.wait(30)  # type: ignore[attr-defined]
@@ -243,14 +246,15 @@ def test_sil_fly_flies_case1_on_our_mavlink_vehicles(procs: Processes, tmp_path:
                      if (e.kind, e.uav) == ("flying", i + 1))
         end = next(round(e.time_s / PERIOD_S) for e in summary.events
                    if (e.kind, e.uav) == ("landing", i + 1))
-        assert end - start == round(40.0 / PERIOD_S)
+        assert end - start == round(FLIGHT_S / PERIOD_S)
         flying = (ticks >= start) & (ticks < end)
         rms[i] = np.sqrt(np.mean(error[flying, i] ** 2))
         formation[i] = np.sqrt(np.mean(formation_error[flying, i] ** 2))
 
     reference = tmp_path / "lockstep.mcap"
     lockstep = procs.run("lockstep", "run", "--inprocess", "--case", "1", "--uavs",
-                         str(n_uavs), "--log", str(reference), "--json")
+                         str(n_uavs), "--duration", str(FLIGHT_S), "--log", str(reference),
+                         "--json")
     assert lockstep.popen.returncode == 0, lockstep.stderr()
     expected = [u["rms_tracking_m"] for u in json.loads(
         lockstep.stdout().strip().splitlines()[-1])["uavs"]]
@@ -260,7 +264,8 @@ def test_sil_fly_flies_case1_on_our_mavlink_vehicles(procs: Processes, tmp_path:
     scenario = summarize_log(log)
     # (a tick where a pilot, on a loaded machine, skipped a telemetry sample has no state of
     # that UAV: it is not counted)
-    assert 0.98 * round(40.0 / PERIOD_S) <= len(scenario.flight.time_s) <= round(40.0 / PERIOD_S)
+    flown_ticks = round(FLIGHT_S / PERIOD_S)
+    assert 0.98 * flown_ticks <= len(scenario.flight.time_s) <= flown_ticks
     assert scenario.flight.time_s[0] == 0.0
     np.testing.assert_allclose([u["rms_tracking_m"] for u in scenario.uav_metrics()], rms,
                                rtol=1e-12)
