@@ -16,10 +16,11 @@ kernels; :func:`math_profile` says which applies, and the flight log records it.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import platform
+import re
 import sys
-from importlib.metadata import PackageNotFoundError, version
 
 __all__ = ["PINNED_ENVIRONMENT", "math_profile", "pin_math_kernels"]
 
@@ -34,10 +35,25 @@ PINNED_ENVIRONMENT = {
 _profile = "native"
 
 
+def _numpy_version() -> str | None:
+    """NumPy's installed version, without importing it (nor :mod:`importlib.metadata`, which
+    costs 60 ms of every command's start, the window in which a Ctrl-C is not ours yet)."""
+    spec = importlib.util.find_spec("numpy")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    site = os.path.dirname(next(iter(spec.submodule_search_locations)))
+    with os.scandir(site) as entries:
+        for entry in entries:
+            found = re.fullmatch(r"numpy-([0-9][^-]*)\.dist-info", entry.name)
+            if found:
+                return found.group(1)
+    return None
+
+
 def _numpy_names_dispatch_groups() -> bool:
     try:
-        major, minor = (int(p) for p in version("numpy").split(".")[:2])
-    except (PackageNotFoundError, ValueError):
+        major, minor = (int(p) for p in (_numpy_version() or "").split(".")[:2])
+    except ValueError:
         return False
     return (major, minor) >= (2, 3)
 

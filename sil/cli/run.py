@@ -231,6 +231,10 @@ def _run_distributed(
         print(f"sil run: {line}", file=sys.stderr)
     if status == 2 and not died:
         return 2
+    if interrupted and not log_path.exists():
+        print("sil run: interrupted before the recorder opened the log: no log written",
+              file=sys.stderr)
+        return 130
     try:
         code = print_summary(log_path, args.json)
     except Exception as exc:  # a log that cannot be read is reported, not raised
@@ -244,8 +248,9 @@ def _run_distributed(
 def cmd_world(args: argparse.Namespace) -> int:
     """``sil world``: serve a run as its hub."""
     from bridge.mavlink_link import LinkError
+    from sil.run.stop_signals import install_stop_handlers
     from sil.run.transport import TransportError
-    from sil.run.world import WorldOptions, WorldServer, install_stop_handlers
+    from sil.run.world import WorldOptions, WorldServer
 
     check_config(args.zenoh_config)
     if args.autopilot_physics is not None:
@@ -299,7 +304,8 @@ def _check_vehicle_base(base: str) -> None:
 
 def cmd_controller(args: argparse.Namespace) -> int:
     """``sil controller``: fly one UAV of a run."""
-    from sil.run.controller_node import ControllerError, ControllerNode, install_stop_handlers
+    from sil.run.controller_node import ControllerError, ControllerNode
+    from sil.run.stop_signals import install_stop_handlers
     from sil.run.transport import TransportError
 
     check_config(args.zenoh_config)
@@ -314,7 +320,8 @@ def cmd_controller(args: argparse.Namespace) -> int:
 def cmd_record(args: argparse.Namespace) -> int:
     """``sil record``: log a run to MCAP."""
     from sil.logs.metadata import run_metadata
-    from sil.logs.recorder_node import RecorderNode, install_stop_handlers
+    from sil.logs.recorder_node import RecorderNode
+    from sil.run.stop_signals import install_stop_handlers
     from sil.run.transport import TransportError
 
     check_config(args.zenoh_config)

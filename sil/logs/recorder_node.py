@@ -12,7 +12,6 @@ its last chunk if it is killed.
 from __future__ import annotations
 
 import queue
-import signal
 import sys
 import threading
 import time
@@ -103,6 +102,9 @@ class RecorderNode:
         self._say = say or (lambda text: print(text, file=sys.stderr, flush=True))
         self._inbox: queue.SimpleQueue[tuple[str, int, bytes] | None] = queue.SimpleQueue()
         self._stop = threading.Event()
+        #: Set once the log is about to be written: a stop signal before that ends the process
+        #: at once, with no file (:mod:`sil.run.stop_signals`); after it, the log is finalised.
+        self.started = False
 
     def request_stop(self) -> None:
         """Finalise the file and exit."""
@@ -124,6 +126,7 @@ class RecorderNode:
         try:
             spec = self._spec(session)
             grant = claim_observer_role(session, self.keys, "recorder")
+            self.started = True
             log = open_run_log(self.path, spec, self.metadata)
             try:
                 return self._record(session, log, spec, grant)
@@ -150,18 +153,30 @@ class RecorderNode:
             for part in parts:
                 self._inbox.put(part)
 
+        world_seen = threading.Event()
+
         def on_world(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.DELETE:
                 self._inbox.put(("world-lost", -1, b""))
+            else:
+                world_seen.set()
 
         subscriber = session.declare_subscriber(keys.everything, on_sample)
         world = session.liveliness().declare_subscriber(keys.alive("world"), on_world, history=True)
         token = session.liveliness().declare_token(keys.alive("recorder"))
+        if not world_seen.wait(5.0):
+            # The world ended between our claim and the subscription (its token is not in the
+            # subscription's history): no DELETE will come.
+            self._inbox.put(("world-lost", -1, b""))
         last_tick = 0
         try:
             while True:
                 item = self._inbox.get()
                 if item is None:
+                    log.add(last_tick, "event", event_payload(
+                        last_tick * period, "recorder_stopped",
+                        "the recorder was stopped by a signal before the run's end event: the "
+                        "log ends here"))
                     return 130
                 topic, tick, payload = item
                 if topic == "world-lost":
@@ -230,13 +245,3 @@ class RecorderNode:
             topic, tick, payload = item
             if tick >= 0 and topic not in ("world-lost",):
                 self._add(log, tick, topic, payload)
-
-
-def install_stop_handlers(node: RecorderNode) -> None:
-    """SIGINT and SIGTERM finalise the log."""
-
-    def handler(signum: int, frame: object) -> None:
-        node.request_stop()
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)

@@ -214,6 +214,9 @@ def print_flight_summary(result: FlightResult, console: Console | None = None) -
     title = (f"{result.scenario.name} · {result.controller} · tuning {result.tuning.name} · "
              f"{len(result.time_s)} ticks")
     console.print(f"[bold]{title}[/]")
+    if not len(result.time_s):
+        console.print(f"[bold red]stopped early:[/] {result.stop_reason}")
+        return
     rows = flight_metrics(result)
     print_uav_tables(console, rows, summary_groups(result.scenario.limits))
     console.print(SOFTENED_NOTE)
@@ -264,6 +267,9 @@ def print_info(summary: Any, info: dict[str, Any], console: Console | None = Non
             console.print(f"  t = {f['time_s']:.2f} s  {f['kind']}  {who}{f['text']}")
     else:
         console.print("faults recorded: none")
+    if not len(summary.flight.time_s):
+        console.print(f"metrics per UAV: none, {summary.flight.stop_reason}")
+        return
     groups = summary_groups(summary.flight.scenario.limits)
     groups.append(("wall time of the controller", [
         Column("tick mean\nus", lambda r: format_number(r["mean_solve_us"], ".0f")),

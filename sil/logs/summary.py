@@ -136,8 +136,10 @@ def flight_from_contents(
         np.array([peaks.get(t, _commanded_peaks(thrusts.get(t, {}), n) if flown_by_pilots
                             else np.zeros((n, 4))) for t in ticks]).reshape(len(ticks), n, 4),
         [[d or empty for d in diags.get(t, [None] * n)] for t in ticks],
-        completed=completed,
-        stop_reason=stop_reason or ("" if completed else "the log ends before the run's end"),
+        completed=completed and bool(ticks),
+        stop_reason=(f"no tick was flown ({stop_reason or 'the log ends before the first'})"
+                     if not ticks else
+                     stop_reason or ("" if completed else "the log ends before the run's end")),
         state_peaks=(np.array([state_peaks.get(t, np.zeros((n, 5))) for t in ticks])
                      .reshape(len(ticks), n, 5) if peaks else None),
         attitude_softened=(np.array([softened.get(t, np.zeros(n, dtype=int)) for t in ticks])

@@ -10,7 +10,6 @@ when the world disappears.
 from __future__ import annotations
 
 import queue
-import signal
 import sys
 import threading
 from collections.abc import Callable
@@ -75,6 +74,9 @@ class ControllerNode:
         self._say = say or (lambda text: print(text, file=sys.stderr, flush=True))
         self._inbox: queue.SimpleQueue[tuple[str, object]] = queue.SimpleQueue()
         self._stop = threading.Event()
+        #: Set once the UAV is claimed: a stop signal before that ends the process at once
+        #: (:mod:`sil.run.stop_signals`).
+        self.started = False
 
     def request_stop(self) -> None:
         """End after the current tick."""
@@ -107,6 +109,7 @@ class ControllerNode:
         run_id = self.run_id or discover_run(session)
         keys = Keys(run_id)
         grant, spec = self._claim(session, keys)
+        self.started = True
         forged = [0]  # world bundles dropped: their state tag did not check under W
         core = ControllerCore(
             self.uav, spec.n_uavs, spec.scenario(), spec.tuning_object(),
@@ -179,14 +182,4 @@ class ControllerNode:
                 handle.undeclare()
 
 
-def install_stop_handlers(node: ControllerNode) -> None:
-    """SIGINT and SIGTERM end the controller cleanly."""
-
-    def handler(signum: int, frame: object) -> None:
-        node.request_stop()
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)
-
-
-__all__ += ["TransportError", "install_stop_handlers"]
+__all__ += ["TransportError"]

@@ -123,12 +123,24 @@ class DistributedRun:
         interrupted = False
         died: list[str] = []
 
-        def on_term(signum: int, frame: object) -> None:
+        stop_requested = threading.Event()
+
+        def on_stop(signum: int, frame: object) -> None:
+            if stop_requested.is_set():
+                return  # already stopping: the stop (bounded waits) is not interrupted
+            stop_requested.set()
             raise KeyboardInterrupt
 
-        previous = signal.signal(signal.SIGTERM, on_term)
+        def checkpoint() -> None:
+            # A KeyboardInterrupt raised while a child is forked lands in an at-fork callback,
+            # which Python reports as "Exception ignored" and drops: the flag remembers it.
+            if stop_requested.is_set():
+                raise KeyboardInterrupt
+
+        previous = {sig: signal.signal(sig, on_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
         try:
             world = launcher.start("world", self._world_args(), capture_stdout=True, relay=False)
+            checkpoint()
             try:
                 launcher.wait_for_line(world, "ready", timeout_s=60.0)
             except LaunchError as exc:
@@ -146,7 +158,9 @@ class DistributedRun:
                     "controller", "--uav", str(uav), "--connect", connect, "--run", spec.run_id,
                     *config,
                 ])
+                checkpoint()
             progress = _progress(connect, spec, self.zenoh_config, stop_progress)
+            checkpoint()
             status = launcher.wait(world)
             recorded = launcher.wait(recorder, 60.0)
             died = [text for text in (_death("the world", status),
@@ -154,10 +168,16 @@ class DistributedRun:
                                              else (0, 3, 130))) if text]
         except KeyboardInterrupt:
             interrupted = True
+            for child in launcher.children:  # the run's one line says it; not each process
+                child.relaying = child.name == "world"
             launcher.signal_all(signal.SIGINT, ["world"])
             for child in launcher.children:
                 if child.name == "world":
                     launcher.wait(child, 30.0)
+            if not self.log_path.exists():
+                # The recorder has not opened the log (it may never have met the world): a
+                # stop now either ends it at once or, if it is opening the log, finalises it.
+                launcher.signal_all(signal.SIGTERM, ["recorder"])
             for child in launcher.children:
                 if child.name == "recorder":
                     launcher.wait(child, 30.0)
@@ -169,7 +189,8 @@ class DistributedRun:
                 # interpreter exits is torn down by a forced unwind, and the process aborts.
                 progress.join(timeout=10.0)
             launcher.stop_all(grace_s=10.0)
-            signal.signal(signal.SIGTERM, previous)
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
         return status, interrupted, died
 
 

@@ -13,6 +13,7 @@ import json
 import re
 import socket
 import struct
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -75,7 +76,7 @@ def open_session(
         if mode == "client" and connect:
             config.insert_json5("connect/timeout_ms", "10000")
             config.insert_json5("connect/exit_on_failure", "true")
-        return zenoh.open(config)
+        return _open_interruptibly(config)
     except Exception as exc:
         text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         text = re.sub(r"\s+at /\S+", "", text).strip()  # drop Rust source locations
@@ -86,6 +87,33 @@ def open_session(
         raise TransportError(
             f"cannot open a Zenoh {mode} session on {where}: {text}{hint}"
         ) from None
+
+
+def _open_interruptibly(config: zenoh.Config) -> zenoh.Session:
+    """``zenoh.open(config)``, in a thread of its own so that Ctrl-C or SIGTERM reach this one.
+
+    Connecting to an unreachable world blocks inside Zenoh (Rust) for up to the connect timeout,
+    where Python runs no signal handler: a process stopped while connecting would exit 10 s
+    late.  The wait here is interruptible; an interrupted open is abandoned to its thread (the
+    command line then exits at once, :mod:`sil.cli.entry`).
+    """
+    outcome: list[zenoh.Session | BaseException] = []
+    done = threading.Event()
+
+    def open_session_here() -> None:
+        try:
+            outcome.append(zenoh.open(config))
+        except BaseException as exc:  # handed to the caller's thread
+            outcome.append(exc)
+        finally:
+            done.set()
+
+    threading.Thread(target=open_session_here, name="zenoh-open", daemon=True).start()
+    while not done.wait(0.05):
+        pass
+    if isinstance(outcome[0], BaseException):
+        raise outcome[0]
+    return outcome[0]
 
 
 def pack_tick(tick: int, tags: bytes = b"") -> bytes:

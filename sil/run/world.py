@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import queue
-import signal
 import sys
 import threading
 import time
@@ -95,6 +94,9 @@ class WorldServer:
         self._observers = ObserverRoles(self._world_key, self._report_secret, options.wait_for)
         self._rejections = RejectionCounter()
         self._stop = threading.Event()
+        #: A stop signal always asks the world to stop: from its first moment it serves a run
+        #: whose end every process waits for (:mod:`sil.run.stop_signals`).
+        self.started = True
         self._failed = ""  # set (with the reason) when --fail-fast ends the run
         self._recorder_alive = threading.Event()
         self._recorder_done = threading.Event()
@@ -285,7 +287,8 @@ class WorldServer:
         status = 0
         try:
             if not self._wait_for_everyone(publish):
-                return 130 if self._stop.is_set() else 2
+                status = 130 if self._stop.is_set() else 2
+                return status
             status = self._loop(publish)
             return status
         finally:
@@ -457,13 +460,3 @@ class WorldServer:
         publish(self.core.tick, [self.core.event("end", text)])
         if self._recorder_alive.is_set():
             self._recorder_done.wait(timeout=30.0)
-
-
-def install_stop_handlers(server: WorldServer) -> None:
-    """SIGINT and SIGTERM end the run cleanly (the log is finalised)."""
-
-    def handler(signum: int, frame: object) -> None:
-        server.request_stop()
-
-    signal.signal(signal.SIGINT, handler)
-    signal.signal(signal.SIGTERM, handler)

@@ -19,7 +19,7 @@ import pytest
 
 from controller.analysis import analyze
 from controller.tunings import get_tuning
-from sil.cli import build_parser
+from sil.cli.parser import build_parser
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "reproduction.md"
 TEXT = DOC.read_text()

@@ -6,7 +6,7 @@ import argparse
 
 import pytest
 
-from sil.cli import build_parser
+from sil.cli.parser import build_parser
 
 
 def _commands(parser: argparse.ArgumentParser, prefix: str = "sil"):

@@ -21,7 +21,7 @@ import pytest
 import zenoh
 from sil_processes import WORK_DIR
 
-from sil.cli import build_parser
+from sil.cli.parser import build_parser
 from sil.logs.reader import decode, read_log
 from sil.logs.summary import flight_from_log
 from sil.run.transport import free_loopback_port
