@@ -23,7 +23,9 @@ UAV ``i`` listens on its own TCP endpoint, laid out like ArduPilot SITL instance
 
 Refused or malformed input is dropped and counted per reason (:attr:`VehicleLink.drops`), never
 raised; the endpoint takes the next connection when its peer goes away.  A disarmed vehicle's
-motors stop and the ground holds it.
+motors stop and the ground holds it.  A vehicle that crashed (the world's verdict:
+:meth:`VehicleLink.set_crashed`) says so as ArduCopter does (STATUSTEXT "Crash: Disarming"),
+is disarmed, reports MAV_STATE_CRITICAL and refuses to arm again.
 """
 
 from __future__ import annotations
@@ -121,6 +123,8 @@ class VehicleLink:
         self.armed, self.mode = False, _STABILIZE
         #: Whether the world's land detector says the vehicle is landed (disarm allowed).
         self.landed = True
+        #: Why the vehicle crashed ("" while it flies): it stays disarmed.
+        self.crashed = ""
         #: Its parameters (the world reads them every tick).
         self.params: dict[str, float] = dict(parameters or {})
         self._on_arm, self._on_command = on_arm, on_command
@@ -211,6 +215,9 @@ class VehicleLink:
             return
         if m.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
             arm = m.param1 > 0.5
+            if arm and self.crashed:
+                self._ack(m.command, mavlink2.MAV_RESULT_FAILED)  # out of the flight for good
+                return
             if not arm and self.armed and not self.landed and m.param2 != _FORCE_DISARM:
                 self._ack(m.command, mavlink2.MAV_RESULT_FAILED)  # ArduPilot: not landed
                 return
@@ -260,6 +267,15 @@ class VehicleLink:
         """The vehicle disarmed itself (landed in LAND mode)."""
         self.armed = False
 
+    def set_crashed(self, reason: str) -> None:
+        """The world took the vehicle out of the flight (``reason``): disarmed for good, and
+        said to the peer as ArduCopter's crash check says it (from the world's thread)."""
+        self.crashed, self.armed = reason, False
+        if self.stream.connected:
+            text = f"Crash: Disarming: {reason}"[:50].encode()
+            self.stream.send(mavlink2.MAVLink_statustext_message(
+                mavlink2.MAV_SEVERITY_EMERGENCY, text))
+
     def _attitude_target(self, m: Any) -> None:
         values = [*m.q, m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust]
         if not all(math.isfinite(v) for v in values):
@@ -287,7 +303,8 @@ class VehicleLink:
         due = {msgid for msgid, every in self._every.items() if every and tick % every == 0}
         out: list[Any] = []
         if due & {mavlink2.MAVLINK_MSG_ID_HEARTBEAT, mavlink2.MAVLINK_MSG_ID_SYS_STATUS}:
-            out += [m for m in status_messages(failsafe, self.armed, self.mode) if m.id in due]
+            critical = failsafe or bool(self.crashed)
+            out += [m for m in status_messages(critical, self.armed, self.mode) if m.id in due]
         if due - {mavlink2.MAVLINK_MSG_ID_HEARTBEAT, mavlink2.MAVLINK_MSG_ID_SYS_STATUS}:
             local = np.concatenate([state[:3] - self.origin_m, state[3:]])
             out += [m for m in state_messages(boot_ms, local, self.home) if m.id in due]

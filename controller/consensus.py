@@ -136,7 +136,8 @@ class FormationGraph:
         """``p_i* - p_leader*``: follower i's reference is the leader's plus this."""
         return self.offsets_m[i] - self.offsets_m[leader]
 
-    def consensus_force(self, i: int, positions_m: np.ndarray) -> np.ndarray:
+    def consensus_force(self, i: int, positions_m: np.ndarray,
+                        absent: np.ndarray | None = None) -> np.ndarray:
         """``u_c,i`` of eq. (8) [N].
 
         Parameters
@@ -145,11 +146,19 @@ class FormationGraph:
             The vehicle.
         positions_m : ndarray of shape (n, 3)
             Positions of all vehicles (rows of non-neighbours are not read).
+        absent : ndarray of bool, shape (n,), optional
+            Vehicles gone from the formation (crashed): their edges are dropped from the sum,
+            as if ``e_ij = 0`` (their rows are not read).  The others keep their places
+            ``p_i*`` about the leader's reference: the formation keeps its shape without them.
         """
         # sum_j e_ij ((p_i - p_j) - (p_i* - p_j*)) = deg_i p_i - e_i P - (deg_i p_i* - e_i P*)
-        weights = self.adjacency[i]
+        weights, anchor, rows = self.adjacency[i], self._anchor[i], positions_m
+        if absent is not None and absent.any():
+            weights = np.where(absent, 0.0, weights)
+            anchor = float(weights.sum()) * self.offsets_m[i] - weights @ self.offsets_m
+            rows = np.where(absent[:, None], 0.0, positions_m)  # 0 x NaN would be NaN
         degree = float(weights.sum())
-        error = degree * positions_m[i] - weights @ positions_m - self._anchor[i]
+        error = degree * positions_m[i] - weights @ rows - anchor
         return -self.gains_n_per_m * error
 
     def formation_error(self, positions_m: np.ndarray) -> np.ndarray:

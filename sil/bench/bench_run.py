@@ -298,7 +298,7 @@ def compute_per_tick(n_uavs: int, case: int, duration_s: float | None) -> dict[s
         controller_s: list[float] = []
         while not world.finished:
             k = world.tick
-            _, _, states, _ = decode_state_batch(world.state_batch())
+            _, _, states, _, _ = decode_state_batch(world.state_batch())
             commands = {}
             for core in cores:
                 started = time.perf_counter()

@@ -129,7 +129,8 @@ def ensure_plant(command: str) -> Path:
 
 
 def print_summary(log_path: Path, as_json: bool) -> int:
-    """Print a flight's summary from its log; 0 when the flight completed, else 1."""
+    """Print a flight's summary from its log; 0 when the flight completed without a crash,
+    else 1."""
     from sil.logs.reader import read_log
     from sil.logs.report import flight_metrics, make_console, print_flight_summary, print_phases
     from sil.logs.summary import flight_from_contents, phase_outcomes
@@ -142,6 +143,7 @@ def print_summary(log_path: Path, as_json: bool) -> int:
         print(json.dumps({
             "completed": result.completed,
             "stop_reason": result.stop_reason,
+            "crashed": {str(uav): why for uav, why in sorted(result.crashed.items())},
             "log": str(log_path),
             "events": events,
             "phases": {str(uav): outcome for uav, outcome in phases.items()},
@@ -158,7 +160,7 @@ def print_summary(log_path: Path, as_json: bool) -> int:
         console.print(f"log: {log_path}")
         if result.tuning.name == "paper" and result.controller in ("impc", "rmpc"):
             console.print(PAPER_TUNING_NOTE)
-    return 0 if result.completed else 1
+    return 0 if result.completed and not result.crashed else 1
 
 
 #: The last line of a run with the paper's printed tuning.

@@ -102,8 +102,9 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                         help="lockstep: wall seconds to wait for a controller's answer before "
                              "declaring it hung (default: %(default)g)")
     parser.add_argument("--fail-fast", action="store_true",
-                        help="stop the run when a controller dies or hangs (default: its "
-                             "vehicle enters failsafe, the others fly on)")
+                        help="stop the run when a controller dies or hangs, or a vehicle "
+                             "crashes (default: a vehicle without its controller enters "
+                             "failsafe, a crashed one is disarmed, the others fly on)")
     parser.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE",
                         help="Zenoh JSON5 config (TLS, mTLS, user/password) for every session "
                              "(default: none)")
@@ -194,7 +195,7 @@ def _run_inprocess(spec: RunSpec, log_path: Path, metadata: dict, args: argparse
         fly_in_process(
             spec.scenario(), spec.tuning_object(), spec.n_uavs, spec.controller,  # type: ignore[arg-type]
             spec.solver, duration_s=spec.duration_s, sink=sink,  # type: ignore[arg-type]
-            command_timeout_s=args.command_timeout,
+            command_timeout_s=args.command_timeout, fail_fast=args.fail_fast,
         )
     finally:
         for sig, handler in previous.items():

@@ -33,7 +33,7 @@ __all__ = ["LogSummary", "run_metrics", "summarize_log"]
 
 #: Events that are part of a normal flight, not faults.
 _NORMAL_KINDS = {"end", "armed", "disarmed", "connected", "takeoff", "ready", "flying", "landing",
-                 "link_back", "failsafe_exit", "landed", "land_mode"}
+                 "link_back", "failsafe_exit", "landed", "land_mode", "touchdown"}
 
 
 @dataclass

@@ -14,12 +14,10 @@ from typing import Any
 import numpy as np
 
 from sil.logs.reader import LogContents
+from sil.run.ground import FLOWN_HEIGHT_M
 from sil.run.messages import MotorOutputs, VehicleInputs, VehicleState
 
 __all__ = ["motor_summary", "scenario_truth"]
-
-#: A vehicle that has been this high has flown: its next contact with the ground is a touchdown.
-_CLIMBED_M = 0.5
 
 
 def motor_summary(log: LogContents, period_s: float) -> list[dict[str, Any]]:
@@ -49,7 +47,7 @@ def motor_summary(log: LogContents, period_s: float) -> list[dict[str, Any]]:
         last = len(motors)
         if first is not None:  # the first touchdown after it has climbed (not a hop)
             climbed = next((k for k in range(first, len(motors))
-                            if heights.get(motors[k].tick, 0.0) > _CLIMBED_M), len(motors))
+                            if heights.get(motors[k].tick, 0.0) > FLOWN_HEIGHT_M), len(motors))
             last = next((k for k in range(climbed, len(motors)) if motors[k].on_ground), last)
         flying = motors[first:last] if first is not None else []
         peaks = [inputs[m.tick] for m in flying if m.tick in inputs]

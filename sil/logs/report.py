@@ -218,8 +218,12 @@ def print_flight_summary(result: FlightResult, console: Console | None = None) -
     print_uav_tables(console, rows, summary_groups(result.scenario.limits))
     console.print(SOFTENED_NOTE)
     report_bounds_left(console, result, rows)
+    for uav, why in sorted(result.crashed.items()):
+        console.print(f"[bold red]UAV {uav} crashed:[/] {why} (disarmed, out of the flight)")
     if result.completed:
-        console.print(f"completed {result.time_s[-1] + result.tuning.translational_period_s:.2f} s")
+        console.print(f"completed {result.time_s[-1] + result.tuning.translational_period_s:.2f} s"
+                      + (f" with {len(result.crashed)} of {result.n_uavs} UAVs lost"
+                         if result.crashed else ""))
     else:
         console.print(f"[bold red]stopped early:[/] {result.stop_reason}")
 

@@ -56,6 +56,7 @@ def flight_from_contents(
     phase: dict[str, list[int]] = {"flying": [], "landing": []}
     stop_reason = ""
     completed = False
+    crashed: dict[int, str] = {}
     topics = [f"uav/{i}/{leaf}" for i in range(1, n + 1) for leaf in ("state", "diag", "inputs")]
     topics += [f"uav{i}/attitude_target/decoded" for i in range(1, n + 1)]
     for message in log.messages([*topics, "event"]):
@@ -66,6 +67,8 @@ def flight_from_contents(
             events.append(f"t = {event.time_s:.2f} s  {event.kind}  {who}{event.text}")
             if event.kind in phase:
                 phase[event.kind].append(round(event.time_s / tuning.translational_period_s))
+            if event.kind == "crashed" and event.uav:
+                crashed.setdefault(int(event.uav), event.text)
             if event.kind == "stopped":
                 stop_reason = event.text
             if event.kind == "end":
@@ -78,7 +81,7 @@ def flight_from_contents(
         else:  # uav<i>/attitude_target/decoded
             uav, leaf = int(parts[0].removeprefix("uav")) - 1, "/".join(parts[1:])
         if leaf == "state":
-            tick, _, _, state, _ = decode_state(message.data)
+            tick, _, _, state, _, _ = decode_state(message.data)
             states.setdefault(tick, np.zeros((n, 12)))[uav] = state
             present[tick] = present.get(tick, 0) + 1
             continue
@@ -142,6 +145,7 @@ def flight_from_contents(
                      .reshape(len(ticks), n, 5) if peaks else None),
         attitude_softened=(np.array([softened.get(t, np.zeros(n, dtype=int)) for t in ticks])
                            .reshape(len(ticks), n) if peaks else None),
+        crashed=crashed,
     )
     return result, events
 

@@ -108,13 +108,15 @@ def verify_log(
     scenario, tuning = spec.scenario(), spec.tuning_object()
     states: dict[int, np.ndarray] = {}
     filled: dict[int, int] = {}
+    crashed: dict[int, list[bool]] = {}
     recorded: dict[tuple[int, int], bytes] = {}
     topics = [f"uav/{i}/{leaf}" for i in range(1, n + 1) for leaf in ("state", "attitude_target")]
     for message in log.messages(topics):
         uav, leaf = int(message.topic.split("/")[2]), message.topic.rsplit("/", 1)[1]
         if leaf == "state":
-            tick, _, _, state, _ = decode_state(message.data)
+            tick, _, _, state, _, down = decode_state(message.data)
             states.setdefault(tick, np.zeros((n, 12)))[uav - 1] = state
+            crashed.setdefault(tick, [False] * n)[uav - 1] = down
             filled[tick] = filled.get(tick, 0) + 1
         else:
             tick = int(MavlinkFrame.FromString(message.data).tick)
@@ -130,7 +132,7 @@ def verify_log(
             break  # a gap: the controllers' internal state cannot be rebuilt beyond it
         now = states[tick]
         for core in cores:
-            produced = core.on_state_batch(tick, now)[-1].payload
+            produced = core.on_state_batch(tick, now, crashed[tick])[-1].payload
             original = recorded.get((core.uav, tick))
             if original is None:
                 report.unrecorded += 1

@@ -48,7 +48,7 @@ class GcsBridge:
         with self._lock:
             for topic, _, payload in parts:
                 if topic == "states":
-                    k, time_s, states, failsafe = decode_state_batch(payload)
+                    k, time_s, states, failsafe, _ = decode_state_batch(payload)
                     self.telemetry.send(k, time_s, states, list(failsafe), self._targets)
                     continue
                 match = _TARGET.fullmatch(topic)
@@ -62,7 +62,7 @@ class GcsBridge:
                     self._collect(payload)
 
     def _collect(self, payload: bytes) -> None:
-        tick, time_s, uav, state, failsafe = decode_state(payload)
+        tick, time_s, uav, state, failsafe, _ = decode_state(payload)
         if not 1 <= uav <= self.n_uavs:
             return
         entry = self._pending.setdefault(

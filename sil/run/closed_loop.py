@@ -52,6 +52,9 @@ class FlightResult:
         ``[k][uav]`` of the TS controllers.
     completed : bool
         False when the run stopped early; ``stop_reason`` says why.
+    crashed : dict of int to str
+        The UAVs (1-based) that crashed, each with its ``crashed`` event's text (why and
+        when); the others flew on.
     state_peaks : ndarray (K, N, 5), optional
         Peak ``|vx|, |vy|, |vz|, |phi_dot|, |theta_dot|`` over the TS period after tick ``k``
         at the attitude-loop rate (``None``: not recorded, e.g. an external vehicle's log).
@@ -73,6 +76,7 @@ class FlightResult:
     attitude_qp_failures: int = 0
     state_peaks: np.ndarray | None = field(default=None, repr=False)
     attitude_softened: np.ndarray | None = field(default=None, repr=False)
+    crashed: dict[int, str] = field(default_factory=dict)
 
     @property
     def n_uavs(self) -> int:
@@ -115,6 +119,7 @@ def fly_in_process(
     duration_s: float | None = None,
     sink: LogSink | None = None,
     command_timeout_s: float = 3.0,
+    fail_fast: bool = False,
 ) -> FlightResult:
     """Fly a scenario with N plant FMUs and N controllers in this process.
 
@@ -134,11 +139,14 @@ def fly_in_process(
         Receives every tick's publications (to log the run as the distributed one does).
     command_timeout_s : float
         As for :class:`~sil.run.lockstep.WorldCore`.
+    fail_fast : bool
+        Stop at the first crash (otherwise a crashed vehicle is out and the others fly on).
 
     Returns
     -------
     FlightResult
-        ``completed`` is False (with ``stop_reason``) when a state left its envelope.
+        ``completed`` is False (with ``stop_reason``) when the run stopped early: every vehicle
+        crashed, or one did with ``fail_fast``; ``crashed`` names the vehicles lost.
     """
     world = WorldCore(
         scenario, tuning, n_uavs, controller, solver, fmu_path, command_timeout_s, duration_s
@@ -156,16 +164,18 @@ def fly_in_process(
         state_peaks = np.zeros((n_ticks, n_uavs, 5))
         softened = np.zeros((n_ticks, n_uavs), dtype=int)
         diagnostics: list[list[TickDiagnostics]] = []
+        crashed: dict[int, str] = {}
         reason = ""
         while not world.finished:
             k = world.tick
             publications = world.publish_tick()
             now = world.states()
             states[k] = now
+            down = world.crashed_flags()
             commands: dict[int, bytes] = {}
             row: list[TickDiagnostics] = []
             for core in controllers:
-                out = core.on_state_batch(k, now)
+                out = core.on_state_batch(k, now, down)
                 publications.extend(out)
                 commands[core.uav] = out[-1].payload
                 assert core.last_output is not None
@@ -179,6 +189,10 @@ def fly_in_process(
                 peaks[k, i] = world.last_peaks(i + 1)
                 state_peaks[k, i] = world.last_state_peaks(i + 1)
                 softened[k, i] = world.last_attitude_softened(i + 1)
+            for uav in step.crashed:
+                crashed[uav] = world.crash_reason(uav)
+                if fail_fast and not step.stop_reason:
+                    step.stop_reason = f"fail-fast: UAV {uav} crashed"
             if step.stop_reason:
                 reason = step.stop_reason
                 publications.append(world.event("stopped", reason))
@@ -195,6 +209,7 @@ def fly_in_process(
             targets[:k_done], peaks[:k_done], diagnostics, completed=not reason,
             stop_reason=reason, attitude_qp_failures=world.attitude_qp_failures(),
             state_peaks=state_peaks[:k_done], attitude_softened=softened[:k_done],
+            crashed=crashed,
         )
     finally:
         world.close()

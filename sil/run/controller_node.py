@@ -159,12 +159,12 @@ class ControllerNode:
                     if RunEvent.FromString(item).kind == "end":  # type: ignore[arg-type]
                         return 0
                     continue
-                tick, _, states, _ = decode_state_batch(item)  # type: ignore[arg-type]
+                tick, _, states, _, crashed = decode_state_batch(item)  # type: ignore[arg-type]
                 if tick < next_tick or states.shape[0] != spec.n_uavs:
                     continue  # a tick already answered, or not a batch of this run
                 # Lockstep sends tick k + 1 only after our answer to k; in realtime a tick that
                 # never arrived is skipped, not waited for.
-                publications = core.on_state_batch(tick, states)
+                publications = core.on_state_batch(tick, states, crashed)
                 payload = bundle_payload((pub.topic, tick, pub.payload) for pub in publications)
                 tags = (tag(grant.command_key, "command", run_id, self.uav, tick, payload)
                         + tag(grant.report_key, "report", run_id, self.uav, tick, payload))

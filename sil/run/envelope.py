@@ -1,4 +1,5 @@
-"""The envelope in which the plant model is trusted; a run stops cleanly outside it."""
+"""The envelope in which the plant model is trusted: a vehicle outside it has crashed (the world
+takes it out of the flight, :class:`sil.run.lockstep.WorldCore`)."""
 
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ def state_out_of_bounds(state: np.ndarray, reference_m: np.ndarray | None = None
     """A reason when a state has left the envelope the model is valid in, else ``""``.
 
     With ``reference_m`` a vehicle more than :data:`TRACKING_ENVELOPE_M` from its reference has
-    diverged (the run stops rather than fly on meaninglessly).
+    diverged (it is taken out rather than fly on meaninglessly).
     """
     if not np.all(np.isfinite(state)):
         return "non-finite state"
@@ -44,9 +45,10 @@ def state_out_of_bounds(state: np.ndarray, reference_m: np.ndarray | None = None
 
 
 def fleet_out_of_bounds(
-    states: np.ndarray, references_m: np.ndarray, tracked: np.ndarray
-) -> tuple[int, str]:
-    """The first vehicle outside the envelope and why, else ``(-1, "")``.
+    states: np.ndarray, references_m: np.ndarray, tracked: np.ndarray,
+    checked: np.ndarray | None = None,
+) -> list[tuple[int, str]]:
+    """Every vehicle outside the envelope and why, in order (empty: none).
 
     Every vehicle at once (a world checks its whole fleet every tick): the same verdicts as
     :func:`state_out_of_bounds` on each row, whose reason text it returns.
@@ -58,6 +60,8 @@ def fleet_out_of_bounds(
         Each vehicle's reference position.
     tracked : ndarray of bool, shape (n,)
         Whether a vehicle's distance from its reference counts (not in failsafe, say).
+    checked : ndarray of bool, shape (n,), optional
+        The vehicles to check (default: all; a crashed one is not checked again).
     """
     error = states[:, POSITION] - references_m
     suspect = (
@@ -67,8 +71,11 @@ def fleet_out_of_bounds(
         # A margin below the threshold: rounding never hides a vehicle from the exact test.
         | (tracked & ((error * error).sum(axis=1) > (TRACKING_ENVELOPE_M - 1e-6) ** 2))
     )
+    if checked is not None:
+        suspect &= checked
+    out = []
     for i in np.flatnonzero(suspect):
         reason = state_out_of_bounds(states[i], references_m[i] if tracked[i] else None)
         if reason:
-            return int(i), reason
-    return -1, ""
+            out.append((int(i), reason))
+    return out

@@ -15,6 +15,11 @@ dist_x, dist_y, dist_z``, per unit mass and inertia):
 
 Because these are contact forces, they are part of the specific force an accelerometer
 measures.
+
+A vehicle that has flown (been higher than :data:`FLOWN_HEIGHT_M`) and comes back into contact
+has touched down, at its descent speed then (ArduPilot's SITL says "SIM Hit ground at ... m/s").
+Faster than :data:`TOUCHDOWN_SPEED_MAX_M_S` it has hit the ground: the world stops it there
+(:mod:`sil.run.lockstep`).
 """
 
 from __future__ import annotations
@@ -24,7 +29,38 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Ground"]
+__all__ = ["FLOWN_HEIGHT_M", "TOUCHDOWN_SPEED_MAX_M_S", "Ground", "Touchdown"]
+
+#: A vehicle that has been this high has flown: its next contact with the ground is a touchdown.
+FLOWN_HEIGHT_M = 0.5
+#: The fastest descent a vehicle survives at touchdown [m/s]: twice ArduCopter's default
+#: fastest commanded descent (WPNAV_SPEED_DN, 1.5 m/s; LAND_SPEED is 0.5 m/s), so that every
+#: descent an autopilot flies lands, and a fall from 0.5 m (3.1 m/s) or a dive does not.
+TOUCHDOWN_SPEED_MAX_M_S = 3.0
+
+
+@dataclass(frozen=True)
+class Touchdown:
+    """A vehicle that had flown came into contact with the ground.
+
+    Attributes
+    ----------
+    index : int
+        The vehicle (0-based).
+    speed_m_s : float
+        Its descent speed at the contact [m/s].
+    time_s : float
+        When [s].
+    """
+
+    index: int
+    speed_m_s: float
+    time_s: float
+
+    @property
+    def hard(self) -> bool:
+        """Faster than :data:`TOUCHDOWN_SPEED_MAX_M_S`: it hit the ground."""
+        return self.speed_m_s > TOUCHDOWN_SPEED_MAX_M_S
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +25,7 @@ from fmu.plant import QuadrotorPlant, open_fleet
 from interfaces.types import POSITION, AttitudeTarget
 from sil.run.autopilot import GUIDED_NOGPS, LAND, ArduCopterRules
 from sil.run.envelope import fleet_out_of_bounds
+from sil.run.ground import TOUCHDOWN_SPEED_MAX_M_S, Touchdown
 from sil.run.protocol import (
     CompanionLink,
     clock_payload,
@@ -36,7 +37,7 @@ from sil.run.protocol import (
     state_payload,
     timing_payload,
 )
-from sil.run.uav import Companion, CompanionOutput, ControllerKind, Fleet, VehiclePlantError
+from sil.run.uav import Companion, CompanionOutput, ControllerKind, Fleet
 
 __all__ = ["ControllerCore", "Publication", "WorldCore"]
 
@@ -86,8 +87,10 @@ class ControllerCore:
         #: Maps the target before it is encoded (``sil fly --thrust-mode``); None: as computed.
         self.target_map: Callable[[AttitudeTarget, np.ndarray], AttitudeTarget] | None = None
 
-    def on_tick(self, tick: int, states: Mapping[int, np.ndarray]) -> list[Publication]:
-        """Publications for ``tick`` given the states of :attr:`sources` (1-based keys).
+    def on_tick(self, tick: int, states: Mapping[int, np.ndarray],
+                crashed: Sequence[bool] = ()) -> list[Publication]:
+        """Publications for ``tick`` given the states of :attr:`sources` (1-based keys), and
+        which UAVs have crashed (per UAV, UAV 1 first; empty: none).
 
         The attitude target comes last (the order in which a bundle carries and a log records
         them).
@@ -96,20 +99,23 @@ class ControllerCore:
         positions = np.zeros((self.n_uavs, 3))
         for j, state in states.items():
             positions[j - 1] = state[POSITION]
-        return self._publications(tick, states[self.uav], positions, started)
+        return self._publications(tick, states[self.uav], positions, started, crashed)
 
-    def on_state_batch(self, tick: int, states: np.ndarray) -> list[Publication]:
+    def on_state_batch(self, tick: int, states: np.ndarray,
+                       crashed: Sequence[bool] = ()) -> list[Publication]:
         """:meth:`on_tick` from every UAV's state at ``tick``, shape (n, 12), as the world sends
         them (only the rows of :attr:`sources` are read)."""
         started = time.perf_counter_ns()
         positions = np.zeros((self.n_uavs, 3))
         positions[self._source_rows] = states[self._source_rows, POSITION]
-        return self._publications(tick, states[self.uav - 1], positions, started)
+        return self._publications(tick, states[self.uav - 1], positions, started, crashed)
 
     def _publications(
-        self, tick: int, own_state: np.ndarray, positions: np.ndarray, started: int
+        self, tick: int, own_state: np.ndarray, positions: np.ndarray, started: int,
+        crashed: Sequence[bool],
     ) -> list[Publication]:
-        output = self.companion.tick(tick, own_state, positions)
+        absent = np.array(crashed, dtype=bool) if any(crashed) else None
+        output = self.companion.tick(tick, own_state, positions, absent)
         self.last_output = output
         t = tick * self.period_s
         sent = output.target
@@ -137,6 +143,8 @@ class _VehicleSlot:
     failsafe: bool = False
     lost: bool = False
     grounded: bool = False  # disarmed: motors stopped, the ground holds it, no command timeout
+    #: Why the vehicle crashed (out of the flight for good: disarmed, its state frozen); "" if not.
+    crashed: str = ""
     peaks: np.ndarray = field(default_factory=lambda: np.zeros(4))
     #: A MAVLink vehicle's ArduCopter rules (``None``: the target is flown as decoded).
     rules: ArduCopterRules | None = None
@@ -152,10 +160,18 @@ class WorldStep:
     stop_reason: str = ""
     #: UAVs whose vehicle disarmed itself (landed in LAND mode) in this step.
     auto_disarmed: list[int] = field(default_factory=list)
+    #: UAVs that crashed in this step (left their envelope, hit the ground): disarmed.
+    crashed: list[int] = field(default_factory=list)
 
 
 class WorldCore:
     """The simulated world: clock, N vehicles, command rules.
+
+    A vehicle that leaves its envelope (:mod:`sil.run.envelope`) or hits the ground faster
+    than :data:`~sil.run.ground.TOUCHDOWN_SPEED_MAX_M_S` has crashed, as ArduCopter's crash
+    check would say: it is disarmed, its state frozen (the last one inside its envelope, or
+    where it hit the ground) and its commands ignored; the others fly on.  The run stops when
+    every vehicle has crashed.
 
     Parameters
     ----------
@@ -240,7 +256,8 @@ class WorldCore:
             out.append(
                 Publication(
                     uav_topic(i + 1, "state"),
-                    state_payload(self.tick, t, i + 1, self._fleet.states[i], slot.failsafe),
+                    state_payload(self.tick, t, i + 1, self._fleet.states[i], slot.failsafe,
+                                  bool(slot.crashed)),
                 )
             )
         return out
@@ -252,8 +269,13 @@ class WorldCore:
     def state_batch(self) -> bytes:
         """Every UAV's state at the current tick in one payload (what goes on the wire)."""
         return state_batch_payload(
-            self.tick, self.time_s, self._fleet.states, [slot.failsafe for slot in self._slots]
+            self.tick, self.time_s, self._fleet.states, [slot.failsafe for slot in self._slots],
+            self.crashed_flags(),
         )
+
+    def crashed_flags(self) -> list[bool]:
+        """Per UAV (UAV 1 first), whether it has crashed."""
+        return [bool(slot.crashed) for slot in self._slots]
 
     def event(self, kind: str, text: str, uav: int = 0) -> Publication:
         """A run event at the current time."""
@@ -273,9 +295,11 @@ class WorldCore:
         """Stop UAV ``uav``'s motors (disarmed: the ground holds it), or start them (armed).
 
         A released vehicle flies the failsafe target (level, hover thrust) until its first
-        command, and its command timeout starts now.
+        command, and its command timeout starts now.  A crashed vehicle stays disarmed.
         """
         slot = self._slots[uav - 1]
+        if slot.crashed:
+            return
         slot.grounded = grounded
         slot.target = self._failsafe_target
         slot.last_command_s = self.time_s
@@ -308,6 +332,10 @@ class WorldCore:
         """Whether UAV ``uav`` is held on the ground."""
         return self._slots[uav - 1].grounded
 
+    def crash_reason(self, uav: int) -> str:
+        """Why and when UAV ``uav`` crashed ("" while it flies)."""
+        return self._slots[uav - 1].crashed
+
     def is_lost(self, uav: int) -> bool:
         """Whether UAV ``uav``'s controller has been declared lost."""
         return self._slots[uav - 1].lost
@@ -320,10 +348,11 @@ class WorldCore:
         """
         result = WorldStep()
         t = self.time_s
+        before = self._fleet.states.copy()  # inside every flying vehicle's envelope
         for i, slot in enumerate(self._slots):
             uav = i + 1
             payload = commands.get(uav)
-            if payload is not None and not slot.lost:
+            if payload is not None and not slot.lost and not slot.crashed:
                 accepted = self._accept(uav, slot, payload, result)
                 if accepted is not None:
                     if slot.failsafe:
@@ -343,11 +372,11 @@ class WorldCore:
                     )
                 )
         flown = [self._flown_target(i, slot) for i, slot in enumerate(self._slots)]
-        try:
-            peaks = self._fleet.fly(flown, t)
-        except VehiclePlantError as exc:
-            result.stop_reason = f"UAV {exc.index + 1}: plant error at t = {t:.2f} s: {exc}"
-            return result
+        peaks = self._fleet.fly(flown, t)
+        for index, error in self._fleet.plant_errors:
+            self._crash(index, f"plant error: {error}", t, result)
+        for touchdown in self._fleet.touchdowns:
+            self._touched_down(touchdown, result)
         for i, slot in enumerate(self._slots):
             slot.peaks = peaks[i].copy()
             self._detect_landing(i, slot, result)
@@ -365,10 +394,38 @@ class WorldCore:
         # A vehicle in failsafe hovers instead of tracking: only its physical envelope counts.
         tracked = np.array([not slot.failsafe and self.track_reference for slot in self._slots])
         leader = self.scenario.trajectory.sample(self.time_s).position_m
-        index, reason = fleet_out_of_bounds(self._fleet.states, leader + self._offsets, tracked)
-        if reason:
-            result.stop_reason = f"UAV {index + 1}: {reason} at t = {self.time_s:.2f} s"
+        flying = ~self._fleet.frozen
+        for index, reason in fleet_out_of_bounds(self._fleet.states, leader + self._offsets,
+                                                 tracked & flying, flying):
+            self._crash(index, reason, self.time_s, result, before[index])
+        if all(slot.crashed for slot in self._slots):
+            result.stop_reason = f"every vehicle crashed (the last at t = {self.time_s:.2f} s)"
         return result
+
+    def _crash(self, index: int, reason: str, time_s: float, result: WorldStep,
+               state: np.ndarray | None = None) -> None:
+        """Vehicle ``index`` is out of the flight since ``time_s``: disarmed, frozen at ``state``
+        (already frozen when ``None``), its commands ignored from now on; one ``crashed``
+        event, whose text is :meth:`crash_reason`."""
+        slot = self._slots[index]
+        slot.crashed = f"{reason} at t = {time_s:.2f} s"
+        slot.grounded, slot.target = True, self._failsafe_target
+        if state is not None:
+            self._fleet.freeze(index, state)
+        result.crashed.append(index + 1)
+        result.publications.append(self.event("crashed", slot.crashed, index + 1))
+
+    def _touched_down(self, touchdown: Touchdown, result: WorldStep) -> None:
+        """A ``touchdown`` event, or a crash when it hit the ground (its vehicle stopped there)."""
+        speed = touchdown.speed_m_s
+        if touchdown.hard:
+            self._crash(touchdown.index, f"hit the ground at {speed:.1f} m/s (touchdown "
+                        f"speed {TOUCHDOWN_SPEED_MAX_M_S:g} m/s at most)", touchdown.time_s,
+                        result)
+        else:
+            result.publications.append(self.event(
+                "touchdown", f"at {speed:.2f} m/s, t = {touchdown.time_s:.2f} s",
+                touchdown.index + 1))
 
     def _flown_target(self, index: int, slot: _VehicleSlot) -> AttitudeTarget:
         """What vehicle ``index`` flies this period: its target, through its rules if any."""
@@ -379,7 +436,7 @@ class WorldCore:
 
     def _detect_landing(self, index: int, slot: _VehicleSlot, result: WorldStep) -> None:
         """A vehicle with rules: update its land detector; in LAND mode, landed, it disarms."""
-        if slot.rules is None:
+        if slot.rules is None or slot.crashed:
             return
         was = slot.rules.landed
         thrust = 0.0 if slot.grounded else float(slot.peaks[0])

@@ -74,6 +74,8 @@ _MESSAGES: dict[str, list[tuple]] = {
         ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
         *((name, _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL) for name in STATE_FIELDS),
         ("failsafe", _T.TYPE_BOOL, _T.LABEL_OPTIONAL),
+        # out of the flight (left its envelope, hit the ground): disarmed, its state frozen
+        ("crashed", _T.TYPE_BOOL, _T.LABEL_OPTIONAL),
     ],
     "StateBatch": [
         ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
@@ -81,6 +83,8 @@ _MESSAGES: dict[str, list[tuple]] = {
         # N x 12 float64, little-endian, row-major in STATE_FIELDS order (UAV 1 first)
         ("states", _T.TYPE_BYTES, _T.LABEL_OPTIONAL),
         ("failsafe", _T.TYPE_BOOL, _T.LABEL_REPEATED),
+        # per UAV, whether it has crashed (empty: none has)
+        ("crashed", _T.TYPE_BOOL, _T.LABEL_REPEATED),
     ],
     "MavlinkFrame": [
         ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),

@@ -76,45 +76,52 @@ def split_bundle(payload: bytes, nested: bool = True) -> list[tuple[str, int, by
     return out
 
 
-def state_payload(tick: int, time_s: float, uav: int, state: np.ndarray, failsafe: bool) -> bytes:
-    """``uav/<i>/state``: the 12 plant outputs at ``tick``."""
-    message = VehicleState(tick=tick, time_s=time_s, uav=uav, failsafe=failsafe)
+def state_payload(tick: int, time_s: float, uav: int, state: np.ndarray, failsafe: bool,
+                  crashed: bool = False) -> bytes:
+    """``uav/<i>/state``: the 12 plant outputs at ``tick`` (``crashed``: the vehicle is out of
+    the flight, its state frozen)."""
+    message = VehicleState(tick=tick, time_s=time_s, uav=uav, failsafe=failsafe, crashed=crashed)
     for name, value in zip(STATE_FIELDS, state, strict=True):
         setattr(message, name, float(value))
     return message.SerializeToString(deterministic=True)
 
 
 def state_batch_payload(
-    tick: int, time_s: float, states: np.ndarray, failsafe: list[bool]
+    tick: int, time_s: float, states: np.ndarray, failsafe: list[bool],
+    crashed: list[bool] | None = None,
 ) -> bytes:
-    """``states``: every UAV's state of one tick in one message (packed float64)."""
+    """``states``: every UAV's state of one tick in one message (packed float64); ``crashed``
+    is sent only when some vehicle has crashed."""
     packed = np.ascontiguousarray(states, dtype="<f8").tobytes()
-    return StateBatch(tick=tick, time_s=time_s, states=packed, failsafe=failsafe).SerializeToString(
-        deterministic=True
-    )
+    return StateBatch(
+        tick=tick, time_s=time_s, states=packed, failsafe=failsafe,
+        crashed=crashed if crashed is not None and any(crashed) else [],
+    ).SerializeToString(deterministic=True)
 
 
-def decode_state_batch(payload: bytes) -> tuple[int, float, np.ndarray, list[bool]]:
-    """``(tick, time_s, states (N, 12), failsafe)`` of a state batch."""
+def decode_state_batch(payload: bytes) -> tuple[int, float, np.ndarray, list[bool], list[bool]]:
+    """``(tick, time_s, states (N, 12), failsafe, crashed)`` of a state batch."""
     batch = StateBatch.FromString(payload)
     states = np.frombuffer(batch.states, dtype="<f8").reshape(-1, len(STATE_FIELDS))
-    return int(batch.tick), float(batch.time_s), states, list(batch.failsafe)
+    crashed = list(batch.crashed) or [False] * states.shape[0]
+    return int(batch.tick), float(batch.time_s), states, list(batch.failsafe), crashed
 
 
 def split_state_batch(payload: bytes) -> list[tuple[int, bytes]]:
     """``(uav, uav/<i>/state payload)`` of each UAV in a batch, as the in-process run logs them."""
-    tick, time_s, states, failsafe = decode_state_batch(payload)
+    tick, time_s, states, failsafe, crashed = decode_state_batch(payload)
     return [
-        (i + 1, state_payload(tick, time_s, i + 1, states[i], failsafe[i]))
+        (i + 1, state_payload(tick, time_s, i + 1, states[i], failsafe[i], crashed[i]))
         for i in range(states.shape[0])
     ]
 
 
-def decode_state(payload: bytes) -> tuple[int, float, int, np.ndarray, bool]:
-    """``(tick, time_s, uav, state, failsafe)`` of a state payload."""
+def decode_state(payload: bytes) -> tuple[int, float, int, np.ndarray, bool, bool]:
+    """``(tick, time_s, uav, state, failsafe, crashed)`` of a state payload."""
     message = VehicleState.FromString(payload)
     state = np.array([getattr(message, name) for name in STATE_FIELDS])
-    return int(message.tick), float(message.time_s), int(message.uav), state, bool(message.failsafe)
+    return (int(message.tick), float(message.time_s), int(message.uav), state,
+            bool(message.failsafe), bool(message.crashed))
 
 
 def diagnostics_payload(tick: int, uav: int, output: CompanionOutput) -> bytes:

@@ -23,7 +23,7 @@ from controller.translational import TranslationalController, TranslationalLimit
 from controller.tunings import Tuning
 from fmu.plant import PlantError, QuadrotorPlant
 from interfaces.types import POSITION, AttitudeTarget
-from sil.run.ground import Ground
+from sil.run.ground import FLOWN_HEIGHT_M, Ground, Touchdown
 
 __all__ = [
     "CONTROLLER_KINDS",
@@ -32,7 +32,6 @@ __all__ = [
     "ControllerKind",
     "Fleet",
     "TickDiagnostics",
-    "VehiclePlantError",
     "translational_limits",
 ]
 
@@ -151,7 +150,8 @@ class Companion:
         """This UAV's reference position at ``t``."""
         return self.scenario.trajectory.sample(t, self.offset_m).position_m
 
-    def tick(self, k: int, own_state: np.ndarray, positions_m: np.ndarray) -> CompanionOutput:
+    def tick(self, k: int, own_state: np.ndarray, positions_m: np.ndarray,
+             crashed: np.ndarray | None = None) -> CompanionOutput:
         """One TS tick ``k``.
 
         Parameters
@@ -162,12 +162,15 @@ class Companion:
             This UAV's state.
         positions_m : ndarray of shape (n, 3)
             Positions of all UAVs at tick ``k`` (only the neighbours' rows are read).
+        crashed : ndarray of bool, shape (n,), optional
+            UAVs out of the flight: the consensus leaves them out (a formation does not hold
+            its place about a wreck, and a frozen state is not a neighbour's position).
         """
         t = k * self.tuning.translational_period_s
         reference = self.scenario.trajectory.sample(t, self.offset_m)
         positions = positions_m.copy()
         positions[self.index] = own_state[POSITION]
-        u_c = self.graph.consensus_force(self.index, positions)
+        u_c = self.graph.consensus_force(self.index, positions, crashed)
         if self._smc is not None:
             target = self._smc.step(own_state, reference, u_c)
             diagnostics = TickDiagnostics.of(None)
@@ -176,14 +179,6 @@ class Companion:
             target, solution = self._mpc.step(own_state, reference, u_c)
             diagnostics = TickDiagnostics.of(solution, self._mpc.mpc.soft_state_names)
         return CompanionOutput(target, diagnostics, reference.position_m, u_c)
-
-
-class VehiclePlantError(PlantError):
-    """A plant FMU failed; ``index`` is the (0-based) vehicle."""
-
-    def __init__(self, index: int, error: PlantError) -> None:
-        super().__init__(str(error))
-        self.index = index
 
 
 class Fleet:
@@ -230,6 +225,14 @@ class Fleet:
         #: Whether each vehicle's motors run (a disarmed vehicle's are stopped).
         self.motors = np.ones(n, dtype=bool)
         self.ground = Ground(scenario.plant.g)
+        #: Vehicles out of the flight: their plants are no longer stepped, their states kept.
+        self.frozen = np.zeros(n, dtype=bool)
+        #: Whether each vehicle has flown since its last contact with the ground.
+        self._flown = self.states[:, 2] > FLOWN_HEIGHT_M
+        #: The touchdowns of the last :meth:`fly`; a hard one froze its vehicle on the ground.
+        self.touchdowns: list[Touchdown] = []
+        #: The plants that failed in the last :meth:`fly` (index, error), frozen as they were.
+        self.plant_errors: list[tuple[int, str]] = []
         #: Attitude-loop QPs that could not be solved, per vehicle (since the start).
         self.attitude_failures = np.zeros(n, dtype=int)
         #: Attitude-loop steps of the last :meth:`fly` whose state bounds were softened, per
@@ -256,13 +259,40 @@ class Fleet:
             self._bank.reset(index, self.states[index])
         self.motors[index] = running
 
-    def _apply_disturbances(self, t: float) -> None:
+    def freeze(self, index: int, state: np.ndarray) -> None:
+        """Take vehicle ``index`` out of the flight: motors stopped, its state ``state`` from now
+        on (its plant is no longer stepped)."""
+        self.states[index] = state
+        self.frozen[index] = True
+        self.motors[index] = False
+
+    def _watch_ground(self, touching: np.ndarray, time_s: float) -> None:
+        """Note the touchdowns of the states at ``time_s``; a hard one stops its vehicle there:
+        on the ground, still (in the step that reached the ground its contact was not yet
+        applied, so the vertical speed is the speed it hit with)."""
+        self._flown |= self.states[:, 2] > FLOWN_HEIGHT_M
+        landing = touching & self._flown & ~self.frozen
+        for i in np.flatnonzero(landing):
+            self._flown[i] = False
+            touchdown = Touchdown(int(i), max(0.0, -float(self.states[i, 5])), time_s)
+            self.touchdowns.append(touchdown)
+            if touchdown.hard:
+                stopped = self.states[i].copy()
+                stopped[2] = 0.0
+                stopped[3:6] = 0.0
+                stopped[9:12] = 0.0
+                self.freeze(int(i), stopped)
+
+    def _apply_disturbances(self, t: float, sample_s: float) -> None:
         """Set each plant's disturbance inputs for time ``t``, with the ground's reaction for a
-        vehicle that touches it (only when they change)."""
+        vehicle that touches it at ``sample_s`` (only when they change)."""
         per_uav = self.scenario.per_uav_impulses
         shared = None if per_uav else self.scenario.disturbance_at(t)
         touching = self.states[:, 2] < self.ground.rest_depth_m
+        self._watch_ground(touching, sample_s)
         for i, port in enumerate(self._disturbance_ports):
+            if self.frozen[i]:
+                continue
             disturbance = self.scenario.disturbance_at(t, i + 1) if per_uav else shared
             assert disturbance is not None
             if touching[i]:
@@ -275,12 +305,9 @@ class Fleet:
     def fly(self, targets: list[AttitudeTarget], t0: float) -> np.ndarray:
         """Track each vehicle's target for one TS period from ``t0``.
 
-        Returns the peak ``|U1..U4|`` of each vehicle over the period, shape (n, 4).
-
-        Raises
-        ------
-        VehiclePlantError
-            When a plant FMU fails (its index is in the exception).
+        Returns the peak ``|U1..U4|`` of each vehicle over the period, shape (n, 4).  A frozen
+        vehicle (:meth:`freeze`) is not flown; the touchdowns are in :attr:`touchdowns`, and a
+        plant FMU that fails freezes its vehicle, noted in :attr:`plant_errors`.
         """
         dt = self.tuning.attitude_period_s
         peaks = np.zeros_like(self._inputs)
@@ -288,8 +315,9 @@ class Fleet:
         self.attitude_slack[:] = 0.0
         self.state_peaks[:] = 0.0
         thrust = np.array([target.thrust_n for target in targets])
+        self.touchdowns, self.plant_errors = [], []
         for j in range(self.tuning.attitude_steps_per_tick):
-            self._apply_disturbances(t0 + j * dt + 0.5 * dt)
+            self._apply_disturbances(t0 + j * dt + 0.5 * dt, t0 + j * dt)
             if self._bank is not None:
                 torques, status, slack = self._bank.step(self.states, targets)
                 self.attitude_failures += status == FAILED
@@ -304,11 +332,15 @@ class Fleet:
             self._inputs[:, 1:] = torques
             self._inputs[~self.motors] = 0.0
             for i, plant in enumerate(self.plants):
+                if self.frozen[i]:
+                    continue
                 self._controls[i].set(self._inputs[i])
                 try:
                     plant.step(dt)
-                except PlantError as exc:
-                    raise VehiclePlantError(i, exc) from exc
+                except PlantError as exc:  # its state untouched: frozen as it was
+                    self.plant_errors.append((i, str(exc)))
+                    self.freeze(i, self.states[i].copy())
+                    continue
                 plant.read_outputs(self.states[i])
             np.maximum(peaks, np.abs(self._inputs), out=peaks)
             np.maximum(self.state_peaks, np.abs(self.states[:, _BOUNDED_STATES]),

@@ -4,7 +4,9 @@ Lockstep (default): at tick ``k`` the world publishes every UAV's state stamped 
 for every live controller's SET_ATTITUDE_TARGET for ``k``, then steps.  A controller that does
 not answer within ``tick_timeout_s`` of wall time, or whose liveliness token disappears, is
 declared lost: its vehicle flies the failsafe target from then on, the others fly on (or the run
-stops with ``fail_fast``).  ``realtime_factor`` paces the same loop to the wall clock: a late
+stops with ``fail_fast``).  A vehicle that crashes (left its envelope, hit the ground) is
+disarmed and out of the flight, the others fly on (or the run stops with ``fail_fast``); the
+world then exits 1 at the end.  ``realtime_factor`` paces the same loop to the wall clock: a late
 command means the vehicle keeps its last target, and past ``command_timeout_s`` of simulated time
 it enters failsafe.
 """
@@ -198,7 +200,8 @@ class WorldServer:
         self._inbox.put(("stop", None))
 
     def serve(self, ready: Callable[[], None] | None = None) -> int:
-        """Run to the end; returns the exit status (0 completed, 1 stopped, 130 interrupted)."""
+        """Run to the end; returns the exit status (0 completed, 1 stopped or a vehicle crashed,
+        130 interrupted)."""
         keys, spec = self.keys, self.spec
         session = open_session("peer", listen=list(self.options.listen),
                                config_file=self.options.zenoh_config)
@@ -287,7 +290,7 @@ class WorldServer:
             if not self._wait_for_everyone(publish):
                 return 130 if self._stop.is_set() else 2
             status = self._loop(publish)
-            return status
+            return 1 if status == 0 and any(self.core.crashed_flags()) else status
         finally:
             self._finish(publish, status)
             token.undeclare()
@@ -385,6 +388,13 @@ class WorldServer:
             self._carried = [(k, pub) for pub in step.publications]
             for uav in step.auto_disarmed:
                 self._links[uav - 1].set_disarmed()
+            for uav in step.crashed:
+                reason = core.crash_reason(uav)
+                self._say(f"sil world: UAV {uav} crashed: {reason}; disarmed, the others fly on")
+                if self._links:
+                    self._links[uav - 1].set_crashed(reason)
+                if opts.fail_fast and not step.stop_reason:
+                    step.stop_reason = f"fail-fast: UAV {uav} crashed"
             if self._links:
                 self._sync_vehicles()
                 states = core.states()
@@ -424,6 +434,8 @@ class WorldServer:
                     self._failed = f"fail-fast: UAV {uav}: {reason}"
         elif kind == "arm":
             uav, armed = item  # type: ignore[misc]
+            if core.crash_reason(uav):
+                return  # crashed while the command was on its way: it stays disarmed
             core.set_grounded(uav, not armed)
             publish(k, [core.event("armed" if armed else "disarmed", "MAVLink vehicle link", uav)])
         elif kind == "refused":

@@ -72,6 +72,29 @@ def test_consensus_force_is_eq8() -> None:
     assert graph.neighbours(0) == (1, 4)
 
 
+def test_an_absent_vehicle_drops_out_of_eq8_and_its_state_is_never_read() -> None:
+    """A crashed neighbour: the force is eq. (8) over the graph without its edges, whatever its
+    row holds (NaN included)."""
+    offsets = formation_offsets("ring", N, 2.0)
+    graph = FormationGraph(offsets, adjacency("complete", N), GAINS)
+    positions = np.random.default_rng(5).normal(size=(N, 3))
+    positions[2] = np.nan
+    absent = np.zeros(N, dtype=bool)
+    absent[2] = True
+    without = adjacency("complete", N)
+    without[2, :] = without[:, 2] = 0.0
+    for i in (0, 1, 3, 4):
+        expected = -GAINS * sum(without[i, j] * (positions[i] - positions[j]
+                                                 - (offsets[i] - offsets[j]))
+                                for j in range(N) if j != 2)
+        np.testing.assert_allclose(graph.consensus_force(i, positions, absent), expected,
+                                   rtol=1e-12, atol=1e-12)
+    # Nobody absent: the same bytes as without the argument.
+    positions[2] = 0.0
+    assert np.array_equal(graph.consensus_force(0, positions, np.zeros(N, dtype=bool)),
+                          graph.consensus_force(0, positions))
+
+
 def test_graph_rejects_disconnected_adjacency() -> None:
     E = np.zeros((N, N))
     for i, j in ((0, 1), (2, 3), (3, 4)):  # {0, 1} and {2, 3, 4}

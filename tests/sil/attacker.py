@@ -81,7 +81,7 @@ def main() -> int:
         for topic, tick, payload in parts:
             if topic != "states":
                 continue
-            _, time_s, states, failsafe = decode_state_batch(payload)
+            _, time_s, states, failsafe, _ = decode_state_batch(payload)
             if states[0, 2] == 50.0:
                 return  # one of ours
             forged = np.array(states)

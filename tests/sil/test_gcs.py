@@ -73,7 +73,7 @@ def sil(*args: str) -> subprocess.CompletedProcess[str]:
 def states_by_ms(log: Path, uav: int) -> dict[int, np.ndarray]:
     out = {}
     for m in read_log(log).messages([f"uav/{uav}/state"]):
-        _, time_s, _, state, _ = decode_state(m.data)
+        _, time_s, _, state, _, _ = decode_state(m.data)
         out[round(time_s * 1000)] = state
     return out
 
