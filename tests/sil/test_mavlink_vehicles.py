@@ -410,3 +410,109 @@ def test_ctrl_c_makes_sil_fly_land_and_disarm(procs: Processes, tmp_path: Path) 
         assert ("landing", uav) in kinds and ("disarmed", uav) in kinds, kinds
     assert summary.events[-1].kind == "end" and summary.events[-1].text == "interrupted"
     assert np.all(summary.flight.states[-1, :, 2] < 0.1 + 0.3)
+
+
+def _guided_and_armed(stream: MavlinkStream, uav: int) -> None:
+    assert wait_until(lambda: any(m.get_type() == "HEARTBEAT" for m in collect(stream, 0.3)),
+                      30.0)
+    assert command(stream, mavlink2.MAV_CMD_DO_SET_MODE, 1, 20, system=uav) == 0
+    assert command(stream, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1, system=uav) == 0
+
+
+def _fly(streams: dict[int, MavlinkStream], thrusts: dict[int, float], seconds: float) -> list:
+    """Send each UAV its thrust every 20 ms for ``seconds``; what came back, per UAV."""
+    heard: dict[int, list] = {uav: [] for uav in streams}
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        for uav, stream in streams.items():
+            if uav in thrusts:
+                stream.send(attitude_target(thrusts[uav], target_system=uav))
+            heard[uav] += stream.poll(0.01)
+    return heard  # type: ignore[return-value]
+
+
+def _up_m(messages: list) -> float:
+    return -[m for m in messages if m.get_type() == "LOCAL_POSITION_NED"][-1].z
+
+
+def test_thrust_1e10_crashes_that_vehicle_alone_and_the_world_flies_on(
+    procs: Processes, tmp_path: Path
+) -> None:
+    """Issue 15, 4: SET_ATTITUDE_TARGET(thrust = 1e10) as thrust (GUID_OPTIONS 8) flies UAV 1
+    at full thrust (ArduCopter's clamp) beyond 1000 m: UAV 1 crashes (one event, disarmed,
+    refuses to arm) while UAV 2 flies on, and the run goes to its end: exit 1."""
+    base = free_port_block()
+    log = tmp_path / "links.mcap"
+    run = procs.start("run", "run", "--vehicle-links", f"tcp:127.0.0.1:{base}", "--case", "1",
+                      "--uavs", "2", "--realtime", "6", "--duration", "42", "--log", str(log),
+                      "--json")
+    streams = {uav: MavlinkStream(f"tcp:127.0.0.1:{base + 10 * (uav - 1)}", 255, 190)
+               for uav in (1, 2)}
+    try:
+        for uav, stream in streams.items():
+            _guided_and_armed(stream, uav)
+        streams[1].send(mavlink2.MAVLink_param_set_message(1, 1, b"GUID_OPTIONS", 8.0,
+                                                           mavlink2.MAV_PARAM_TYPE_INT32))
+        heard = {1: [], 2: []}
+        crashed = None
+        deadline = time.monotonic() + 20.0
+        while crashed is None and time.monotonic() < deadline:
+            for uav, messages in _fly(streams, {1: 1e10, 2: 0.6}, 0.5).items():
+                heard[uav] += messages
+            crashed = next((m for m in heard[1] if m.get_type() == "STATUSTEXT"), None)
+        assert crashed is not None and "Crash: Disarming" in crashed.text, "no crash said"
+        up_then = _up_m(heard[2])
+        after = _fly(streams, {1: 1e10, 2: 0.6}, 1.0)
+        assert _up_m(after[2]) > up_then + 0.5  # UAV 2 still climbs, its link still answers
+        beat = [m for m in after[1] if m.get_type() == "HEARTBEAT"][-1]
+        assert not beat.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+        assert beat.system_status == mavlink2.MAV_STATE_CRITICAL
+        assert command(streams[1], mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == \
+            mavlink2.MAV_RESULT_FAILED
+        assert run.wait(60) == 1, run.stderr()
+    finally:
+        for stream in streams.values():
+            stream.close()
+    summary = json.loads(run.stdout())
+    assert summary["completed"] and list(summary["crashed"]) == ["1"], summary["crashed"]
+    assert summary["crashed"]["1"].startswith("position beyond 1000 m")
+    info = summarize_log(log)
+    assert [(e.kind, e.uav) for e in info.events if e.kind == "crashed"] == [("crashed", 1)]
+    states = info.flight.states
+    assert len(states) == round(42 / PERIOD_S)
+    assert np.all(states[-20:, 0] == states[-1, 0])  # UAV 1 frozen
+    assert states[-1, 1, 2] != states[-20, 1, 2]  # UAV 2's state still moves
+
+
+def test_a_vehicle_lands_on_the_ground_gently_or_hits_it(procs: Processes,
+                                                         tmp_path: Path) -> None:
+    """Issue 15, 13: UAV 1 climbs and descends at WPNAV_SPEED_DN (1.5 m/s) onto z = 0: a
+    touchdown event with its speed, landed; UAV 2, disarmed by force at 4-7 m, falls and hits
+    the ground at ~10 m/s: it stops there (z = 0), crashed, with its speed."""
+    base = free_port_block()
+    log = tmp_path / "ground.mcap"
+    run = procs.start("run", "run", "--vehicle-links", f"tcp:127.0.0.1:{base}", "--case", "1",
+                      "--uavs", "2", "--realtime", "5", "--duration", "30", "--log", str(log),
+                      "--json")
+    streams = {uav: MavlinkStream(f"tcp:127.0.0.1:{base + 10 * (uav - 1)}", 255, 190)
+               for uav in (1, 2)}
+    try:
+        for uav, stream in streams.items():
+            _guided_and_armed(stream, uav)
+        _fly(streams, {1: 1.0, 2: 1.0}, 0.45)  # 2.25 s at 2.5 m/s: about 4 m up
+        assert command(streams[2], mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196,
+                       system=2) == 0
+        after = _fly(streams, {1: 0.0}, 2.0)  # 10 s: UAV 1 down at 1.5 m/s, then on the ground
+        assert abs(_up_m(after[2])) < 0.01 and abs(_up_m(after[1])) < 0.05
+        assert run.wait(60) == 1, run.stderr()
+    finally:
+        for stream in streams.values():
+            stream.close()
+    events = summarize_log(log).events
+    ground = [(e.kind, e.uav) for e in events if e.kind in ("touchdown", "crashed", "landed")]
+    assert ground.count(("touchdown", 1)) == 1 and ("landed", 1) in ground
+    assert ground.count(("crashed", 2)) == 1 and ("touchdown", 2) not in ground, ground
+    touchdown = next(e.text for e in events if e.kind == "touchdown")
+    assert 1.0 < float(touchdown.split()[1]) < 2.0, touchdown
+    hit = next(e.text for e in events if e.kind == "crashed")
+    assert 5.0 < float(hit.split()[4]) < 20.0, hit  # a fall of 4-7 m (the wall clock's)
