@@ -164,7 +164,7 @@ class RecorderNode:
         subscriber = session.declare_subscriber(keys.everything, on_sample)
         world = session.liveliness().declare_subscriber(keys.alive("world"), on_world, history=True)
         token = session.liveliness().declare_token(keys.alive("recorder"))
-        if not world_seen.wait(5.0):
+        if not world_seen.wait(2.0):
             # The world ended between our claim and the subscription (its token is not in the
             # subscription's history): no DELETE will come.
             self._inbox.put(("world-lost", -1, b""))

@@ -60,11 +60,21 @@ class Launcher:
     ----------
     say : callable
         Where the children's stderr lines are relayed (default: this process's stderr).
+    stop : threading.Event, optional
+        Set by a signal handler to stop the run: :meth:`wait_for_line` and
+        :meth:`wait_or_stop` then raise ``KeyboardInterrupt`` (a handler that raises itself
+        may raise inside a fork's callbacks, where Python drops the exception).
     """
 
-    def __init__(self, say: Callable[[str], None] | None = None) -> None:
+    def __init__(self, say: Callable[[str], None] | None = None,
+                 stop: threading.Event | None = None) -> None:
         self.children: list[ChildProcess] = []
         self._say = say or (lambda text: print(text, file=sys.stderr, flush=True))
+        self._stop = stop or threading.Event()
+
+    def _check_stop(self) -> None:
+        if self._stop.is_set():
+            raise KeyboardInterrupt
 
     def start(
         self, name: str, args: Sequence[str], capture_stdout: bool = False, relay: bool = True
@@ -126,7 +136,11 @@ class Launcher:
 
         reader = threading.Thread(target=read, daemon=True)
         reader.start()
-        reader.join(timeout_s)
+        deadline = time.monotonic() + timeout_s
+        while reader.is_alive() and time.monotonic() < deadline:
+            self._check_stop()
+            reader.join(min(0.05, max(0.0, deadline - time.monotonic())))
+        self._check_stop()
         if box:
             return box[0]
         if not reader.is_alive():  # its stdout closed: it is exiting
@@ -144,6 +158,15 @@ class Launcher:
             return child.process.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
             return None
+
+    def wait_or_stop(self, child: ChildProcess) -> int:
+        """Exit status of ``child``, waited for until it ends or the stop event is set
+        (``KeyboardInterrupt``)."""
+        while True:
+            self._check_stop()
+            status = self.wait(child, 0.05)
+            if status is not None:
+                return status
 
     def signal_all(self, signum: int, names: Sequence[str] | None = None) -> None:
         """Send ``signum`` to the live children (or to those named)."""

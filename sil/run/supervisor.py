@@ -117,23 +117,20 @@ class DistributedRun:
         """
         spec, connect = self.spec, connect_endpoint(self.listen)
         config = self._config_args()
-        launcher = Launcher()
+        stop_requested = threading.Event()
+        launcher = Launcher(stop=stop_requested)
         stop_progress = threading.Event()
         progress: threading.Thread | None = None
         interrupted = False
         died: list[str] = []
 
-        stop_requested = threading.Event()
-
         def on_stop(signum: int, frame: object) -> None:
-            if stop_requested.is_set():
-                return  # already stopping: the stop (bounded waits) is not interrupted
+            # Not raised here: a handler raising while a child is forked raises in an at-fork
+            # callback, where Python prints "Exception ignored" and drops it.  The waits below
+            # see the event (Launcher.wait_or_stop) and raise at a safe point.
             stop_requested.set()
-            raise KeyboardInterrupt
 
         def checkpoint() -> None:
-            # A KeyboardInterrupt raised while a child is forked lands in an at-fork callback,
-            # which Python reports as "Exception ignored" and drops: the flag remembers it.
             if stop_requested.is_set():
                 raise KeyboardInterrupt
 
@@ -160,8 +157,7 @@ class DistributedRun:
                 ])
                 checkpoint()
             progress = _progress(connect, spec, self.zenoh_config, stop_progress)
-            checkpoint()
-            status = launcher.wait(world)
+            status = launcher.wait_or_stop(world)
             recorded = launcher.wait(recorder, 60.0)
             died = [text for text in (_death("the world", status),
                                       _death("the recorder", recorded, ok=(0, 3) if status == 0
