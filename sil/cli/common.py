@@ -131,13 +131,21 @@ def ensure_plant(command: str) -> Path:
 def print_summary(log_path: Path, as_json: bool) -> int:
     """Print a flight's summary from its log; 0 when the flight completed, else 1."""
     from sil.logs.reader import read_log
-    from sil.logs.report import flight_metrics, make_console, print_flight_summary, print_phases
-    from sil.logs.summary import flight_from_contents, phase_outcomes
+    from sil.logs.report import (
+        add_timeliness,
+        flight_metrics,
+        make_console,
+        print_flight_summary,
+        print_phases,
+    )
+    from sil.logs.summary import command_timeliness, flight_from_contents, phase_outcomes
     from sil.mavlink.pilot import PHASES
+    from sil.run.timeliness import OVERRUN_TOTALS, TOTALS
 
     log = read_log(log_path)
     result, events = flight_from_contents(log)
     phases = phase_outcomes(log)
+    timeliness = command_timeliness(log)
     if as_json:
         print(json.dumps({
             "completed": result.completed,
@@ -145,16 +153,19 @@ def print_summary(log_path: Path, as_json: bool) -> int:
             "log": str(log_path),
             "events": events,
             "phases": {str(uav): outcome for uav, outcome in phases.items()},
-            "uavs": flight_metrics(result),
+            "uavs": add_timeliness(flight_metrics(result), timeliness),
+            "world_overruns": (None if timeliness is None or timeliness.world is None
+                               else timeliness.world.as_dict()),
         }))
     else:
         console = make_console()
+        shown_apart = ("end", "phase", TOTALS, OVERRUN_TOTALS)  # the tables show them
         for event in events:
-            if " end " not in event and "  phase  " not in event:
+            if not any(f"  {kind}  " in event for kind in shown_apart):
                 console.print(f"event: {event}")
         if phases:
             print_phases(console, phases, PHASES)
-        print_flight_summary(result, console)
+        print_flight_summary(result, console, timeliness)
         console.print(f"log: {log_path}")
         if result.tuning.name == "paper" and result.controller in ("impc", "rmpc"):
             console.print(PAPER_TUNING_NOTE)

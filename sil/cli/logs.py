@@ -17,7 +17,7 @@ from typing import Any
 
 from sil.cli.common import UsageError, positive_float, run_id, working
 from sil.logs.reader import LogContents, LogError, read_log
-from sil.logs.report import comparison_labels, print_comparison, print_info
+from sil.logs.report import add_timeliness, comparison_labels, print_comparison, print_info
 
 __all__ = ["add_log_commands", "cmd_compare", "cmd_info", "cmd_plot", "cmd_replay"]
 
@@ -216,6 +216,7 @@ def _info_dict(summary: Any) -> dict[str, Any]:
     from sil.logs.motors import motor_summary
 
     log, spec = summary.log, summary.spec
+    timeliness = summary.timeliness
     return {
         "log": str(log.path),
         "truncated": log.truncated,
@@ -242,7 +243,9 @@ def _info_dict(summary: Any) -> dict[str, Any]:
             {"time_s": e.time_s, "kind": e.kind, "uav": e.uav, "text": e.text}
             for e in summary.faults
         ],
-        "uavs_metrics": summary.uav_metrics(),
+        "uavs_metrics": add_timeliness(summary.uav_metrics(), timeliness),
+        "world_overruns": (None if timeliness is None or timeliness.world is None
+                           else timeliness.world.as_dict()),
         "motors": motor_summary(log, spec.tuning_object().translational_period_s),
     }
 

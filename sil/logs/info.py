@@ -28,12 +28,21 @@ from sil.logs.summary import flight_from_contents
 from sil.run.closed_loop import FlightResult
 from sil.run.messages import RunEvent, Timing
 from sil.run.runspec import RunSpec
+from sil.run.timeliness import (
+    ON_TIME,
+    OVERRUN_END,
+    OVERRUN_TOTALS,
+    TOTALS,
+    RunTimeliness,
+    run_timeliness,
+)
 
 __all__ = ["LogSummary", "run_metrics", "summarize_log"]
 
 #: Events that are part of a normal flight, not faults.
 _NORMAL_KINDS = {"end", "armed", "disarmed", "connected", "takeoff", "ready", "flying", "landing",
-                 "link_back", "failsafe_exit", "landed", "land_mode"}
+                 "link_back", "failsafe_exit", "landed", "land_mode",
+                 ON_TIME, TOTALS, OVERRUN_END, OVERRUN_TOTALS}
 
 
 @dataclass
@@ -71,6 +80,11 @@ class LogSummary:
         """Recorded events that are not part of a normal flight (losses, refusals, failsafe)."""
         return [e for e in self.events if e.kind not in _NORMAL_KINDS
                 and not (e.kind == "phase" and " ok" in e.text.split(":", 1)[0])]
+
+    @property
+    def timeliness(self) -> RunTimeliness | None:
+        """A realtime run's late, held and skipped commands and overruns (None: lockstep)."""
+        return run_timeliness(self.events)
 
     @property
     def duration_s(self) -> float:

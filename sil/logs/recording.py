@@ -56,6 +56,7 @@ from bridge.attitude_target import AttitudeTargetCodec, CodecError
 from bridge.frames import euler_rates_to_body_rates, flu_to_frd
 from sil.logs.mcap_writer import MessageWriter
 from sil.run.messages import message_class
+from sil.run.timeliness import LATE, OVERRUN
 
 __all__ = [
     "LOG_FORMAT",
@@ -764,7 +765,8 @@ class FlightRecorder:
         lowered = kind.lower()
         if "error" in lowered or "crash" in lowered:
             log.level = Log.ERROR
-        elif any(word in lowered for word in ("fault", "failsafe", "refus", "warn", "timeout")):
+        elif kind in (LATE, OVERRUN) or any(
+                word in lowered for word in ("fault", "failsafe", "refus", "warn", "timeout")):
             log.level = Log.WARNING
         else:
             log.level = Log.INFO

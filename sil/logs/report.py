@@ -21,9 +21,12 @@ from sil.logs.metrics import (
     sustained_oscillation,
 )
 from sil.run.closed_loop import FlightResult
+from sil.run.timeliness import RunTimeliness
 
 __all__ = [
+    "TIMELINESS_NOTE",
     "Column",
+    "add_timeliness",
     "comparison_labels",
     "flight_metrics",
     "format_number",
@@ -32,8 +35,10 @@ __all__ = [
     "print_flight_summary",
     "print_info",
     "print_phases",
+    "print_timeliness",
     "print_uav_tables",
     "summary_groups",
+    "timeliness_group",
 ]
 
 
@@ -208,20 +213,73 @@ def print_uav_tables(console: Console, rows: list[dict[str, Any]],
         console.print(table)
 
 
-def print_flight_summary(result: FlightResult, console: Console | None = None) -> None:
-    """Print the per-UAV summary tables of a flight and how it ended."""
+def print_flight_summary(result: FlightResult, console: Console | None = None,
+                         timeliness: RunTimeliness | None = None) -> None:
+    """Print the per-UAV summary tables of a flight and how it ended; with ``timeliness`` (a
+    realtime run) also its commands that were not on time and the world's overruns."""
     console = console or make_console()
     title = (f"{result.scenario.name} · {result.controller} · tuning {result.tuning.name} · "
              f"{len(result.time_s)} ticks")
     console.print(f"[bold]{title}[/]")
-    rows = flight_metrics(result)
+    rows = add_timeliness(flight_metrics(result), timeliness)
     print_uav_tables(console, rows, summary_groups(result.scenario.limits))
     console.print(SOFTENED_NOTE)
+    print_timeliness(console, rows, timeliness)
     report_bounds_left(console, result, rows)
     if result.completed:
         console.print(f"completed {result.time_s[-1] + result.tuning.translational_period_s:.2f} s")
     else:
         console.print(f"[bold red]stopped early:[/] {result.stop_reason}")
+
+
+def add_timeliness(rows: list[dict[str, Any]],
+                   timeliness: RunTimeliness | None) -> list[dict[str, Any]]:
+    """``rows`` (per UAV, with ``"uav"``), each given ``"commands"``: its UAV's late, held and
+    skipped counts (:class:`sil.run.timeliness.CommandCounts` as a dict), or None when they were
+    not counted (a lockstep run: nothing is ever late there)."""
+    for row in rows:
+        counts = None if timeliness is None else timeliness.uavs.get(row["uav"])
+        row["commands"] = None if counts is None else counts.as_dict()
+    return rows
+
+
+def timeliness_group() -> tuple[str, list[Column]]:
+    """The per-UAV table of a realtime run's commands that were not flown on time."""
+    def count(name: str) -> Callable[[dict[str, Any]], str]:
+        return lambda r: "-" if r["commands"] is None else str(r["commands"][name])
+
+    return ("commands not on time (realtime) †", [
+        Column("late", count("late")),
+        Column("held", count("held")),
+        Column("skipped", count("skipped")),
+        Column("failsafe\nticks", count("failsafe")),
+        Column("most late\nticks", count("most_late_ticks")),
+        Column("longest\nhold ticks", count("longest_hold_ticks")),
+    ])
+
+
+#: The footnote of the timeliness table.
+TIMELINESS_NOTE = ("† late: ticks that flew a command computed for an earlier tick; held: ticks "
+                   "with no command that flew the previous target again; skipped: commands "
+                   "never flown (a newer one came first); failsafe: ticks with no command in "
+                   "failsafe")
+
+
+def print_timeliness(console: Console, rows: list[dict[str, Any]],
+                     timeliness: RunTimeliness | None) -> None:
+    """A realtime run's commands not on time per UAV and the world's overruns (nothing for a
+    lockstep run); ``rows`` from :func:`add_timeliness`."""
+    if timeliness is None:
+        return
+    print_uav_tables(console, rows, [timeliness_group()])
+    console.print(TIMELINESS_NOTE)
+    if timeliness.world is not None:
+        world = timeliness.world
+        style = "bold red" if world.overruns else ""
+        text = (f"world overruns: {world.overruns} of {world.ticks} ticks (their states went "
+                "out after their deadline: the world was a period or more behind the wall "
+                f"clock; worst by {world.worst_behind_ms:.1f} ms)")
+        console.print(f"[{style}]{text}[/]" if style else text)
 
 
 def format_number(value: float | None, spec: str) -> str:
@@ -275,6 +333,7 @@ def print_info(summary: Any, info: dict[str, Any], console: Console | None = Non
     console.print("[bold]metrics per UAV[/]")
     print_uav_tables(console, info["uavs_metrics"], groups)
     console.print(SOFTENED_NOTE)
+    print_timeliness(console, info["uavs_metrics"], summary.timeliness)
     report_bounds_left(console, summary.flight, info["uavs_metrics"])
     if info.get("motors"):
         print_motors(console, info["motors"], summary.flight.scenario.limits)

@@ -12,9 +12,10 @@ from sil.run.closed_loop import TARGET_FIELDS, FlightResult
 from sil.run.messages import RunEvent
 from sil.run.protocol import decode_state
 from sil.run.runspec import RunSpec
+from sil.run.timeliness import RunTimeliness, run_timeliness
 from sil.run.uav import TickDiagnostics
 
-__all__ = ["flight_from_contents", "flight_from_log", "phase_outcomes"]
+__all__ = ["command_timeliness", "flight_from_contents", "flight_from_log", "phase_outcomes"]
 
 
 def flight_from_log(path: Path) -> tuple[FlightResult, list[str]]:
@@ -165,3 +166,9 @@ def phase_outcomes(log: LogContents) -> dict[int, dict[str, str]]:
             name, _, text = event.text.partition(" ")
             outcomes.setdefault(int(event.uav), {})[name] = text
     return outcomes
+
+
+def command_timeliness(log: LogContents) -> RunTimeliness | None:
+    """A realtime run's late, held and skipped commands per UAV and the world's overruns, from
+    its totals events (:mod:`sil.run.timeliness`); ``None`` for a lockstep log."""
+    return run_timeliness(RunEvent.FromString(message.data) for message in log.messages(["event"]))

@@ -4,9 +4,11 @@ Lockstep (default): at tick ``k`` the world publishes every UAV's state stamped 
 for every live controller's SET_ATTITUDE_TARGET for ``k``, then steps.  A controller that does
 not answer within ``tick_timeout_s`` of wall time, or whose liveliness token disappears, is
 declared lost: its vehicle flies the failsafe target from then on, the others fly on (or the run
-stops with ``fail_fast``).  ``realtime_factor`` paces the same loop to the wall clock: a late
-command means the vehicle keeps its last target, and past ``command_timeout_s`` of simulated time
-it enters failsafe.
+stops with ``fail_fast``).  ``realtime_factor`` paces the same loop to the wall clock: tick ``k``
+is stepped at its deadline with what has arrived; a late command is flown at the next step, a
+vehicle without one keeps its last target, and past ``command_timeout_s`` of simulated time it
+enters failsafe.  Late, held and skipped commands and the world's overruns are counted and logged
+(:mod:`sil.run.timeliness`).
 """
 
 from __future__ import annotations
@@ -33,8 +35,9 @@ from sil.run.authentication import (
     verify,
 )
 from sil.run.lockstep import Publication, WorldCore
-from sil.run.protocol import NESTED_BUNDLE, bundle_payload, split_bundle
+from sil.run.protocol import NESTED_BUNDLE, bundle_payload, event_payload, split_bundle
 from sil.run.runspec import RunSpec
+from sil.run.timeliness import CommandMailbox, Note, OverrunCounter
 from sil.run.transport import Keys, open_session, pack_tick, unpack_tick
 
 __all__ = ["WorldOptions", "WorldServer"]
@@ -105,6 +108,8 @@ class WorldServer:
             spec.solver, options.fmu_path, options.command_timeout_s,  # type: ignore[arg-type]
             spec.duration_s,
         )
+        self._mailbox = CommandMailbox(spec.n_uavs, self.core.period_s)
+        self._overruns = OverrunCounter(self.core.period_s)
 
     # ------------------------------------------------------------------ zenoh callbacks
     def _on_claim(self, query: zenoh.Query) -> None:
@@ -311,7 +316,7 @@ class WorldServer:
                 return True
             for kind, item in self._drain(timeout=0.05):
                 if kind in ("refused", "forged"):
-                    self._handle(kind, item, 0, {}, {}, hold)
+                    self._handle(kind, item, 0, {}, hold)
         if not self._stop.is_set():
             with self._claims.lock:
                 missing = sorted(needed - self._claims.alive)
@@ -322,6 +327,13 @@ class WorldServer:
             self._say(f"sil world: error: {what} did not join within "
                       f"{self.options.startup_timeout_s:g} s")
         return False
+
+    @property
+    def _counting(self) -> bool:
+        """Whether late, held and skipped commands and overruns are counted: in a realtime run
+        of Zenoh controllers (a MAVLink vehicle's commands are stamped with the tick they arrive
+        at, so never late, and its pilot sends at its own rate; lockstep waits for every one)."""
+        return self.spec.realtime_factor is not None and not self._links
 
     def _drain(self, timeout: float) -> list[tuple[str, object]]:
         items = []
@@ -339,26 +351,31 @@ class WorldServer:
         period = core.period_s
         started = time.monotonic()
         self._pending_events: list[Publication] = []
-        latest: dict[int, tuple[int, bytes]] = {}
+        counting = self._counting
         while not core.finished:
             k = core.tick
             # One message carries every UAV's state (O(N) messages per tick, not O(N^2)); the
             # recorder logs it as one state channel per UAV, as the in-process run does.
             publish(k, [core.clock(), Publication("states", core.state_batch())])
             commands: dict[int, bytes] = {}
+            notes: list[Note] = []
             if factor is None:
                 deadline = time.monotonic() + opts.tick_timeout_s
             else:
                 deadline = started + (k + 1) * period / factor
+                if counting:
+                    notes += self._overruns.tick_sent(k, time.monotonic() - deadline)
             while not self._stop.is_set() and not self._failed:
                 expected = {u for u in range(1, self.spec.n_uavs + 1) if not core.is_lost(u)}
                 if factor is None and expected <= set(commands):
                     break
                 now = time.monotonic()
+                # Past the deadline what has arrived is still read (a world behind the wall
+                # clock would otherwise never see a command again), then the tick is stepped.
+                for kind, item in self._drain(timeout=max(0.0, min(0.05, deadline - now))):
+                    self._handle(kind, item, k, commands, publish)
                 if now >= deadline:
                     break
-                for kind, item in self._drain(timeout=min(0.05, deadline - now)):
-                    self._handle(kind, item, k, commands, latest, publish)
             if self._failed:
                 publish(k, [core.event("stopped", self._failed)])
                 return 1
@@ -375,14 +392,16 @@ class WorldServer:
                             publish(k, [core.event("stopped", "fail-fast: a controller failed")])
                             return 1
             else:
-                for uav, (_, payload) in latest.items():
-                    commands.setdefault(uav, payload)
-                latest.clear()
+                commands = self._mailbox.take(k)
             if self._links:
                 self._sync_vehicles()
+            time_s = core.time_s
             step = core.step(commands)
+            if counting:
+                notes += self._mailbox.account(k, core.is_lost, core.is_failsafe)
             # The step's reports travel with the next tick's states (one message per tick).
             self._carried = [(k, pub) for pub in step.publications]
+            self._carried += [(k, _note_event(time_s, note)) for note in notes]
             for uav in step.auto_disarmed:
                 self._links[uav - 1].set_disarmed()
             if self._links:
@@ -402,16 +421,15 @@ class WorldServer:
         item: object,
         k: int,
         commands: dict[int, bytes],
-        latest: dict[int, tuple[int, bytes]],
         publish: Callable[[int, list[Publication]], None],
     ) -> None:
         core = self.core
         if kind == "command":
             uav, tick, payload = item  # type: ignore[misc]
-            if tick == k:
+            if self.spec.realtime_factor is not None:
+                self._mailbox.deliver(uav, tick, payload, k)  # a late one: flown at the next step
+            elif tick == k:
                 commands[uav] = payload
-            elif tick < k and self.spec.realtime_factor is not None:
-                latest[uav] = (tick, payload)  # late: the newest one is used at the next step
         elif kind == "lost":
             uav, reason = item  # type: ignore[misc]
             if core.finished:
@@ -449,6 +467,13 @@ class WorldServer:
                 counts = ", ".join(f"{why} {n}" for why, n in sorted(link.drops.items()))
                 self._say(f"sil world: UAV {link.uav} MAVLink link dropped: {counts}")
                 publish(self.core.tick, [self.core.event("link_drops", counts, link.uav)])
+        if self._counting:
+            notes = self._mailbox.finish() + self._overruns.finish()
+            publish(self.core.tick, [_note_event(self.core.time_s, n) for n in notes])
+            for uav in range(1, self.spec.n_uavs + 1):
+                counts = self._mailbox.totals(uav)
+                if counts.late or counts.held or counts.skipped or counts.failsafe:
+                    self._say(f"sil world: UAV {uav} commands not on time: {counts.text()}")
         if self._rejections.totals:
             counts = self._rejections.summary()
             self._say(f"sil world: dropped, failing authentication: {counts}")
@@ -457,6 +482,11 @@ class WorldServer:
         publish(self.core.tick, [self.core.event("end", text)])
         if self._recorder_alive.is_set():
             self._recorder_done.wait(timeout=30.0)
+
+
+def _note_event(time_s: float, note: Note) -> Publication:
+    """A timeliness note as the run event of the tick it was counted at."""
+    return Publication("event", event_payload(time_s, note.kind, note.text, note.uav))
 
 
 def install_stop_handlers(server: WorldServer) -> None:

@@ -28,6 +28,7 @@ from bridge.attitude_target import AttitudeTargetCodec
 from sil.logs.reader import read_log
 from sil.run.messages import Heartbeat, MavlinkFrame, RunEvent, VehicleState
 from sil.run.scenario_files import SCENARIO_DIR
+from sil.run.timeliness import CommandCounts
 from sil.run.transport import free_loopback_port
 
 MAX_THRUST_N = 11.23  # case 2's limits.thrust_max_n
@@ -205,6 +206,17 @@ def start_pieces(
         for uav in range(1, uavs + 1)
     }
     return endpoint, world, recorder, controllers
+
+
+def controller_pids(run_id: str, uav: int) -> list[int]:
+    """PIDs of the ``sil controller`` processes of UAV ``uav`` in run ``run_id``."""
+    out = []
+    for pid in pids_with(run_id):
+        with contextlib.suppress(OSError):
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            if b"controller" in cmdline and cmdline[cmdline.index(b"--uav") + 1] == b"%d" % uav:
+                out.append(pid)
+    return out
 
 
 def assert_nothing_left(run_id: str, timeout_s: float = 5.0) -> None:
@@ -603,17 +615,8 @@ def test_paused_controller_enters_failsafe_in_realtime(procs: Processes, run_id:
                       "--run-id", run_id, "--listen", endpoint, "--json")
     wait_for_listening(run)
     watcher = watchers(endpoint, run_id)
-
-    def controller_2() -> list[int]:
-        out = []
-        for pid in pids_with(run_id):
-            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
-            if b"controller" in cmdline and cmdline[cmdline.index(b"--uav") + 1] == b"2":
-                out.append(pid)
-        return out
-
-    assert wait_until(lambda: len(controller_2()) == 1, 30)
-    pid = controller_2()[0]
+    assert wait_until(lambda: len(controller_pids(run_id, 2)) == 1, 30)
+    pid = controller_pids(run_id, 2)[0]
     assert watcher.wait_for_tick(20, timeout_s=60), "the run did not start"
     try:
         os.kill(pid, signal.SIGSTOP)
@@ -629,6 +632,60 @@ def test_paused_controller_enters_failsafe_in_realtime(procs: Processes, run_id:
     assert 1.0 <= failsafe[0].time_s <= paused_tick * PERIOD_S + 0.5 + 0.3, failsafe
     assert any(s.failsafe for s in states_of(log_path, 2))
     assert not any(s.failsafe for s in states_of(log_path, 1))
+
+
+def test_a_paused_controller_is_logged_held_then_late_for_its_uav_only(
+        procs: Processes, run_id: str, tmp_path: Path, watchers) -> None:
+    """UAV 2's controller stopped (SIGSTOP) for 1 s of wall time at 2x: 40 ticks go by without
+    its commands (2 s of simulated time, less than the 3 s command timeout).  The log says so
+    with one burst (onset, closing with counts, totals) and the summary shows the totals."""
+    log_path = tmp_path / "run.mcap"
+    run, endpoint = start_listening_run(procs, run_id, log_path, "--uavs", "2", "--case", "1",
+                                        "--duration", "8", "--realtime", "2")
+    watcher = watchers(endpoint, run_id)
+    assert wait_until(lambda: len(controller_pids(run_id, 2)) == 1, 30)
+    pid = controller_pids(run_id, 2)[0]
+    assert watcher.wait_for_tick(40, timeout_s=60), "the run did not start"
+    try:
+        os.kill(pid, signal.SIGSTOP)
+        stopped_tick = watcher.last_tick
+        time.sleep(1.0)
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    resumed_tick = watcher.last_tick
+    assert run.wait(60) == 0, run.stderr()
+    paused_ticks = resumed_tick - stopped_tick  # ~40: 1 s at 2x, 20 ticks per simulated s
+    assert 36 <= paused_ticks <= 46, (stopped_tick, resumed_tick)
+
+    events = events_of(log_path)
+    burst = [e for e in events if e.kind in ("commands_late", "commands_on_time")]
+    assert [(e.kind, e.uav) for e in burst] == [("commands_late", 2), ("commands_on_time", 2)]
+    onset, closing = burst
+    assert onset.text.endswith("no command: the previous target held"), onset.text
+    assert abs(onset.time_s / PERIOD_S - stopped_tick) <= 3, (onset, stopped_tick)
+    totals = {e.uav: CommandCounts.from_text(e.text) for e in events
+              if e.kind == "command_totals"}
+    assert set(totals) == {1, 2} and totals[1] == CommandCounts(), totals
+    paused = totals[2]
+    # Held from the stop until its first answer after the resume (its backlog comes out in a
+    # few ms: the oldest ones are flown late, the rest superseded before the next step).
+    assert paused_ticks - 4 <= paused.held <= paused_ticks + 4, (paused, paused_ticks)
+    assert paused.longest_hold_ticks == paused.held and paused.failsafe == 0, paused
+    # Its first command after the pause is for a tick within the hold, so no older than it.
+    assert paused.late >= 1 and 1 <= paused.most_late_ticks <= paused.held, paused
+    assert paused.late + paused.skipped >= paused.held, paused  # every paused tick answered
+    assert closing.text.endswith(paused.text()), closing.text  # the one burst holds them all
+    assert not [e for e in events if e.kind == "failsafe"]
+
+    summary = json.loads(run.stdout().strip().splitlines()[-1])
+    assert [row["commands"] for row in summary["uavs"]] == [totals[1].as_dict(),
+                                                            paused.as_dict()]
+    assert summary["world_overruns"]["ticks"] == 160
+    info = procs.run("info", "info", str(log_path), timeout_s=60)
+    assert info.popen.returncode == 0, info.stderr()
+    table = info.stdout()[info.stdout().index("commands not on time"):]
+    row = next(line for line in table.splitlines() if re.match(r"\W+2\W", line))
+    assert [int(n) for n in re.findall(r"\d+", row)] == [2, *paused.as_dict().values()], row
 
 
 def test_sigint_to_an_in_process_run_stops_between_ticks_with_a_readable_log(
