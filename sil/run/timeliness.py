@@ -17,7 +17,9 @@ held
 
 A command is *skipped* when it is never flown: a newer one for the same UAV came before the next
 step (a newer late one, or the one for tick ``k``), or it was older than the command the vehicle
-had already flown (it came out of order).
+had already flown (it came out of order).  So every command that arrives after its tick's
+deadline is counted once, as late (flown) or as skipped (superseded); late counts steps, and the
+steps of a vehicle that is not on time are late, held or failsafe.
 
 An *overrun* is a tick whose states the world sent after that tick's deadline: it had fallen
 behind the wall clock by a whole period (its own step, or the machine, was too slow), so no
@@ -35,7 +37,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable, Iterable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 __all__ = [
@@ -111,11 +113,17 @@ class CommandCounts:
             raise ValueError(f"no command counts in {text!r}")
         return cls(*(int(value) for value in match.groups()))
 
-    def minus(self, earlier: CommandCounts) -> CommandCounts:
-        """The counts since ``earlier`` (the peaks are this one's)."""
-        return CommandCounts(self.late - earlier.late, self.held - earlier.held,
-                             self.skipped - earlier.skipped, self.failsafe - earlier.failsafe,
-                             self.most_late_ticks, self.longest_hold_ticks)
+    def count(self, outcome: str, late_by: int, hold: int) -> None:
+        """One step that was not on time: ``"late"`` (by ``late_by`` steps), ``"failsafe"``, or
+        ``"held"`` (the ``hold``-th in a row)."""
+        if outcome == "late":
+            self.late += 1
+            self.most_late_ticks = max(self.most_late_ticks, late_by)
+        elif outcome == "failsafe":
+            self.failsafe += 1
+        else:
+            self.held += 1
+            self.longest_hold_ticks = max(self.longest_hold_ticks, hold)
 
     def as_dict(self) -> dict[str, int]:
         """The counts by name."""
@@ -170,13 +178,17 @@ class _Burst:
 class _Uav:
     counts: CommandCounts
     burst: _Burst
-    at_onset: CommandCounts = field(default_factory=CommandCounts)
+    in_burst: CommandCounts = field(default_factory=CommandCounts)  # since the burst's onset
     last_flown: int = -1  # tick of the newest command flown
     hold: int = 0  # consecutive held steps so far
     fresh: bytes | None = None  # the command for the current tick
     late: tuple[int, bytes] | None = None  # the newest late command: (its tick, payload)
     flown: str = ""  # what the last take() gave it: "on time", "late" or "" (nothing)
     late_by: int = 0
+
+    def tallies(self) -> tuple[CommandCounts, ...]:
+        """The counts a command or step adds to: the totals, and the open burst's."""
+        return (self.counts, self.in_burst) if self.burst.open_since >= 0 else (self.counts,)
 
 
 class CommandMailbox:
@@ -209,17 +221,18 @@ class CommandMailbox:
         if tick > current:
             return
         if tick < slot.last_flown:  # out of order: older than what it already flew
-            slot.counts.skipped += 1
+            skipped = True
         elif tick == current:
-            if slot.fresh is not None or slot.late is not None:
-                slot.counts.skipped += 1  # superseded by this one
+            skipped = slot.fresh is not None or slot.late is not None  # superseded by this one
             slot.fresh, slot.late = payload, None
         elif slot.fresh is not None or (slot.late is not None and slot.late[0] > tick):
-            slot.counts.skipped += 1  # a newer one is already here
+            skipped = True  # a newer one is already here
         else:
-            if slot.late is not None:
-                slot.counts.skipped += 1
+            skipped = slot.late is not None  # superseded by this one
             slot.late = (tick, payload)
+        if skipped:
+            for counts in slot.tallies():
+                counts.skipped += 1
 
     def take(self, current: int) -> dict[int, bytes]:
         """The command each UAV flies at step ``current`` (1-based UAV -> payload): the one for
@@ -251,20 +264,11 @@ class CommandMailbox:
                 continue
             outcome = slot.flown or ("failsafe" if is_failsafe(uav) else "held")
             if slot.burst.bad(current):
-                slot.at_onset = replace(slot.counts)
+                slot.in_burst = CommandCounts()
                 notes.append(Note(LATE, uav, f"tick {current}: {self._what(outcome, slot)}"))
-            counts = slot.counts
-            if outcome == "late":
-                slot.hold = 0
-                counts.late += 1
-                counts.most_late_ticks = max(counts.most_late_ticks, slot.late_by)
-            elif outcome == "failsafe":
-                slot.hold = 0
-                counts.failsafe += 1
-            else:
-                slot.hold += 1
-                counts.held += 1
-                counts.longest_hold_ticks = max(counts.longest_hold_ticks, slot.hold)
+            slot.hold = slot.hold + 1 if outcome == "held" else 0
+            for counts in slot.tallies():
+                counts.count(outcome, slot.late_by, slot.hold)
         return notes
 
     @staticmethod
@@ -276,10 +280,10 @@ class CommandMailbox:
             return "no command (failsafe)"
         return "no command: the previous target held"
 
-    def _closing(self, uav: int, slot: _Uav, current: int) -> Note:
-        burst = slot.counts.minus(slot.at_onset)
+    @staticmethod
+    def _closing(uav: int, slot: _Uav, current: int) -> Note:
         return Note(ON_TIME, uav, f"on time again from tick {slot.burst.recovered_at(current)}: "
-                                  f"{burst.text()}")
+                                  f"{slot.in_burst.text()}")
 
     def finish(self) -> list[Note]:
         """At the end of the run: the closing event of every burst still open, then every UAV's
@@ -287,10 +291,9 @@ class CommandMailbox:
         notes = []
         for uav, slot in enumerate(self._uavs, start=1):
             if slot.burst.open_since >= 0:
-                burst = slot.counts.minus(slot.at_onset)
                 notes.append(Note(ON_TIME, uav, f"still not on time at the end of the run "
                                                 f"(since tick {slot.burst.open_since}): "
-                                                f"{burst.text()}"))
+                                                f"{slot.in_burst.text()}"))
         notes += [Note(TOTALS, uav, slot.counts.text())
                   for uav, slot in enumerate(self._uavs, start=1)]
         return notes

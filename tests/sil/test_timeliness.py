@@ -168,3 +168,20 @@ def test_totals_read_back_from_the_logged_events(counts: CommandCounts) -> None:
 
 def test_a_lockstep_log_has_no_timeliness() -> None:
     assert run_timeliness([SimpleNamespace(kind="end", uav=0, text="completed")]) is None
+
+
+def test_each_closing_event_counts_its_own_burst_only() -> None:
+    flight = Flight()
+    flight.on_time(2)
+    for _ in range(3):  # burst 1: UAV 1 holds 3 ticks, then its backlog comes
+        flight.step((2, flight.tick))
+    flight.step((1, 2), (1, 3), (1, 4), (2, 5))  # 4 flown 1 tick late, 2 and 3 skipped
+    flight.on_time(20)
+    flight.step((2, flight.tick))  # burst 2: one tick held
+    flight.on_time(20)
+    closings = [n.text for n in flight.notes if n.kind == ON_TIME]
+    assert closings == [
+        "on time again from tick 6: " + CommandCounts(1, 3, 2, 0, 1, 3).text(),
+        "on time again from tick 27: " + CommandCounts(0, 1, 0, 0, 0, 1).text(),
+    ]
+    assert flight.box.totals(1) == CommandCounts(1, 4, 2, 0, 1, 3)
