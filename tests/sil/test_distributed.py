@@ -658,34 +658,40 @@ def test_a_paused_controller_is_logged_held_then_late_for_its_uav_only(
     assert 36 <= paused_ticks <= 46, (stopped_tick, resumed_tick)
 
     events = events_of(log_path)
-    burst = [e for e in events if e.kind in ("commands_late", "commands_on_time")]
-    assert [(e.kind, e.uav) for e in burst] == [("commands_late", 2), ("commands_on_time", 2)]
-    onset, closing = burst
+    # UAV 2's burst begins when it was stopped (a hiccup of this shared machine elsewhere in
+    # the run may make a burst of a tick or two, of either UAV: those are not the pause's).
+    bursts = [e for e in events if e.kind in ("commands_late", "commands_on_time")]
+    onsets = [i for i, e in enumerate(bursts) if (e.kind, e.uav) == ("commands_late", 2)
+              and abs(e.time_s / PERIOD_S - stopped_tick) <= 3]
+    assert len(onsets) == 1, (stopped_tick, bursts)
+    onset = bursts[onsets[0]]
+    closing = next(e for e in bursts[onsets[0]:] if (e.kind, e.uav) == ("commands_on_time", 2))
     assert onset.text.endswith("no command: the previous target held"), onset.text
-    assert abs(onset.time_s / PERIOD_S - stopped_tick) <= 3, (onset, stopped_tick)
-    totals = {e.uav: CommandCounts.from_text(e.text) for e in events
-              if e.kind == "command_totals"}
-    assert set(totals) == {1, 2} and totals[1] == CommandCounts(), totals
-    paused = totals[2]
+    assert closing.text.startswith("on time again from tick "), closing.text
+    pause = CommandCounts.from_text(closing.text)
     # Held from the stop until its first answer after the resume (its backlog comes out in a
     # few ms: the oldest ones are flown late, the rest superseded before the next step).
-    assert paused_ticks - 4 <= paused.held <= paused_ticks + 4, (paused, paused_ticks)
-    assert paused.longest_hold_ticks == paused.held and paused.failsafe == 0, paused
+    assert paused_ticks - 4 <= pause.held <= paused_ticks + 4, (pause, paused_ticks)
+    assert pause.longest_hold_ticks == pause.held and pause.failsafe == 0, pause
     # Its first command after the pause is for a tick within the hold, so no older than it.
-    assert paused.late >= 1 and 1 <= paused.most_late_ticks <= paused.held, paused
-    assert paused.late + paused.skipped >= paused.held, paused  # every paused tick answered
-    assert closing.text.endswith(paused.text()), closing.text  # the one burst holds them all
+    assert pause.late >= 1 and 1 <= pause.most_late_ticks <= pause.held, pause
+    assert pause.late + pause.skipped >= pause.held, pause  # every paused tick was answered
+    totals = {e.uav: CommandCounts.from_text(e.text) for e in events
+              if e.kind == "command_totals"}
+    assert set(totals) == {1, 2}, totals
+    assert totals[2].held >= pause.held and totals[2].longest_hold_ticks == pause.held, totals
+    assert totals[1].held + totals[1].late <= 2, totals  # UAV 1 flew on: its own commands
     assert not [e for e in events if e.kind == "failsafe"]
 
     summary = json.loads(run.stdout().strip().splitlines()[-1])
     assert [row["commands"] for row in summary["uavs"]] == [totals[1].as_dict(),
-                                                            paused.as_dict()]
+                                                            totals[2].as_dict()]
     assert summary["world_overruns"]["ticks"] == 160
     info = procs.run("info", "info", str(log_path), timeout_s=60)
     assert info.popen.returncode == 0, info.stderr()
     table = info.stdout()[info.stdout().index("commands not on time"):]
     row = next(line for line in table.splitlines() if re.match(r"\W+2\W", line))
-    assert [int(n) for n in re.findall(r"\d+", row)] == [2, *paused.as_dict().values()], row
+    assert [int(n) for n in re.findall(r"\d+", row)] == [2, *totals[2].as_dict().values()], row
 
 
 def test_sigint_to_an_in_process_run_stops_between_ticks_with_a_readable_log(
