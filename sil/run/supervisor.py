@@ -146,6 +146,8 @@ class DistributedRun:
             recorder = launcher.start("recorder", [
                 "record", "--connect", connect, "--run", spec.run_id, "--log", str(self.log_path),
                 "--command-line", self.command_line, "--quiet", *config,
+                # sil run has checked the path (an existing log only with its --force).
+                "--force",
             ])
             if self.gcs_args:
                 launcher.start("gcs", ["gcs", "--connect", connect, "--run", spec.run_id,

@@ -124,6 +124,19 @@ def test_unwritable_plot_path_is_refused(tmp_path: Path) -> None:
     assert len(out.stderr.strip().splitlines()) == 1
 
 
+def _run_id_of(log: Path) -> str:
+    from sil.logs.reader import read_log
+    from sil.run.runspec import RunSpec
+
+    return RunSpec.from_json(read_log(log).metadata["spec"]["json"]).run_id
+
+
+def _run_id_of_bytes(data: bytes, directory: Path) -> str:
+    copy = directory / "copy.mcap"
+    copy.write_bytes(data)
+    return _run_id_of(copy)
+
+
 def test_an_existing_log_is_never_overwritten_unless_asked(tmp_path: Path) -> None:
     """Issue 15, 6: the second run to the same --log is refused with one line and leaves the
     first log as it was; --force overwrites it.  A log that cannot be written is refused
@@ -139,6 +152,10 @@ def test_an_existing_log_is_never_overwritten_unless_asked(tmp_path: Path) -> No
     assert log.read_bytes() == written
     forced = sil("run", "--inprocess", "--duration", "0.5", "--log", str(log), "--force")
     assert forced.returncode == 0, forced.stderr
+    # The distributed run's recorder overwrites it too (it refused: sil run exited 3).
+    distributed = sil("run", "--duration", "0.5", "--log", str(log), "--force")
+    assert distributed.returncode == 0, distributed.stderr
+    assert _run_id_of(log) != _run_id_of_bytes(written, tmp_path)
     blocked = tmp_path / "a-file"
     blocked.write_text("not a directory")
     refused = sil("run", "--inprocess", "--duration", "0.5", "--log", str(blocked / "x.mcap"))
