@@ -171,12 +171,18 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 def _run_inprocess(spec: RunSpec, log_path: Path, metadata: dict, args: argparse.Namespace) -> int:
     from sil.logs.recorder_node import open_run_log
+    from sil.logs.recording import RecordingError
     from sil.run.closed_loop import fly_in_process
 
     if spec.realtime_factor is not None:
         raise UsageError("--realtime needs the distributed run (drop --inprocess)")
     gcs = open_gcs_bridge(args, spec)
-    log = open_run_log(log_path, spec, metadata)
+    try:
+        log = open_run_log(log_path, spec, metadata)
+    except RecordingError as exc:  # no room to start it (nothing is left behind)
+        if gcs is not None:
+            gcs.close()
+        raise UsageError(str(exc)) from None
     # Ctrl-C and SIGTERM stop the flight between two ticks, never in the middle of a log write
     # (that would leave the MCAP writer half-way through a record, and the file unreadable).
     stop = threading.Event()
@@ -197,6 +203,9 @@ def _run_inprocess(spec: RunSpec, log_path: Path, metadata: dict, args: argparse
             spec.solver, duration_s=spec.duration_s, sink=sink,  # type: ignore[arg-type]
             command_timeout_s=args.command_timeout, fail_fast=args.fail_fast,
         )
+    except RecordingError as exc:  # the disk full: the log ended complete where it filled
+        print(f"sil run: error: {exc}; the flight stopped there", file=sys.stderr)
+        return EXIT_PROCESS_DIED
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -236,6 +245,8 @@ def _run_distributed(
         print("sil run: interrupted before the recorder opened the log: no log written",
               file=sys.stderr)
         return 130
+    if died and not log_path.exists():
+        return EXIT_PROCESS_DIED
     try:
         code = print_summary(log_path, args.json)
     except Exception as exc:  # a log that cannot be read is reported, not raised

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import zenoh
 
-from sil.logs.recording import FlightRecorder
+from sil.logs.recording import DiskFullError, FlightRecorder, RecordingError
 from sil.logs.tick_log import TickOrderedLog
 from sil.run.authentication import (
     ObserverGrant,
@@ -28,10 +28,11 @@ from sil.run.authentication import (
     authentic,
     claim_observer_role,
 )
+from sil.run.exit_status import EXIT_LOG_FAILED
 from sil.run.messages import RunEvent
 from sil.run.protocol import event_payload, split_bundle, split_state_batch
 from sil.run.runspec import RunSpec
-from sil.run.transport import Keys, open_session
+from sil.run.transport import Keys, TransportError, open_session
 
 __all__ = ["RecorderNode", "open_run_log"]
 
@@ -118,7 +119,7 @@ class RecorderNode:
                     return RunSpec.from_json(bytes(reply.ok.payload))
             if self._stop.wait(0.1):
                 break
-        raise RuntimeError(f"run {self.keys.run_id} not found at {self.connect}")
+        raise TransportError(f"run {self.keys.run_id} not found at {self.connect}")
 
     def run(self) -> int:
         """Record until the run's end event (0), or a signal (130)."""
@@ -127,11 +128,16 @@ class RecorderNode:
             spec = self._spec(session)
             grant = claim_observer_role(session, self.keys, "recorder")
             self.started = True
-            log = open_run_log(self.path, spec, self.metadata)
             try:
-                return self._record(session, log, spec, grant)
-            finally:
-                log.close()
+                log = open_run_log(self.path, spec, self.metadata)
+                try:
+                    return self._record(session, log, spec, grant)
+                finally:
+                    log.close()
+            except RecordingError as exc:  # the disk full (the log ended complete), or gone
+                after = "; the run flies on unrecorded" if isinstance(exc, DiskFullError) else ""
+                self._say(f"sil record: error: {exc}{after}")
+                return EXIT_LOG_FAILED
         finally:
             session.close()
 

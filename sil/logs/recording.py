@@ -32,8 +32,10 @@ killed leaves a file readable up to its last complete chunk (:func:`sil.logs.rea
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import math
+import os
 import re
 import threading
 from collections import deque
@@ -54,6 +56,7 @@ from mcap_protobuf.schema import build_file_descriptor_set
 
 from bridge.attitude_target import AttitudeTargetCodec, CodecError
 from bridge.frames import euler_rates_to_body_rates, flu_to_frd
+from sil.logs.disk_reserve import DiskReserve
 from sil.logs.mcap_writer import MessageWriter
 from sil.run.messages import message_class
 from sil.run.timeliness import LATE, OVERRUN
@@ -180,6 +183,10 @@ DISTANCES_SCHEMA: dict[str, Any] = {
 
 class RecordingError(OSError):
     """The flight log cannot be written (its one-line message says why)."""
+
+
+class DiskFullError(RecordingError):
+    """The disk filled: the log was ended there, complete (its one-line message says where)."""
 
 
 def attachment_media_type(name: str) -> str:
@@ -456,6 +463,9 @@ class FlightRecorder:
             reason = exc.strerror or type(exc).__name__
             raise RecordingError(f"cannot write the flight log {self.path}: {reason}") from exc
         self._stream = _ChunkFlushingStream(self._file)
+        self._reserve = DiskReserve(self._file.fileno())
+        self._chunk_size = chunk_size
+        self._chunks = 0
         self._writer = MessageWriter(
             self._stream,  # type: ignore[arg-type]
             chunk_size=chunk_size,
@@ -490,9 +500,13 @@ class FlightRecorder:
                     media_type=attachment_media_type(name), data=bytes(data),
                 )
             self._stream.flush()
+            if not self._hold_reserve():
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         except OSError as exc:
             with contextlib.suppress(OSError):
                 self._file.close()
+            with contextlib.suppress(OSError):
+                self.path.unlink()  # a log that could not start is not left half-written
             raise self._error(exc) from exc
 
     # ------------------------------------------------------------------ public API
@@ -562,8 +576,45 @@ class FlightRecorder:
                     self._event_view(log_time_ns, message)
                 if self._stream.dirty:
                     self._stream.flush()
-            except OSError as exc:  # disk full, file system gone, ...
+                    self._chunks += 1
+                    if not self._hold_reserve():
+                        self._end_on_full_disk(log_time_ns)
+            except DiskFullError:
+                raise
+            except OSError as exc:  # the file system gone, a disk full without a reserve ...
                 raise self._error(exc) from exc
+
+    def _finish_file(self) -> None:
+        """The last chunk, the summary and the footer; the reserve past the end let go."""
+        self._writer.finish()
+        self._file.flush()
+        os.ftruncate(self._file.fileno(), self._file.tell())
+
+    def _hold_reserve(self) -> bool:
+        """Hold room past the end for what ending the log writes (:mod:`sil.logs.disk_reserve`):
+        two chunks (the one being filled and the event's), the summary's chunk indexes and
+        room for its schemas, channels and statistics."""
+        per_chunk = 64 + 10 * max(len(self._channels), 1)
+        size = 2 * self._chunk_size + 256 * 1024 + self._chunks * per_chunk
+        return self._reserve.hold(self._file.tell(), size)
+
+    def _end_on_full_disk(self, log_time_ns: int) -> None:
+        """The disk is full: say so in the log, finish it in the reserve, close it, raise."""
+        time_s = log_time_ns / _NS
+        text = (f"the disk is full: the log ends here, at t = {time_s:.2f} s (what followed "
+                "was not recorded)")
+        event = self._raw_classes["event"](time_s=time_s, kind="disk_full", text=text)
+        self._add("/event", _RAW_TYPE["event"], log_time_ns, event.SerializeToString())
+        self._event_view(log_time_ns, event)
+        self._closed = True
+        try:
+            self._finish_file()
+        finally:
+            with contextlib.suppress(OSError):
+                self._file.close()
+        size = self.path.stat().st_size / 2**20
+        raise DiskFullError(f"the disk is full: the flight log {self.path} ends at t = "
+                            f"{time_s:.2f} s, complete ({size:.1f} MiB)")
 
     def event(self, time_s: float, kind: str, text: str, uav: int = 0) -> None:
         """Record a :class:`~sil.run.messages.RunEvent` on ``event`` at simulation time
@@ -596,8 +647,7 @@ class FlightRecorder:
                 return
             self._closed = True
             try:
-                self._writer.finish()
-                self._file.flush()
+                self._finish_file()
             except OSError as exc:
                 raise self._error(exc) from exc
             finally:

@@ -70,7 +70,7 @@ def flight_from_contents(
                 phase[event.kind].append(round(event.time_s / tuning.translational_period_s))
             if event.kind == "crashed" and event.uav:
                 crashed.setdefault(int(event.uav), event.text)
-            if event.kind == "stopped":
+            if event.kind in ("stopped", "disk_full"):
                 stop_reason = event.text
             if event.kind == "end":
                 completed = event.text == "completed"

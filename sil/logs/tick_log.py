@@ -39,6 +39,8 @@ class TickOrderedLog:
 
     def add(self, tick: int, topic: str, payload: bytes) -> None:
         """Queue a message of ``tick`` (a late one of an already written tick goes out now)."""
+        if self.recorder.closed:
+            return  # ended early (the disk full): nothing more is written
         if tick < self._flushed_below:
             self.recorder.write(topic, self._time_ns(tick), payload)
             return
@@ -53,7 +55,10 @@ class TickOrderedLog:
         self._flushed_below = max(self._flushed_below, tick)
 
     def close(self) -> None:
-        """Write everything and finish the file."""
+        """Write everything and finish the file (nothing, if it was ended early)."""
+        if self.recorder.closed:
+            self._pending.clear()
+            return
         if self._pending:
             self.flush_before(max(self._pending) + 1)
         self.recorder.close()

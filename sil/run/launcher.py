@@ -159,14 +159,16 @@ class Launcher:
         except subprocess.TimeoutExpired:
             return None
 
-    def wait_or_stop(self, child: ChildProcess) -> int:
+    def wait_or_stop(self, child: ChildProcess, also: ChildProcess | None = None) -> int | None:
         """Exit status of ``child``, waited for until it ends or the stop event is set
-        (``KeyboardInterrupt``)."""
+        (``KeyboardInterrupt``); ``None`` if ``also`` ended first."""
         while True:
             self._check_stop()
             status = self.wait(child, 0.05)
             if status is not None:
                 return status
+            if also is not None and not also.alive:
+                return None
 
     def signal_all(self, signum: int, names: Sequence[str] | None = None) -> None:
         """Send ``signum`` to the live children (or to those named)."""

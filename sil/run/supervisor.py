@@ -14,6 +14,7 @@ import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from sil.run.exit_status import EXIT_LOG_FAILED
 from sil.run.launcher import Launcher, LaunchError
 from sil.run.runspec import RunSpec
 
@@ -159,11 +160,23 @@ class DistributedRun:
                 ])
                 checkpoint()
             progress = _progress(connect, spec, self.zenoh_config, stop_progress)
-            status = launcher.wait_or_stop(world)
+            status = launcher.wait_or_stop(world, also=recorder)
+            if status is None:  # the recorder ended first
+                if not self.log_path.exists():  # it could not start the log: nothing to fly for
+                    died.append("stopped: the recorder could not start the log (said above)")
+                    for child in launcher.children:
+                        child.relaying = child.name == "world"
+                    launcher.signal_all(signal.SIGINT, ["world"])
+                status = launcher.wait_or_stop(world)
             recorded = launcher.wait(recorder, 60.0)
-            died = [text for text in (_death("the world", status),
+            died += [text for text in (_death("the world", status),
                                       _death("the recorder", recorded, ok=(0, 3) if status == 0
                                              else (0, 3, 130))) if text]
+            if recorded == EXIT_LOG_FAILED and self.log_path.exists():  # its line said why
+                died = [*died[:-1], "the recorder could not write the log on; the flight flew "
+                                    "on unrecorded"]
+            elif recorded == EXIT_LOG_FAILED:
+                died = died[:-1]
         except KeyboardInterrupt:
             interrupted = True
             for child in launcher.children:  # the run's one line says it; not each process
