@@ -15,6 +15,7 @@ __all__ = [
     "UsageError",
     "check_config",
     "check_log_path",
+    "earth_point",
     "ensure_plant",
     "positive_float",
     "positive_int",
@@ -66,6 +67,17 @@ def uav_count(text: str) -> int:
         raise argparse.ArgumentTypeError(
             f"at most {MAX_UAVS} UAVs (each is a MAVLink system, ids 1..255), got {value}")
     return value
+
+
+def earth_point(text: str) -> str:
+    """``argparse`` type: ``LAT,LON,ALT`` on Earth, in degrees and metres (kept as text)."""
+    from bridge.gcs import GcsError, Home
+
+    try:
+        Home.parse(text)
+    except GcsError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
 
 
 def run_id(text: str) -> str:

@@ -16,6 +16,7 @@ from sil.cli.common import (
     UsageError,
     check_config,
     check_log_path,
+    earth_point,
     ensure_plant,
     positive_float,
     print_summary,
@@ -120,7 +121,8 @@ def add_gcs_arguments(parser: argparse.ArgumentParser, required: bool = False) -
     parser.add_argument("--gcs-rate", type=positive_float, default=10.0, metavar="HZ",
                         help="attitude and position messages per second (default: %(default)g; "
                              "HEARTBEAT and SYS_STATUS at 1 Hz)")
-    parser.add_argument("--home", default="47.397742,8.545594,488", metavar="LAT,LON,ALT",
+    parser.add_argument("--home", type=earth_point, default="47.397742,8.545594,488",
+                        metavar="LAT,LON,ALT",
                         help="the local origin on Earth for GLOBAL_POSITION_INT, in degrees "
                              "and metres (default: %(default)s, PX4 SITL's home)")
 

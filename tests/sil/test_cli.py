@@ -93,6 +93,10 @@ def test_run_inprocess_reports_metrics() -> None:
         ("analyze", "--tuning", "fast"),
         ("fmu", "validate", "/nonexistent.fmu"),
         ("frobnicate",),
+        # Issue 15: a home that is not on Earth was accepted (and NaN sent to ground stations).
+        ("run", "--inprocess", "--duration", "0.2", "--home", "1,2"),
+        ("run", "--inprocess", "--duration", "0.2", "--home", "nan,nan,nan"),
+        ("run", "--inprocess", "--duration", "0.2", "--home", "100,0,0"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args: tuple[str, ...]) -> None:
