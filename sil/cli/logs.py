@@ -85,8 +85,7 @@ def add_log_commands(sub: Any) -> None:
 
 def _open(path: Path) -> LogContents:
     log = read_log(path)
-    for warning in log.warnings:
-        print(f"warning: {warning}", file=sys.stderr)
+    _warn(log)
     return log
 
 
@@ -199,7 +198,7 @@ def _scenario_truth(summary: Any, fly_path: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def _summary(path: Path, command: str) -> Any:
+def _summary(path: Path, command: str, warn: bool = True) -> Any:
     from sil.logs.info import summarize_log
 
     try:
@@ -207,9 +206,14 @@ def _summary(path: Path, command: str) -> Any:
             summary = summarize_log(path)
     except LogError as exc:
         _usage(str(exc))
-    for warning in summary.log.warnings:
-        print(f"warning: {warning}", file=sys.stderr)
+    if warn:
+        _warn(summary.log)
     return summary
+
+
+def _warn(log: LogContents) -> None:
+    for warning in log.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
 
 
 def _info_dict(summary: Any) -> dict[str, Any]:
@@ -281,7 +285,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     """``sil compare``."""
     from sil.logs.info import run_metrics
 
-    summaries = [_summary(path, "sil compare") for path in args.logs]
+    # Every log read before any warning: a refusal of one stays the only line.
+    summaries = [_summary(path, "sil compare", warn=False) for path in args.logs]
+    for summary in summaries:
+        _warn(summary.log)
     rows = []
     for summary in summaries:
         with working("sil compare", f"isolating the impulses of {summary.log.path} (flying it "

@@ -183,7 +183,8 @@ def plot_flight(summary: Any, out_dir: Path) -> list[Path]:
     ax_t.set_ylabel("wall time [us]")
     ax_t.set_title("Controller tick per TS tick (line) and its QP solves (dots), wall clock")
     ax_t.grid(True, alpha=0.3)
-    ax_t.legend(fontsize=7, ncol=2)
+    if ax_t.get_legend_handles_labels()[0]:  # a log without timing (damaged) has none
+        ax_t.legend(fontsize=7, ncol=2)
     ax_h.set_xlabel("wall time [us]")
     ax_h.set_ylabel("ticks")
     ax_h.set_title("distribution (dotted: QP)")

@@ -40,9 +40,10 @@ def flight_from_contents(
     """
     try:
         spec = RunSpec.from_json(log.metadata["spec"]["json"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise LogError(f"{log.path} has no readable run configuration: {exc}") from None
-    scenario, tuning = spec.scenario(), spec.tuning_object()
+        scenario, tuning = spec.scenario(), spec.tuning_object()
+    except (KeyError, TypeError, ValueError, RecursionError) as exc:  # and a damaged scenario
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise LogError(f"{log.path} has no readable run configuration: {text}") from None
     n = int(log.metadata[METADATA_NAME]["n_uavs"])
     states: dict[int, np.ndarray] = {}
     present: dict[int, int] = {}  # tick -> UAVs whose state it has
