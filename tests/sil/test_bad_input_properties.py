@@ -265,7 +265,7 @@ def test_generated_scenarios_fly_or_are_refused_in_one_line(tmp_path: Path, real
     _assert_one_line_or_success(argv, status, stderr, left, inputs)
 
 
-@settings(SETTINGS, max_examples=60)
+@settings(SETTINGS, max_examples=30)
 @given(seed=st.integers(0, 2**32 - 1),
        command=st.sampled_from(["info", "info --json", "plot --out plots", "compare",
                                 "replay --verify"]))

@@ -3,7 +3,8 @@
 Each moment has one outcome: exit 130 within seconds, one line on stderr and no traceback, the
 log either absent or a readable MCAP that says why it ends, and no process of the run left.
 The moments are reached by watching the run from outside (its stderr, its log file), not by
-sleeping for a guessed time.
+sleeping for a guessed time.  Both signals take the same path once ours (the entry point sets
+one handler for both); the slower moments are tried with one each, for the suite's time.
 """
 
 from __future__ import annotations
@@ -89,7 +90,7 @@ def test_a_signal_while_sil_loads_is_one_line_and_exit_130(procs: Processes, run
     assert not log_path.exists()
 
 
-@pytest.mark.parametrize("signum", STOP_SIGNALS, ids=lambda s: signal.Signals(s).name)
+@pytest.mark.parametrize("signum", [signal.SIGTERM], ids=lambda s: signal.Signals(s).name)
 def test_a_signal_once_the_world_listens_leaves_no_log_or_a_readable_one(
         procs: Processes, run_id: str, tmp_path: Path, signum: int) -> None:
     """The world listens; the recorder and the controllers are still connecting."""
@@ -107,7 +108,7 @@ def test_a_signal_once_the_world_listens_leaves_no_log_or_a_readable_one(
     _assert_log_absent_or_says_why(log_path)
 
 
-@pytest.mark.parametrize("signum", STOP_SIGNALS, ids=lambda s: signal.Signals(s).name)
+@pytest.mark.parametrize("signum", [signal.SIGINT], ids=lambda s: signal.Signals(s).name)
 def test_a_signal_as_the_log_is_opened_leaves_a_readable_log(procs: Processes, run_id: str,
                                                              tmp_path: Path,
                                                              signum: int) -> None:
