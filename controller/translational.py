@@ -174,6 +174,30 @@ class TranslationalController:
         self._thrust_n = target.thrust_n
         return target, solution
 
+    def observe(self, state: np.ndarray, reference: ReferenceSample) -> None:
+        """A tick this controller does not answer (it fell behind and answers a newer state).
+
+        The vehicle flew the previous target again (zero-order hold), so ``u_m`` and the delay
+        line keep their commands; the state joins the history, so that the next tick's
+        increment ``Delta X(k) = X(k) - X(k - 1)`` of eq. (9) spans one period, not the gap.
+
+        Parameters
+        ----------
+        state : ndarray of shape (12,)
+            The vehicle state of the skipped tick.
+        reference : ReferenceSample
+            This vehicle's reference at that tick.
+        """
+        x = translational_state(state)
+        x_ref = reference.translational()
+        if self.inner_loop is not None:
+            realised = realised_horizontal_force(self._thrust_n, *state[ANGLES])
+            x = self.inner_loop.extended_state(x, realised, self._sent)
+            x_ref = np.concatenate((x_ref, np.zeros(x.size - x_ref.size)))
+            if self._delay:
+                self._sent = np.vstack((self._sent[:1], self._sent[:-1]))
+        self._x_prev, self._ref_prev = x, x_ref
+
     def reset_to_hover(self) -> None:
         """Forget the history: the next tick starts from hover (``u_m = 0``)."""
         self._x_prev = self._ref_prev = None

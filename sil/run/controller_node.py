@@ -1,10 +1,17 @@
 """A controller process (``sil controller``): one UAV's companion computer on Zenoh.
 
 It connects to the world (or a router), claims its UAV (refused if another controller holds it),
-receives the run's configuration with the claim, then answers every tick: once it holds tick
+receives the run's configuration with the claim, then answers the ticks: once it holds tick
 ``k`` of its own state and its neighbours', it publishes one bundle: its SET_ATTITUDE_TARGET,
 its diagnostics and timing (and a HEARTBEAT at 1 Hz).  It exits when the run ends, and by itself
 when the world disappears.
+
+A controller answers the newest state it holds.  In lockstep that is every tick (the world sends
+``k + 1`` only after every answer to ``k``).  In a realtime run a controller that fell behind
+(paused, starved of CPU) finds several states waiting: it answers the newest and skips the older
+ones, whose commands could only be flown late.  A skipped state still joins the controller's
+history (the increment of eq. 9 spans one period); the count is in every ``timing`` message
+(``states_skipped``) and said when the controller exits.
 """
 
 from __future__ import annotations
@@ -12,6 +19,8 @@ from __future__ import annotations
 import queue
 import sys
 import threading
+import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 
@@ -19,7 +28,7 @@ import zenoh
 
 from sil.run.authentication import ControllerGrant, GrantError, parse_reply, tag, verify
 from sil.run.lockstep import ControllerCore
-from sil.run.messages import RunEvent
+from sil.run.messages import RunEvent, StateBatch
 from sil.run.protocol import bundle_payload, decode_state_batch, split_bundle
 from sil.run.runspec import RunSpec
 from sil.run.transport import Keys, TransportError, open_session, pack_tick, unpack_tick
@@ -145,10 +154,15 @@ class ControllerNode:
         next_tick = 0
         period = core.period_s
         last_tick = int((spec.duration_s or spec.scenario().duration_s) / period + 1e-9)
+        pending: deque[tuple[str, object]] = deque()  # taken from the inbox, not yet handled
+        # Realtime: a state that comes more than a few periods after the last answer may be the
+        # head of a backlog (this process was paused); the rest of it is let in before choosing.
+        wall_period_s = period / spec.realtime_factor if spec.realtime_factor else None
+        answered_at, settled = time.monotonic(), False
         try:
             while True:
                 try:
-                    kind, item = self._inbox.get(timeout=1.0)
+                    kind, item = pending.popleft() if pending else self._inbox.get(timeout=1.0)
                 except queue.Empty:
                     continue
                 if kind == "stop":
@@ -165,6 +179,16 @@ class ControllerNode:
                 tick, _, states, _, crashed = decode_state_batch(item)  # type: ignore[arg-type]
                 if tick < next_tick or states.shape[0] != spec.n_uavs:
                     continue  # a tick already answered, or not a batch of this run
+                settle_s = 0.0
+                if (wall_period_s is not None and not settled
+                        and time.monotonic() - answered_at > _BACKLOG_GAP_PERIODS * wall_period_s):
+                    settle_s, settled = min(_SETTLE_S, wall_period_s), True  # once per gap
+                if _newer_states_waiting(self._inbox, pending, tick, settle_s):
+                    # Behind the world (a realtime run; lockstep never sends ahead): the
+                    # newest state is answered, this one only joins the history (counted).
+                    core.skip_state_batch(tick, states)
+                    next_tick = tick + 1
+                    continue
                 # Lockstep sends tick k + 1 only after our answer to k; in realtime a tick that
                 # never arrived is skipped, not waited for.
                 publications = core.on_state_batch(tick, states, crashed)
@@ -172,14 +196,47 @@ class ControllerNode:
                 tags = (tag(grant.command_key, "command", run_id, self.uav, tick, payload)
                         + tag(grant.report_key, "report", run_id, self.uav, tick, payload))
                 publisher.put(payload, attachment=pack_tick(tick, tags))
+                answered_at, settled = time.monotonic(), False
                 next_tick = tick + 1
         finally:
+            if core.states_skipped:
+                self._say(f"sil controller {self.uav}: fell behind the world and skipped "
+                          f"{core.states_skipped} older states to answer the newest")
             if forged[0]:
                 self._say(f"sil controller {self.uav}: dropped {forged[0]} world messages "
                           "failing authentication")
             token.undeclare()
             for handle in handles:
                 handle.undeclare()
+
+
+#: A state this many wall periods after the last answer may head a backlog ...
+_BACKLOG_GAP_PERIODS = 3.0
+#: ... whose rest is let in until the inbox has been quiet this long (at most a wall period).
+_SETTLE_S = 0.01
+
+
+def _newer_states_waiting(inbox: queue.SimpleQueue[tuple[str, object]],
+                          pending: deque[tuple[str, object]], tick: int,
+                          settle_s: float = 0.0) -> bool:
+    """Whether a state batch newer than ``tick`` is waiting behind the one in hand.
+
+    What has arrived moves from ``inbox`` to the end of ``pending`` (kept in order), which is
+    searched.  With ``settle_s > 0`` the inbox is read until it has been quiet for
+    ``settle_s``, and for at most ``4 settle_s`` in all (a backlog arriving after a pause).
+    """
+    deadline = time.monotonic() + 4 * settle_s
+    while True:
+        try:
+            if settle_s > 0:
+                wait_s = min(settle_s, deadline - time.monotonic())
+                pending.append(inbox.get(timeout=wait_s) if wait_s > 0 else inbox.get_nowait())
+            else:
+                pending.append(inbox.get_nowait())
+        except queue.Empty:
+            break
+    return any(kind == "states" and StateBatch.FromString(item).tick > tick  # type: ignore[arg-type]
+               for kind, item in pending)
 
 
 __all__ += ["TransportError"]

@@ -86,6 +86,16 @@ class ControllerCore:
         self.last_output: CompanionOutput | None = None
         #: Maps the target before it is encoded (``sil fly --thrust-mode``); None: as computed.
         self.target_map: Callable[[AttitudeTarget, np.ndarray], AttitudeTarget] | None = None
+        #: States seen and not answered (:meth:`skip_state_batch`), reported in each timing.
+        self.states_skipped = 0
+
+    def skip_state_batch(self, tick: int, states: np.ndarray) -> None:
+        """Tick ``tick``'s states, shape (n, 12), seen and not answered: a newer batch is
+        already waiting (a controller behind the world answers the newest state and skips the
+        rest).  Its own state joins the controller's history; counted in
+        :attr:`states_skipped`."""
+        self.companion.observe(tick, states[self.uav - 1])
+        self.states_skipped += 1
 
     def on_tick(self, tick: int, states: Mapping[int, np.ndarray],
                 crashed: Sequence[bool] = ()) -> list[Publication]:
@@ -126,7 +136,8 @@ class ControllerCore:
         out = [
             Publication(uav_topic(self.uav, "diag"), diagnostics_payload(tick, self.uav, output)),
             Publication(uav_topic(self.uav, "timing"), timing_payload(
-                tick, self.uav, elapsed_us, 1e6 * output.diagnostics.qp_time_s)),
+                tick, self.uav, elapsed_us, 1e6 * output.diagnostics.qp_time_s,
+                self.states_skipped)),
         ]
         heartbeat = self.link.heartbeat(tick)
         if heartbeat is not None:

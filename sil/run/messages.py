@@ -142,6 +142,9 @@ _MESSAGES: dict[str, list[tuple]] = {
         ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
         ("solve_time_us", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),  # the whole controller tick
         ("qp_time_us", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),  # its QP solves (0: unconstrained)
+        # states this controller has not answered since its start: it fell behind (a realtime
+        # run) and answered a newer state instead (sil.run.controller_node)
+        ("states_skipped", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
     ],
     # What an autopilot's PWM did to one vehicle (sil world --autopilot-physics), per TS tick.
     "MotorOutputs": [

@@ -162,11 +162,12 @@ def inputs_payload(
     return message.SerializeToString(deterministic=True)
 
 
-def timing_payload(tick: int, uav: int, solve_time_us: float, qp_time_us: float = 0.0) -> bytes:
-    """``uav/<i>/timing``: wall-clock cost of the tick and of its QP solves (the one
-    non-deterministic channel)."""
-    return Timing(tick=tick, uav=uav, solve_time_us=solve_time_us,
-                  qp_time_us=qp_time_us).SerializeToString()
+def timing_payload(tick: int, uav: int, solve_time_us: float, qp_time_us: float = 0.0,
+                   states_skipped: int = 0) -> bytes:
+    """``uav/<i>/timing``: wall-clock cost of the tick and of its QP solves, and the states
+    the controller has skipped so far (the one non-deterministic channel)."""
+    return Timing(tick=tick, uav=uav, solve_time_us=solve_time_us, qp_time_us=qp_time_us,
+                  states_skipped=states_skipped).SerializeToString()
 
 
 def clock_payload(tick: int, time_s: float) -> bytes:

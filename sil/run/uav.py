@@ -180,6 +180,13 @@ class Companion:
             diagnostics = TickDiagnostics.of(solution, self._mpc.mpc.soft_state_names)
         return CompanionOutput(target, diagnostics, reference.position_m, u_c)
 
+    def observe(self, k: int, own_state: np.ndarray) -> None:
+        """Tick ``k`` seen but not answered (the controller answers a newer one): the MPC's
+        history takes its state (:meth:`TranslationalController.observe`); the SMC keeps none."""
+        if self._mpc is not None:
+            t = k * self.tuning.translational_period_s
+            self._mpc.observe(own_state, self.scenario.trajectory.sample(t, self.offset_m))
+
 
 class Fleet:
     """The autopilots and airframes of a world: attitude loops plus plant FMUs.

@@ -26,7 +26,7 @@ from sil_processes import Proc, Processes, pids_with, unique_run_id, wait_until
 
 from bridge.attitude_target import AttitudeTargetCodec
 from sil.logs.reader import read_log
-from sil.run.messages import Heartbeat, MavlinkFrame, RunEvent, VehicleState
+from sil.run.messages import Heartbeat, MavlinkFrame, RunEvent, Timing, VehicleState
 from sil.run.scenario_files import SCENARIO_DIR
 from sil.run.timeliness import CommandCounts
 from sil.run.transport import free_loopback_port
@@ -174,6 +174,10 @@ def payloads_by_topic(log_path: Path) -> dict[str, list[tuple[int, bytes]]]:
 def states_of(log_path: Path, uav: int) -> list[VehicleState]:
     return [VehicleState.FromString(m.data)
             for m in read_log(log_path).messages([f"uav/{uav}/state"])]
+
+
+def timings_of(log_path: Path, uav: int) -> list[Timing]:
+    return [Timing.FromString(m.data) for m in read_log(log_path).messages([f"uav/{uav}/timing"])]
 
 
 def attitude_ticks(log_path: Path, uav: int) -> list[int]:
@@ -669,13 +673,18 @@ def test_a_paused_controller_is_logged_held_then_late_for_its_uav_only(
     assert onset.text.endswith("no command: the previous target held"), onset.text
     assert closing.text.startswith("on time again from tick "), closing.text
     pause = CommandCounts.from_text(closing.text)
-    # Held from the stop until its first answer after the resume (its backlog comes out in a
-    # few ms: the oldest ones are flown late, the rest superseded before the next step).
+    # Held from the stop until its first answer after the resume.
     assert paused_ticks - 4 <= pause.held <= paused_ticks + 4, (pause, paused_ticks)
     assert pause.longest_hold_ticks == pause.held and pause.failsafe == 0, pause
-    # Its first command after the pause is for a tick within the hold, so no older than it.
-    assert pause.late >= 1 and 1 <= pause.most_late_ticks <= pause.held, pause
-    assert pause.late + pause.skipped >= pause.held, pause  # every paused tick was answered
+    # The rule: a controller that falls behind answers the newest state and skips the rest.
+    # The pause's backlog is skipped by the controller (counted in its timing), so the world
+    # gets a command or two for the paused ticks, not one per tick, and none flown stale.
+    skipped_by_controller = max(timing.states_skipped for timing in timings_of(log_path, 2))
+    assert paused_ticks - 6 <= skipped_by_controller <= paused_ticks + 2, (
+        skipped_by_controller, paused_ticks)
+    assert pause.late + pause.skipped <= 3, pause
+    assert pause.most_late_ticks <= 3, pause
+    assert "skipped" in run.stderr() and "older states to answer the newest" in run.stderr()
     totals = {e.uav: CommandCounts.from_text(e.text) for e in events
               if e.kind == "command_totals"}
     assert set(totals) == {1, 2}, totals
