@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections import Counter
 from collections.abc import Callable
 from typing import Any
 
@@ -41,7 +42,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from bridge.gcs import Home, attitude_target_message, state_messages, status_messages
 from bridge.mavlink_link import MavlinkStream, parse_endpoint
 
-__all__ = ["GUIDED_MODES", "VehicleLink", "vehicle_endpoint"]
+__all__ = ["GUIDED_MODES", "VehicleLink", "unknown_params_text", "vehicle_endpoint"]
 
 GUIDED_MODES = (4, 20)  # ArduCopter GUIDED, GUIDED_NOGPS
 _STABILIZE, _LAND = 0, 9
@@ -49,6 +50,8 @@ _FORCE_DISARM = 21196.0
 _THROTTLE_IGNORE = mavlink2.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
 _ATTITUDE_IGNORE = mavlink2.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
 _PARAM_REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32
+#: Names of unknown parameters told apart in :attr:`VehicleLink.unknown_params`.
+_UNKNOWN_NAMES_KEPT = 32
 _INTEGER_PARAMS = {"GUID_OPTIONS": mavlink2.MAV_PARAM_TYPE_INT32,
                    "ATC_ANGLE_BOOST": mavlink2.MAV_PARAM_TYPE_INT8,
                    "ARMING_CHECK": mavlink2.MAV_PARAM_TYPE_INT32,
@@ -127,6 +130,9 @@ class VehicleLink:
         self.crashed = ""
         #: Its parameters (the world reads them every tick).
         self.params: dict[str, float] = dict(parameters or {})
+        #: Requests (read or set) naming a parameter it does not have, per name: not a fault of
+        #: the link (a pilot asks an ArduCopter's settings; ArduCopter stays silent the same way).
+        self.unknown_params: Counter[str] = Counter()
         self._on_arm, self._on_command = on_arm, on_command
         self._every = {msgid: self._ticks(interval) for msgid, interval in _STREAMS.items()}
         self._last_frame: bytes | None = None
@@ -176,6 +182,14 @@ class VehicleLink:
         name = raw.decode(errors="replace") if isinstance(raw, bytes) else str(raw)
         return name.split("\x00", 1)[0]
 
+    def _unknown_param(self, name: str) -> None:
+        """Count a request for a parameter this vehicle does not have (at most
+        :data:`_UNKNOWN_NAMES_KEPT` names are told apart: a client choosing names cannot grow
+        the count without bound)."""
+        if name not in self.unknown_params and len(self.unknown_params) >= _UNKNOWN_NAMES_KEPT:
+            name = "others"
+        self.unknown_params[name] += 1
+
     def _send_param(self, name: str) -> None:
         names = sorted(self.params)
         self.stream.send(mavlink2.MAVLink_param_value_message(
@@ -187,18 +201,21 @@ class VehicleLink:
         name = self._param_name(m.param_id)
         if m.param_index >= 0:
             if m.param_index >= len(names):
-                self.drops["unknown_param"] += 1
+                self._unknown_param(f"#{m.param_index}")
                 return
             name = names[m.param_index]
         if name not in self.params:
-            self.drops["unknown_param"] += 1  # ArduPilot stays silent too
+            self._unknown_param(name)  # ArduPilot stays silent too
             return
         self._send_param(name)
 
     def _param_set(self, m: Any) -> None:
         name = self._param_name(m.param_id)
-        if name not in self.params or not math.isfinite(m.param_value):
-            self.drops["unknown_param" if name not in self.params else "nan"] += 1
+        if name not in self.params:
+            self._unknown_param(name)
+            return
+        if not math.isfinite(m.param_value):
+            self.drops["nan"] += 1
             return
         value = float(m.param_value)
         self.params[name] = float(round(value)) if name in _INTEGER_PARAMS else value
@@ -330,3 +347,11 @@ class VehicleLink:
         self._stop.set()
         self._thread.join(timeout=2.0)
         self.stream.close()
+
+
+def unknown_params_text(counts: Counter[str]) -> str:
+    """What :attr:`VehicleLink.unknown_params` means, in one line for the operator."""
+    names = ", ".join(f"{name} {n}" for name, n in sorted(counts.items()))
+    return (f"was asked for parameters it does not have: {names} (not a fault: a pilot reads an "
+            "ArduCopter's settings, and like ArduCopter this vehicle stays silent; the pilot "
+            "then uses its defaults)")

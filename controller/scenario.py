@@ -123,11 +123,43 @@ class Scenario:
             self.consensus_gain_n_per_m,
         )
 
+    @property
+    def n_start_points(self) -> int:
+        """How many start points ``[initial] positions_m`` lists: the scenario's own number of
+        UAVs, flown when no other number is asked for."""
+        return int(self.initial_positions_m.shape[0])
+
+    def start_points_note(self, n: int) -> str:
+        """What :meth:`initial_positions` does for ``n`` vehicles, when it is not to start each
+        at its listed point (``""`` when the scenario lists exactly ``n``)."""
+        m = self.n_start_points
+        if n == m:
+            return ""
+        return (f"the scenario lists {m} start point{'s' if m != 1 else ''} and {n} UAV"
+                f"{'s' if n != 1 else ''} fly: each starts on its own reference at t = 0, "
+                f"the listed points are not used")
+
+    def flight_notes(self, n: int) -> list[str]:
+        """What flying ``n`` vehicles does differently from what the scenario lists: its
+        :meth:`start_points_note`, and impulses naming UAVs beyond ``n`` (they reach only the
+        UAVs that fly, or none)."""
+        notes = [self.start_points_note(n)]
+        for k, impulse in enumerate(self.impulses):
+            beyond = [uav for uav in impulse.uavs if uav > n]
+            if beyond:
+                names = ", ".join(str(uav) for uav in beyond)
+                reach = ("reaches no UAV" if len(beyond) == len(impulse.uavs) else
+                         "reaches only the others")
+                notes.append(f"disturbance.impulse[{k}] names UAV {names}, beyond the {n} "
+                             f"that fly: it {reach}")
+        return [note for note in notes if note]
+
     def initial_positions(self, n: int) -> np.ndarray:
         """Start positions of ``n`` vehicles.
 
         The listed positions when the scenario lists exactly ``n``; otherwise each vehicle starts
-        on its own reference at ``t = 0``.
+        on its own reference at ``t = 0`` (the listed points belong to the scenario's own
+        formation of :attr:`n_start_points`; :meth:`start_points_note` says so).
         """
         if n == self.initial_positions_m.shape[0]:
             return self.initial_positions_m.copy()
@@ -219,7 +251,10 @@ class Scenario:
                 impulses.append(Impulse(start, end, imp.vector("acceleration_m_s2", 3),
                                         imp.uav_list("uavs")))
 
-        nominal = QuadrotorParams(max_thrust_n=limits.thrust_max_n)
+        try:
+            nominal = QuadrotorParams(max_thrust_n=limits.thrust_max_n)
+        except ValueError as exc:
+            raise ScenarioError(f"limits.thrust_max_n: {exc}") from None
         plant_table = top.table("plant", optional=True)
         plant = nominal
         if plant_table is not None:

@@ -134,7 +134,7 @@ def _fly_spec(args: argparse.Namespace) -> Any:
         duration=args.duration, realtime=None, formation=None, formation_size=None,
         topology=None,
     )
-    return build_spec(ns, args.run_id)
+    return build_spec(ns, args.run_id, "sil fly")
 
 
 def _pilot_args(args: argparse.Namespace) -> list[str]:

@@ -37,10 +37,15 @@ __all__ = [
 ]
 
 
-def build_spec(args: argparse.Namespace, run_id: str | None = None) -> RunSpec:
-    """The run's configuration from the command line (the scenario is validated here)."""
+def build_spec(args: argparse.Namespace, run_id: str | None = None,
+               command: str = "sil run") -> RunSpec:
+    """The run's configuration from the command line (the scenario is validated here).
+
+    When the number of UAVs differs from the scenario's start points, ``command`` says on
+    stderr, in one line, where the vehicles start instead.
+    """
     try:
-        return RunSpec.create(
+        spec = RunSpec.create(
             case=args.case, scenario_path=args.scenario, n_uavs=args.uavs,
             controller=args.controller, tuning=args.tuning, solver=args.solver, run_id=run_id,
             duration_s=args.duration, realtime_factor=getattr(args, "realtime", None),
@@ -52,6 +57,9 @@ def build_spec(args: argparse.Namespace, run_id: str | None = None) -> RunSpec:
         raise UsageError(str(exc)) from None
     except ValueError as exc:
         raise UsageError(f"formation: {exc}") from None
+    for note in spec.scenario().flight_notes(spec.n_uavs):
+        print(f"{command}: note: {note}", file=sys.stderr, flush=True)
+    return spec
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser, default_case: int) -> None:
@@ -80,8 +88,9 @@ def add_controller_arguments(parser: argparse.ArgumentParser) -> None:
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     """Options shared by ``sil run`` and ``sil world``: what to fly."""
     add_scenario_arguments(parser, default_case=2)
-    parser.add_argument("--uavs", type=uav_count, default=3, metavar="N",
-                        help="formation size, 1..255 (default: %(default)s)")
+    parser.add_argument("--uavs", type=uav_count, default=None, metavar="N",
+                        help="formation size, 1..255 (default: as many as the scenario lists "
+                             "start points; another number starts each UAV on its reference)")
     add_controller_arguments(parser)
     parser.add_argument("--formation", choices=("triangle", "ring", "line", "grid"),
                         default=None, help="formation shape (default: the scenario's; "
@@ -271,13 +280,13 @@ def cmd_world(args: argparse.Namespace) -> int:
         from sil.cli.physics import serve_autopilot_physics
 
         duration, args.duration = args.duration, None  # physics seconds, not the scenario's
-        return serve_autopilot_physics(args, build_spec(args, args.run_id), duration)
+        return serve_autopilot_physics(args, build_spec(args, args.run_id, "sil world"), duration)
     if args.mavlink is not None:
         _check_vehicle_base(args.mavlink)
         # Vehicles flown from outside run on the wall clock, until --duration or Ctrl-C.
         args.realtime = args.realtime or 1.0
         args.duration = args.duration or math.inf
-    spec = build_spec(args, args.run_id)
+    spec = build_spec(args, args.run_id, "sil world")
     ensure_plant("sil world")
     options = WorldOptions(
         listen=(args.listen,), zenoh_config=args.zenoh_config,

@@ -22,8 +22,9 @@ from typing import Any
 import numpy as np
 
 from sil.logs.impulses import isolated_impulses, worst_over_uavs
+from sil.logs.metrics import settled_error
 from sil.logs.reader import LogContents, read_log
-from sil.logs.report import flight_metrics, larger
+from sil.logs.report import flight_metrics, formation_note, larger
 from sil.logs.summary import flight_from_contents
 from sil.run.closed_loop import FlightResult
 from sil.run.messages import RunEvent, Timing
@@ -170,6 +171,8 @@ def run_metrics(summary: LogSummary, isolate: bool = True) -> dict[str, Any]:
         "rms_formation_m": _rms([r["rms_formation_m"] for r in rows]),
         "max_formation_m": (float(flight.formation_error().max()) if len(flight.time_s)
                             else 0.0),
+        "formation_settled": settled_error(flight.time_s, flight.formation_error()).as_dict(),
+        "formation_note": formation_note(flight.scenario),
         "peak_tilt_rad": max((max(r["peak_roll_rad"], r["peak_pitch_rad"]) for r in rows),
                              default=0.0),
         "peak_thrust_n": larger(*(r["peak_thrust_n"] for r in rows)),

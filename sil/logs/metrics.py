@@ -13,6 +13,12 @@ IAE, ISE
 Bound violation
     For ``|v| <= v_max``: the peak ``|v|``, the time spent above the bound, and
     ``integral max(0, |v| - v_max) dt``.
+Formation error after its start-up transient
+    The formation error's target is zero, so its band is absolute: :data:`FORMATION_BAND_M`.
+    The formation has *settled* at the last exit from the band (over every UAV given); its RMS
+    and maximum are then taken from that time to the end.  The whole flight's RMS is dominated
+    by the start-up transient (start points off their places), this one by how the formation
+    holds.
 """
 
 from __future__ import annotations
@@ -26,16 +32,21 @@ import numpy as np
 __all__ = [
     "BAND_FLOOR_M",
     "BAND_FRACTION",
+    "FORMATION_BAND_M",
     "BoundMetrics",
     "ImpulseResponse",
+    "SettledError",
     "bound_metrics",
     "impulse_response",
+    "settled_error",
     "settling_time",
 ]
 
 #: The settling band of an impulse response: 2 % of its peak, at least 5 cm.
 BAND_FRACTION = 0.02
 BAND_FLOOR_M = 0.05
+#: The band a formation error settles into: a formation's working tolerance of 5 cm.
+FORMATION_BAND_M = 0.05
 
 
 def settling_time(t: np.ndarray, magnitude: np.ndarray, start_s: float,
@@ -66,6 +77,56 @@ def settling_time(t: np.ndarray, magnitude: np.ndarray, start_s: float,
     if last == len(t) - 1:
         return None
     return float(t[last + 1] - start_s)
+
+
+@dataclass(frozen=True)
+class SettledError:
+    """An error signal after it settled into its band (see the module's definitions).
+
+    Attributes
+    ----------
+    band_m : float
+    settled_s : float or None
+        From the first sample: when the error entered the band for good (0: it never left
+        it; ``None``: still outside at the end).
+    rms_m, max_m : float or None
+        Over the samples from ``settled_s`` on (``None`` when not settled).
+    """
+
+    band_m: float
+    settled_s: float | None
+    rms_m: float | None
+    max_m: float | None
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain data (JSON)."""
+        return asdict(self)
+
+
+def settled_error(t: np.ndarray, error: np.ndarray,
+                  band: float = FORMATION_BAND_M) -> SettledError:
+    """The error after its last exit from ``[0, band]``.
+
+    Parameters
+    ----------
+    t : ndarray (K,)
+        Sample times [s].
+    error : ndarray (K,) or (K, n)
+        ``|e|`` per sample (and per vehicle: the band is left when any vehicle leaves it).
+
+    Returns
+    -------
+    SettledError
+    """
+    t = np.asarray(t, dtype=float)
+    error = np.asarray(error, dtype=float).reshape(len(t), -1)
+    if not len(t):
+        return SettledError(band, None, None, None)
+    settled = settling_time(t, error.max(axis=1), float(t[0]), band)
+    if settled is None:
+        return SettledError(band, None, None, None)
+    after = error[t >= t[0] + settled - 1e-9]
+    return SettledError(band, settled, float(np.sqrt(np.mean(after**2))), float(after.max()))
 
 
 @dataclass(frozen=True)

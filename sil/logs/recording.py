@@ -114,7 +114,9 @@ _DEDUP_WINDOW = 4096  # remembered ticks per topic
 _PENDING_TICKS = 64  # incomplete ticks kept while waiting for the other UAVs' states
 _NS = 1_000_000_000
 
-_NUMBER = {"type": ["number", "null"]}
+#: A number that is null when not finite (JSON has no NaN).  One type, not ["number", "null"]:
+#: Foxglove's JSON-schema reader refuses a list of types, and with it the whole channel.
+_NUMBER = {"type": "number", "description": "null when not finite"}
 _INTEGER = {"type": "integer"}
 ATTITUDE_SCHEMA: dict[str, Any] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",

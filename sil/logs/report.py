@@ -16,8 +16,10 @@ from interfaces.types import ANGLES, VELOCITY
 from sil.logs.metrics import (
     BAND_FLOOR_M,
     BAND_FRACTION,
+    FORMATION_BAND_M,
     BoundMetrics,
     bound_metrics,
+    settled_error,
     sustained_oscillation,
 )
 from sil.run.closed_loop import FlightResult
@@ -30,6 +32,7 @@ __all__ = [
     "comparison_labels",
     "flight_metrics",
     "format_number",
+    "formation_note",
     "make_console",
     "print_comparison",
     "print_flight_summary",
@@ -80,6 +83,7 @@ def flight_metrics(result: FlightResult) -> list[dict[str, Any]]:
                 "uav": i + 1,
                 "rms_tracking_m": float(np.sqrt(np.mean(track[:, i] ** 2))) if len(track) else 0.0,
                 "rms_formation_m": float(np.sqrt(np.mean(form[:, i] ** 2))) if len(form) else 0.0,
+                "formation_settled": settled_error(result.time_s, form[:, i]).as_dict(),
                 "peak_roll_rad": float(angles[:, 0].max()) if len(angles) else 0.0,
                 "peak_pitch_rad": float(angles[:, 1].max()) if len(angles) else 0.0,
                 "peak_thrust_n": peaks[0],
@@ -154,6 +158,12 @@ def summary_groups(limits: Any) -> list[tuple[str, list[Column]]]:
             Column("RS softened\nsteps *", lambda r: str(r["attitude_softened_steps"])),
             Column("failed\nQPs", lambda r: str(r["qp_failures"])),
         ]),
+        (f"formation after its start-up transient (settled: within {100 * FORMATION_BAND_M:g} cm "
+         "to the end)", [
+            Column("settled\nat s", lambda r: _settled_cell(r, "settled_s", ".2f")),
+            Column("formation RMS\nafter m", lambda r: _settled_cell(r, "rms_m", ".4f")),
+            Column("formation max\nafter m", lambda r: _settled_cell(r, "max_m", ".4f")),
+        ]),
         ("state bounds", [
             Column(f"|v| max m/s\n<= {limits.velocity_max_m_s:g}",
                    lambda r: _flagged(r["speed"], ".3f")),
@@ -176,10 +186,42 @@ def summary_groups(limits: Any) -> list[tuple[str, list[Column]]]:
     ]
 
 
+def _settled_cell(row: dict[str, Any], key: str, spec: str) -> str:
+    """A cell of the settled-formation table (:func:`_settled_text` of the row's)."""
+    return _settled_text(row["formation_settled"], key, spec)
+
+
+def _settled_text(settled: dict[str, Any], key: str, spec: str) -> str:
+    """One figure of a :class:`sil.logs.metrics.SettledError` (as a dict), ``not settled``
+    when the error never stayed in its band."""
+    return "not settled" if settled["settled_s"] is None else format(settled[key], spec)
+
+
+def formation_note(scenario: Any) -> str:
+    """Why the formation error may not tell controllers apart in ``scenario`` (``""``: it can).
+
+    A disturbance or impulse that reaches every UAV alike moves the formation as a whole: the
+    error between neighbours shows little of it, whatever the controller.
+    """
+    forced = bool(scenario.impulses) or bool(np.any(scenario.disturbance))
+    if not forced or scenario.per_uav_impulses:
+        return ""
+    return ("note: every UAV meets the same disturbances and impulses here, so they move the "
+            "formation as a whole and its error shows little of them; a scenario whose "
+            "impulses reach only some UAVs tells controllers apart (--case 2-one-uav)")
+
+
 #: The footnote of the softened columns.
 SOFTENED_NOTE = ("* a softened tick (step) is one whose state bounds could not all be met: its "
                  "QP kept the input bounds and exceeded the state bounds by the least possible "
                  "(|v| is the speed per axis; excess = integral of max(0, |v| - bound) dt)")
+
+
+def print_formation_note(console: Console, scenario: Any) -> None:
+    """:func:`formation_note`, when there is one."""
+    note = formation_note(scenario)
+    if note:
+        console.print(note)
 
 
 def _flagged(metrics: dict[str, Any], spec: str) -> str:
@@ -191,11 +233,18 @@ def report_bounds_left(console: Console, result: FlightResult,
                        rows: list[dict[str, Any]]) -> None:
     """Say which bounds the plant left (in red), or that every one held."""
     lines = bounds_left(result, rows)
+    lost = sorted(result.crashed)
+    until = ""
+    if lost:  # their figures end at the crash: a bound held that long, no longer
+        names = ", ".join(str(uav) for uav in lost)
+        until = (f" up to the crash of UAV {names}" if len(lost) < result.n_uavs else
+                 f" up to the crash of every UAV ({names})")
     if not lines:
-        console.print("every input and state bound held")
+        console.print(f"every input and state bound held{until}" if not lost else
+                      f"[bold red]no bound left{until}, and the flight failed there[/]")
         return
     forced = " (the scenario's impulses force the vehicles)" if result.scenario.impulses else ""
-    console.print(f"[bold red]bounds left{forced}:[/]")
+    console.print(f"[bold red]bounds left{forced}{until}:[/]")
     for line in lines:
         console.print(f"  [red]{line}[/]")
 
@@ -227,6 +276,7 @@ def print_flight_summary(result: FlightResult, console: Console | None = None,
     rows = add_timeliness(flight_metrics(result), timeliness)
     print_uav_tables(console, rows, summary_groups(result.scenario.limits))
     console.print(SOFTENED_NOTE)
+    print_formation_note(console, result.scenario)
     print_timeliness(console, rows, timeliness)
     report_bounds_left(console, result, rows)
     for uav, why in sorted(result.crashed.items()):
@@ -307,6 +357,8 @@ def print_info(summary: Any, info: dict[str, Any], console: Console | None = Non
         + info["flown"]
         + f" · {state}\ncommand: {info['command_line']}\ngit {info['git_revision']}"
     )
+    for note in summary.flight.scenario.flight_notes(info["uavs"]):
+        console.print(f"note: {note}")
     versions = info["versions"]
     console.print("versions: " + ", ".join(f"{k} {v}" for k, v in sorted(versions.items())))
     channels = Table(title="channels", box=box.SIMPLE_HEAD, pad_edge=False)
@@ -343,6 +395,7 @@ def print_info(summary: Any, info: dict[str, Any], console: Console | None = Non
     console.print("[bold]metrics per UAV[/]")
     print_uav_tables(console, info["uavs_metrics"], groups)
     console.print(SOFTENED_NOTE)
+    print_formation_note(console, summary.flight.scenario)
     print_timeliness(console, info["uavs_metrics"], summary.timeliness)
     report_bounds_left(console, summary.flight, info["uavs_metrics"])
     if info.get("motors"):
@@ -429,6 +482,10 @@ def print_comparison(rows: list[dict[str, Any]], console: Console | None = None,
     add("tracking RMS/max m", lambda r: f"{r['rms_tracking_m']:.3f}/{r['max_tracking_m']:.3f}")
     add("formation RMS/max m",
         lambda r: f"{r['rms_formation_m']:.4f}/{r['max_formation_m']:.3f}")
+    add(f"formation settled s (in {100 * FORMATION_BAND_M:g} cm)",
+        lambda r: _settled_text(r["formation_settled"], "settled_s", ".2f"))
+    add("  then RMS/max m", lambda r: "-" if r["formation_settled"]["settled_s"] is None else
+        f"{r['formation_settled']['rms_m']:.4f}/{r['formation_settled']['max_m']:.3f}")
     add("|v| max m/s (per axis)", lambda r: f"{r['peak_speed_m_s']:.3f}")
     add("|v| above s/excess m",
         lambda r: f"{r['speed_time_above_s']:.2f}/{r['speed_excess_m']:.3f}")
@@ -449,6 +506,8 @@ def print_comparison(rows: list[dict[str, Any]], console: Console | None = None,
     add("faults", lambda r: str(r["faults"]))
     console.print(table)
     console.print(SOFTENED_NOTE)
+    for note in dict.fromkeys(r["formation_note"] for r in rows if r["formation_note"]):
+        console.print(note)
     if any(r["impulses"] for r in rows):
         print_impulses(console, rows, labels, per_uav)
     elif any(r["flown"] != "lockstep" for r in rows):

@@ -8,7 +8,8 @@ directory removed, when the fleet closes — on Ctrl-C and SIGTERM too (no orpha
 
 The binary is ArduPilot's (GPL-3.0), never part of this project: it is found through
 ``--binary PATH`` or the environment variable ``SIL_ARDUCOPTER``; its default parameter files
-(``copter.parm``, and ``copter-X.parm`` for the X frame) are the ones beside it.
+(``copter.parm``, and ``copter-X.parm`` for the X frame) are the ones beside it, or those of
+the ArduPilot checkout it was built in (:func:`default_params_dir`).
 
 ``--model json`` (:func:`json_model`) flies the instances on our plant FMU instead of SITL's
 built-in physics: ``--model JSON:127.0.0.1``, ``--rate 400`` physics frames per second, and the
@@ -93,7 +94,7 @@ def json_model(binary: Path, frame: str = "x", rate_hz: int = JSON_FRAME_RATE_HZ
     Parameters
     ----------
     binary : Path
-        The SITL binary (``copter.parm`` is beside it).
+        The SITL binary (``copter.parm`` from :func:`default_params_dir`).
     frame : {"x", "+"}
     rate_hz : int
         Physics frames per second (``--rate``).
@@ -102,8 +103,25 @@ def json_model(binary: Path, frame: str = "x", rate_hz: int = JSON_FRAME_RATE_HZ
     """
     if frame not in JSON_PARAMETERS:
         raise SitlError(f"frame must be one of {sorted(JSON_PARAMETERS)}, got {frame!r}")
-    return (f"JSON:{host}", [binary.parent / "copter.parm", JSON_PARAMETERS[frame]],
+    return (f"JSON:{host}", [default_params_dir(binary) / "copter.parm", JSON_PARAMETERS[frame]],
             ["--rate", str(int(rate_hz))])
+
+
+def default_params_dir(binary: Path) -> Path:
+    """Where ArduPilot's SITL default parameters (``copter.parm``, ``copter-X.parm``) are for
+    ``binary``: beside it, or, for a binary in ArduPilot's own build tree
+    (``ardupilot/build/sitl/bin/arducopter``), that checkout's
+    ``Tools/autotest/default_params``.  Beside the binary when neither has them (the caller
+    says which file is missing)."""
+    beside = binary.parent
+    if (beside / "copter.parm").is_file():
+        return beside
+    parents = binary.resolve().parents
+    if len(parents) > 3:
+        checkout = parents[3] / "Tools" / "autotest" / "default_params"
+        if (checkout / "copter.parm").is_file():
+            return checkout
+    return beside
 
 
 def home_at(reference: Sequence[float], east_m: float, north_m: float) -> str:
@@ -166,8 +184,8 @@ class SitlFleet:
         defaults and extra arguments of :func:`json_model`)
     speedup : float
     defaults : sequence of Path
-        Parameter files (``--defaults``, comma-joined); default: ``copter.parm`` beside the
-        binary (and ``copter-X.parm`` for the X frame).
+        Parameter files (``--defaults``, comma-joined); default: ``copter.parm`` (and
+        ``copter-X.parm`` for the X frame) from :func:`default_params_dir`.
     first_instance : int
         ``--instance`` of UAV 1 (the others follow).
     extra_args : sequence of str
@@ -181,9 +199,10 @@ class SitlFleet:
         self.speedup, self.first_instance = speedup, first_instance
         self.extra_args = list(extra_args)
         if defaults is None:
-            defaults = [binary.parent / "copter.parm"]
+            where = default_params_dir(binary)
+            defaults = [where / "copter.parm"]
             if model in ("quad", "x"):
-                defaults.append(binary.parent / "copter-X.parm")
+                defaults.append(where / "copter-X.parm")
         missing = [str(p) for p in defaults if not Path(p).is_file()]
         if missing:
             raise SitlError(f"no such parameter file: {', '.join(missing)}")

@@ -9,8 +9,11 @@ import tomllib
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from controller.scenario import Scenario
+import numpy as np
+
+from controller.scenario import Scenario, ScenarioError
 from controller.tunings import Tuning, get_tuning
+from sil.run.envelope import TRACKING_ENVELOPE_M
 from sil.run.scenario_files import SCENARIO_DIR, load_case, load_scenario_file
 
 #: At most this many UAVs: each is a MAVLink system, and system ids are 1..255.
@@ -83,7 +86,7 @@ class RunSpec:
     def create(
         cls,
         *,
-        n_uavs: int,
+        n_uavs: int | None,
         controller: str,
         tuning: str,
         solver: str,
@@ -94,7 +97,8 @@ class RunSpec:
     ) -> RunSpec:
         """A new run of the packaged ``case`` or of the scenario file ``scenario_path``.
 
-        The scenario is read and validated here and the formation is checked for ``n_uavs``;
+        The scenario is read and validated here and the formation is checked for ``n_uavs``
+        (``None``: as many UAVs as the scenario lists start points);
         ``overrides`` are the optional fields (``duration_s``, ``realtime_factor``,
         ``formation_shape``, ``formation_size_m``, ``topology``).  Without ``run_id`` one is made
         of the scenario, the controller, the time and a random suffix.
@@ -107,18 +111,20 @@ class RunSpec:
             A formation that cannot hold ``n_uavs``.
         """
         if scenario_path is not None:
-            load_scenario_file(scenario_path)  # validates, with a message naming the key
+            scenario = load_scenario_file(scenario_path)  # validates, naming the key
             text, source = scenario_path.read_text(), str(scenario_path)
         else:
-            load_case(case)
+            scenario = load_case(case)
             text, source = (SCENARIO_DIR / f"case{case}.toml").read_text(), f"case{case}"
+        if n_uavs is None:
+            n_uavs = scenario.n_start_points
         if run_id is None:
             stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
             run_id = f"{Path(source).stem}-{controller}-{stamp}-{secrets.token_hex(2)}"
         spec = cls(run_id=run_id, scenario_toml=text, scenario_source=source, n_uavs=n_uavs,
                    controller=controller, tuning=tuning, solver=solver,
                    **overrides)  # type: ignore[arg-type]
-        spec.scenario().formation(spec.n_uavs)
+        _check_start(spec.scenario(), spec.n_uavs)
         return spec
 
     def scenario(self) -> Scenario:
@@ -160,3 +166,26 @@ class RunSpec:
             return cls(**fields)
         except TypeError as exc:
             raise ValueError(f"not a run configuration: {exc}") from None
+
+
+def _check_start(scenario: Scenario, n_uavs: int) -> None:
+    """The formation holds ``n_uavs`` and no vehicle starts where it has already diverged.
+
+    Raises
+    ------
+    ValueError
+        A formation that cannot hold ``n_uavs``.
+    controller.scenario.ScenarioError
+        A start point farther from its UAV's reference at ``t = 0`` than a vehicle may be from
+        its reference (:data:`sil.run.envelope.TRACKING_ENVELOPE_M`): it would crash at once.
+    """
+    graph = scenario.formation(n_uavs)
+    starts = scenario.initial_positions(n_uavs)
+    for i in range(n_uavs):
+        reference = scenario.trajectory.sample(0.0, graph.reference_offset(i)).position_m
+        distance = float(np.linalg.norm(starts[i] - reference))
+        if distance > TRACKING_ENVELOPE_M:
+            raise ScenarioError(
+                f"UAV {i + 1} starts {distance:.1f} m from its reference at t = 0, beyond the "
+                f"{TRACKING_ENVELOPE_M:.0f} m at which a vehicle has diverged: check "
+                f"[trajectory] and [initial] positions_m")

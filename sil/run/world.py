@@ -482,6 +482,12 @@ class WorldServer:
                 counts = ", ".join(f"{why} {n}" for why, n in sorted(link.drops.items()))
                 self._say(f"sil world: UAV {link.uav} MAVLink link dropped: {counts}")
                 publish(self.core.tick, [self.core.event("link_drops", counts, link.uav)])
+            if link.unknown_params:
+                from bridge.vehicle_links import unknown_params_text
+
+                text = unknown_params_text(link.unknown_params)
+                self._say(f"sil world: UAV {link.uav} {text}")
+                publish(self.core.tick, [self.core.event("unknown_params", text, link.uav)])
         if self._counting:
             notes = self._mailbox.finish() + self._overruns.finish()
             publish(self.core.tick, [_note_event(self.core.time_s, n) for n in notes])

@@ -119,6 +119,11 @@ def test_vehicle_streams_obeys_arducopter_rules_and_counts_drops(procs: Processe
         # Disarming in the air is refused as ArduPilot refuses it (FAILED) unless forced.
         assert command(link, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0) == \
             mavlink2.MAV_RESULT_FAILED  # ArduPilot: 4, not landed
+        # A pilot reading an ArduCopter setting our vehicle does not have: silence, as
+        # ArduCopter's, and said at the end as what it is, not as a dropped message.
+        for _ in range(2):
+            link.send(mavlink2.MAVLink_param_request_read_message(1, 1, b"ATC_INPUT_TC", -1))
+        assert not [m for m in collect(link, 0.5) if m.get_type() == "PARAM_VALUE"]
     finally:
         link.close()
     world.signal(2)  # type: ignore[attr-defined]
@@ -129,6 +134,10 @@ def test_vehicle_streams_obeys_arducopter_rules_and_counts_drops(procs: Processe
     for reason in ("bad_data", "bad_quaternion", "throttle_ignored", "nan", "other_system",
                    "disarmed"):
         assert reason in dropped, dropped
+    assert "unknown_param" not in err
+    asked = next(line for line in err.splitlines() if "does not have" in line)
+    assert asked.startswith("sil world: UAV 1 was asked for parameters it does not have: "
+                            "ATC_INPUT_TC 2 (not a fault"), asked
 
 
 def test_vehicle_endpoint_takes_a_new_connection_and_the_client_reconnects(
