@@ -119,9 +119,9 @@ def settled_error(t: np.ndarray, error: np.ndarray,
     SettledError
     """
     t = np.asarray(t, dtype=float)
-    error = np.asarray(error, dtype=float).reshape(len(t), -1)
     if not len(t):
         return SettledError(band, None, None, None)
+    error = np.asarray(error, dtype=float).reshape(len(t), -1)
     settled = settling_time(t, error.max(axis=1), float(t[0]), band)
     if settled is None:
         return SettledError(band, None, None, None)
