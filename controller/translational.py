@@ -152,12 +152,7 @@ class TranslationalController:
         solution : MpcSolution
             The QP's diagnostics.
         """
-        x = translational_state(state)
-        x_ref = reference.translational()
-        if self.inner_loop is not None:
-            realised = realised_horizontal_force(self._thrust_n, *state[ANGLES])
-            x = self.inner_loop.extended_state(x, realised, self._sent)
-            x_ref = np.concatenate((x_ref, np.zeros(x.size - x_ref.size)))
+        x, x_ref = self._model_states(state, reference)
         if self._x_prev is None:
             self._x_prev, self._ref_prev = x.copy(), x_ref.copy()
         model = self.mpc.model
@@ -188,15 +183,22 @@ class TranslationalController:
         reference : ReferenceSample
             This vehicle's reference at that tick.
         """
+        x, x_ref = self._model_states(state, reference)
+        if self._delay:  # the held command was flown again
+            self._sent = np.vstack((self._sent[:1], self._sent[:-1]))
+        self._x_prev, self._ref_prev = x, x_ref
+
+    def _model_states(self, state: np.ndarray,
+                      reference: ReferenceSample) -> tuple[np.ndarray, np.ndarray]:
+        """The TS model's state ``X_T`` of eq. (5) and its reference (extended by the inner
+        loop's states when the TS models the attitude loop)."""
         x = translational_state(state)
         x_ref = reference.translational()
         if self.inner_loop is not None:
             realised = realised_horizontal_force(self._thrust_n, *state[ANGLES])
             x = self.inner_loop.extended_state(x, realised, self._sent)
             x_ref = np.concatenate((x_ref, np.zeros(x.size - x_ref.size)))
-            if self._delay:
-                self._sent = np.vstack((self._sent[:1], self._sent[:-1]))
-        self._x_prev, self._ref_prev = x, x_ref
+        return x, x_ref
 
     def reset_to_hover(self) -> None:
         """Forget the history: the next tick starts from hover (``u_m = 0``)."""
