@@ -14,7 +14,7 @@ UAV ``i`` listens on its own TCP endpoint, laid out like ArduPilot SITL instance
   PARAM_SET, answered with PARAM_VALUE), with ArduCopter's names and defaults: GUID_OPTIONS,
   MOT_THST_HOVER, WPNAV_SPEED_UP, WPNAV_SPEED_DN, ATC_ANGLE_BOOST, LAND_SPEED, ...; what they
   mean for the thrust field, LAND mode and the land detector is the world's
-  (:mod:`sil.run.autopilot`);
+  (:mod:`sil.simulation.autopilot`);
 - streams EXTENDED_SYS_STATE (landed state) with the telemetry;
 - accepts SET_ATTITUDE_TARGET in GUIDED (4) or GUIDED_NOGPS (20) while armed, with ArduPilot's
   rules: the quaternion must be unit length within 1e-3, "ignore throttle" is refused, every

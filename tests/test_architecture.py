@@ -9,18 +9,25 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 #: What each layer may import of ours (besides itself).  The rooms of ``sil`` are layers too.
+_BASE = {"interfaces", "controller", "fmu", "bridge"}
 ALLOWED: dict[str, set[str]] = {
     "interfaces": set(),
     "controller": {"interfaces"},
     "fmu": {"interfaces"},
     "bridge": {"interfaces"},
-    "sil.run": {"interfaces", "controller", "fmu", "bridge"},
-    "sil.logs": {"interfaces", "controller", "fmu", "bridge", "sil.run"},
-    "sil.mavlink": {"interfaces", "controller", "fmu", "bridge", "sil.run", "sil.logs"},
-    "sil.bench": {"interfaces", "controller", "fmu", "bridge", "sil.run", "sil.logs"},
-    "sil.study": {"interfaces", "controller", "fmu", "bridge", "sil.run", "sil.logs"},
-    "sil.cli": {"interfaces", "controller", "fmu", "bridge", "sil.run", "sil.logs",
-                "sil.mavlink", "sil.bench", "sil.study"},
+    "sil.experiment": _BASE,
+    "sil.wire": _BASE | {"sil.experiment"},
+    "sil.simulation": _BASE | {"sil.experiment", "sil.wire"},
+    "sil.logs": _BASE | {"sil.experiment", "sil.wire", "sil.simulation"},
+    "sil.processes": _BASE | {"sil.experiment", "sil.wire", "sil.simulation", "sil.logs"},
+    "sil.mavlink": _BASE | {"sil.experiment", "sil.wire", "sil.simulation", "sil.logs",
+                            "sil.processes"},
+    "sil.bench": _BASE | {"sil.experiment", "sil.wire", "sil.simulation", "sil.logs",
+                          "sil.processes"},
+    "sil.study": _BASE | {"sil.experiment", "sil.wire", "sil.simulation", "sil.logs",
+                          "sil.processes"},
+    "sil.cli": _BASE | {"sil.experiment", "sil.wire", "sil.simulation", "sil.logs",
+                        "sil.processes", "sil.mavlink", "sil.bench", "sil.study"},
 }
 OURS = ("interfaces", "controller", "fmu", "bridge", "sil")
 

@@ -1,7 +1,7 @@
 """Per-tick cost of the TS and RS controllers of one UAV on a recorded Case 2 flight.
 
 A Case 2 closed loop (3 UAVs, default solver) is flown once per controller kind and tuning with
-:func:`sil.run.closed_loop.fly_in_process`; the exact arguments of every
+:func:`sil.simulation.closed_loop.fly_in_process`; the exact arguments of every
 ``TranslationalController.step`` (state, reference, consensus force) and
 ``AttitudeController.step`` (state at the attitude rate, target) call of UAV 1 are recorded.
 Fresh controllers (IMPC or RMPC) are then driven along that sequence and each call is timed
@@ -27,17 +27,18 @@ from unittest import mock
 
 import numpy as np
 
-import sil.run.uav
+import sil.simulation.companion
+import sil.simulation.fleet
 from controller.attitude import AttitudeController, AttitudeControllerBank
 from controller.mpc import MpcSolution
 from controller.qp_problem import SolverName
-from controller.scenario import Scenario
 from controller.translational import TranslationalController
 from controller.tunings import Tuning, get_tuning
 from interfaces.types import AttitudeTarget, ReferenceSample
-from sil.run.closed_loop import fly_in_process
-from sil.run.scenario_files import SCENARIO_DIR
-from sil.run.uav import translational_limits
+from sil.experiment.scenario import Scenario
+from sil.experiment.scenario_files import SCENARIO_DIR
+from sil.simulation.closed_loop import fly_in_process
+from sil.simulation.companion import translational_limits
 
 TARGET_MEDIAN_US = 50.0
 #: Table 1 of the paper: TS and RS periods [ms] of IMPC and RMPC.
@@ -143,8 +144,9 @@ def record(scenario: Scenario, tuning: Tuning, kind: str, n_uavs: int = 3) -> Re
             return super().step(states, targets)
 
     with (
-        mock.patch.object(sil.run.uav, "TranslationalController", RecordingTranslational),
-        mock.patch.object(sil.run.uav, "AttitudeControllerBank", RecordingAttitudeBank),
+        mock.patch.object(sil.simulation.companion, "TranslationalController",
+                          RecordingTranslational),
+        mock.patch.object(sil.simulation.fleet, "AttitudeControllerBank", RecordingAttitudeBank),
     ):
         flight = fly_in_process(scenario, tuning, n_uavs=n_uavs, controller=kind)  # type: ignore[arg-type]
     return Recording(tuning, kind, ts_logs[0], rs_logs[0], flight.completed)

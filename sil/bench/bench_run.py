@@ -100,9 +100,9 @@ def _clock_watch(
     """Once the world listens on ``port``: a session appending (arrival, simulated time) of each
     of run ``run_id``'s ticks to ``clock_times``; ``(session, subscriber)``, or None if
     ``running()`` turned false first."""
-    from sil.run.messages import Clock
-    from sil.run.protocol import split_bundle
-    from sil.run.transport import Keys, open_session
+    from sil.wire.messages import Clock
+    from sil.wire.protocol import split_bundle
+    from sil.wire.transport import Keys, open_session
 
     session = None
     while running() and session is None:
@@ -138,7 +138,7 @@ def _flight(clock_times: list[tuple[float, float]]) -> dict[str, float]:
 
 def distributed(n_uavs: int, case: int, duration_s: float | None, log_dir: Path) -> dict[str, Any]:
     """Time one ``sil run`` through its clock channel."""
-    from sil.run.transport import free_loopback_port
+    from sil.wire.transport import free_loopback_port
 
     port = free_loopback_port()
     run_id = f"bench-{n_uavs}-{os.getpid()}-{port}"
@@ -203,7 +203,7 @@ def distributed(n_uavs: int, case: int, duration_s: float | None, log_dir: Path)
 def lockstep_floor(n_uavs: int, case: int, duration_s: float | None) -> dict[str, Any]:
     """The lockstep loop alone: ``sil world --no-recorder`` and ``n_uavs`` ``sil controller``,
     no log, no supervisor; timed through the clock channel as :func:`distributed`."""
-    from sil.run.transport import free_loopback_port
+    from sil.wire.transport import free_loopback_port
 
     port = free_loopback_port()
     run_id = f"bench-floor-{n_uavs}-{os.getpid()}-{port}"
@@ -250,9 +250,9 @@ def _cpu_per_tick(cpu: dict[str, tuple[int, dict[str, float]]]) -> dict[str, flo
 
 def in_process(n_uavs: int, case: int, duration_s: float | None, log_dir: Path) -> dict[str, Any]:
     """Time the same flight in this process, with the same log writing."""
-    from sil.logs.recorder_node import open_run_log
-    from sil.run.closed_loop import fly_in_process
-    from sil.run.runspec import RunSpec
+    from sil.processes.recorder_node import open_run_log
+    from sil.simulation.closed_loop import fly_in_process
+    from sil.wire.runspec import RunSpec
 
     spec = RunSpec.create(case=case, n_uavs=n_uavs, controller="impc", tuning="default",
                           solver="active-set", run_id=f"bench-inprocess-{n_uavs}",
@@ -286,9 +286,10 @@ def compute_per_tick(n_uavs: int, case: int, duration_s: float | None) -> dict[s
     import numpy as np
 
     from controller.tunings import get_tuning
-    from sil.run.lockstep import ControllerCore, WorldCore
-    from sil.run.protocol import decode_state_batch
-    from sil.run.scenario_files import load_case
+    from sil.experiment.scenario_files import load_case
+    from sil.simulation.controller_core import ControllerCore
+    from sil.simulation.world_core import WorldCore
+    from sil.wire.protocol import decode_state_batch
 
     scenario, tuning = load_case(case), get_tuning("default")
     world = WorldCore(scenario, tuning, n_uavs, "impc", "active-set", None, 3.0, duration_s)

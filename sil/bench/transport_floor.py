@@ -2,7 +2,7 @@
 
 A lockstep tick is at least one round trip world -> controller -> world.  This measures it with
 nothing else in the way: two processes, sessions opened as the run opens them
-(:func:`sil.run.transport.open_session`: the hub a listening peer, the other a client), 300-byte
+(:func:`sil.wire.transport.open_session`: the hub a listening peer, the other a client), 300-byte
 payloads, each side receiving in a Zenoh callback that hands the sample to its main thread
 through a queue (as the world and the controllers do).
 
@@ -12,7 +12,7 @@ one core: the difference is what handing a message to another core costs (on the
 virtual machine here, far more than on bare metal: waking a thread on the other vCPU goes
 through the hypervisor).
 
-:func:`authentication_cost` is the before and after of :mod:`sil.run.authentication` in one
+:func:`authentication_cost` is the before and after of :mod:`sil.wire.authentication` in one
 run: the same round trip, plain and with the run's tags (the hub tags its message as the world
 tags its states, the far side checks it and tags its answer twice as a controller does, the hub
 checks that), in alternating blocks, so that the machine's drift falls on both alike.
@@ -45,11 +45,11 @@ def _cpu_s() -> float:
 
 def _echo(port: int) -> int:
     """The far side: answer every ping with a pong until the end marker."""
-    from sil.run.transport import open_session
+    from sil.wire.transport import open_session
 
     session = open_session("client", connect=[f"tcp/127.0.0.1:{port}"])
-    from sil.run.authentication import tag, verify
-    from sil.run.transport import pack_tick, unpack_tick
+    from sil.wire.authentication import tag, verify
+    from sil.wire.transport import pack_tick, unpack_tick
 
     inbox: queue.SimpleQueue[tuple[bytes, bytes | None]] = queue.SimpleQueue()
     subscriber = session.declare_subscriber("floor/ping", lambda s: inbox.put(
@@ -94,7 +94,7 @@ def authentication_cost(count: int = 2000, blocks: int = 8) -> dict[str, Any]:
     and the time of one tag check [µs] (the world checks one per controller)."""
     import timeit
 
-    from sil.run.authentication import tag, verify
+    from sil.wire.authentication import tag, verify
 
     figures = _round_trip(count, (False, True), blocks)
     stamp = tag(_BENCH_KEY, "command", _RUN, 1, 7, _PAYLOAD)
@@ -117,8 +117,8 @@ def _round_trip(count: int, variants: tuple[bool | None, ...], blocks: int = 1
     """Per variant (None: no attachment; False: the tick and the claim in clear, as before
     authentication; True: the tags): median round trip and CPU, ``count`` round trips in
     ``blocks`` blocks taken in turn."""
-    from sil.run.authentication import tag, verify
-    from sil.run.transport import free_loopback_port, open_session, pack_tick, unpack_tick
+    from sil.wire.authentication import tag, verify
+    from sil.wire.transport import free_loopback_port, open_session, pack_tick, unpack_tick
 
     port = free_loopback_port()
     session = open_session("peer", listen=[f"tcp/127.0.0.1:{port}"])

@@ -21,7 +21,6 @@ def run_command(argv: Sequence[str]) -> int:
     args, unknown = parser.parse_known_args(argv)
     if unknown:  # reported by the sub-command's own parser, under its own name
         chosen_parser(parser, args).error(f"unrecognized arguments: {' '.join(unknown)}")
-    from controller.scenario import ScenarioError
     from fmu.build import FmuBuildError
     from fmu.plant import PlantError
     from sil.cli.fly import cmd_fly, cmd_pilot, cmd_sitl
@@ -34,6 +33,7 @@ def run_command(argv: Sequence[str]) -> int:
         cmd_world,
     )
     from sil.cli.tools import cmd_analyze, cmd_bench, cmd_fmu, cmd_tuning_map
+    from sil.experiment.scenario import ScenarioError
 
     handlers = {
         "fmu": cmd_fmu, "analyze": cmd_analyze, "run": cmd_run, "bench": cmd_bench,

@@ -60,7 +60,7 @@ def positive_float(text: str) -> float:
 
 def uav_count(text: str) -> int:
     """``argparse`` type: a formation size, 1..255 (MAVLink system ids)."""
-    from sil.run.runspec import MAX_UAVS
+    from sil.wire.runspec import MAX_UAVS
 
     value = positive_int(text)
     if value > MAX_UAVS:
@@ -82,7 +82,7 @@ def earth_point(text: str) -> str:
 
 def run_id(text: str) -> str:
     """``argparse`` type: a run id (it becomes a Zenoh key and a file name)."""
-    from sil.run.transport import RUN_ID_PATTERN
+    from sil.wire.transport import RUN_ID_PATTERN
 
     if not RUN_ID_PATTERN.match(text):
         raise argparse.ArgumentTypeError(
@@ -152,16 +152,18 @@ def print_summary(log_path: Path, as_json: bool) -> int:
         print_phases,
     )
     from sil.logs.summary import command_timeliness, flight_from_contents, phase_outcomes
-    from sil.mavlink.pilot import PHASES
-    from sil.run.timeliness import OVERRUN_TOTALS, TOTALS
+    from sil.simulation.timeliness import OVERRUN_TOTALS, TOTALS
+    from sil.wire.results import PHASES
 
     log = read_log(log_path)
     result, events = flight_from_contents(log)
     phases = phase_outcomes(log)
     timeliness = command_timeliness(log)
+    notes = result.scenario.flight_notes(result.n_uavs)
     if as_json:
         print(json.dumps({
             "completed": result.completed,
+            "notes": notes,
             "stop_reason": result.stop_reason,
             "crashed": {str(uav): why for uav, why in sorted(result.crashed.items())},
             "log": str(log_path),
@@ -177,6 +179,8 @@ def print_summary(log_path: Path, as_json: bool) -> int:
         for event in events:
             if not any(f"  {kind}  " in event for kind in shown_apart):
                 console.print(f"event: {event}")
+        for note in notes:
+            console.print(f"note: {note}")
         if phases:
             print_phases(console, phases, PHASES)
         print_flight_summary(result, console, timeliness)

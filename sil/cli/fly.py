@@ -134,7 +134,7 @@ def _fly_spec(args: argparse.Namespace) -> Any:
         duration=args.duration, realtime=None, formation=None, formation_size=None,
         topology=None,
     )
-    return build_spec(ns, args.run_id, "sil fly")
+    return build_spec(ns, args.run_id)
 
 
 def _pilot_args(args: argparse.Namespace) -> list[str]:
@@ -162,7 +162,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     """``sil fly``."""
     from bridge.mavlink_link import LinkError, parse_endpoint
     from sil.mavlink.fly import fly_formation
-    from sil.run.transport import TransportError
+    from sil.wire.transport import TransportError
 
     for endpoint in args.autopilot:
         try:
@@ -193,8 +193,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
 def cmd_pilot(args: argparse.Namespace) -> int:
     """``sil pilot``: one UAV's flight (started by ``sil fly``); 0 when every phase succeeded."""
     from sil.mavlink.pilot import Pilot
-    from sil.run.runspec import RunSpec
-    from sil.run.transport import Keys, TransportError, open_session
+    from sil.wire.runspec import RunSpec
+    from sil.wire.transport import Keys, TransportError, open_session
 
     try:
         session = open_session("client", connect=[args.connect])
@@ -222,6 +222,7 @@ def cmd_pilot(args: argparse.Namespace) -> int:
 
 def cmd_sitl(args: argparse.Namespace) -> int:
     """``sil sitl``: ArduCopter SITL instances at the scenario's start points, until Ctrl-C."""
+    from sil.experiment.scenario_files import load_case
     from sil.mavlink.sitl import (
         JSON_FRAME_RATE_HZ,
         SitlError,
@@ -230,8 +231,7 @@ def cmd_sitl(args: argparse.Namespace) -> int:
         home_at,
         json_model,
     )
-    from sil.run.json_physics import json_port
-    from sil.run.scenario_files import load_case
+    from sil.processes.json_physics import json_port
 
     try:
         reference = [float(v) for v in args.home.split(",")]

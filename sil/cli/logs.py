@@ -122,8 +122,8 @@ def _verify(log: LogContents) -> int:
 
 
 def _replay(log: LogContents, args: argparse.Namespace) -> int:
-    from sil.logs.replay import Replayer
-    from sil.run.transport import TransportError, open_session
+    from sil.processes.replay import Replayer
+    from sil.wire.transport import TransportError, open_session
 
     try:
         if args.connect:

@@ -17,8 +17,8 @@ from sil.cli.common import (
     run_id,
     uav_count,
 )
+from sil.experiment.scenario_files import available_cases
 from sil.mavlink.sitl import DEFAULT_REFERENCE
-from sil.run.scenario_files import available_cases
 from sil.study.tuning_map import HORIZONS, INPUT_WEIGHTS
 
 __all__ = ["build_parser", "chosen_parser", "command_name"]

@@ -1,7 +1,7 @@
 """``sil world --autopilot-physics ardupilot``: the plant FMUs as ArduPilot SITL's physics.
 
 The world then has no controllers and no Zenoh hub: each UAV answers one ArduCopter SITL
-instance's JSON frames (:mod:`sil.run.json_physics`), and the world writes the flight's log
+instance's JSON frames (:mod:`sil.processes.json_physics`), and the world writes the flight's log
 itself (``--log``), the physics' truth: states, peak inputs, PWM, rotor speeds, frame counts.
 """
 
@@ -16,7 +16,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from sil.cli.common import UsageError, check_log_path, ensure_plant
-from sil.run.runspec import RunSpec
+from sil.wire.runspec import RunSpec
 
 __all__ = ["serve_autopilot_physics"]
 
@@ -33,8 +33,8 @@ def serve_autopilot_physics(args: argparse.Namespace, spec: RunSpec,
     """
     from fmu.motors import Airframe
     from sil.logs.metadata import run_metadata
-    from sil.logs.recorder_node import open_run_log
-    from sil.run.json_physics import AutopilotPhysicsServer, PhysicsError
+    from sil.processes.json_physics import AutopilotPhysicsServer, PhysicsError
+    from sil.processes.recorder_node import open_run_log
 
     if args.mavlink is not None:
         raise UsageError("--autopilot-physics and --mavlink exclude each other (SITL speaks "

@@ -10,7 +10,6 @@ import threading
 from pathlib import Path
 
 from controller.qp_problem import SOLVER_NAMES
-from controller.scenario import ScenarioError
 from sil.cli.common import (
     EXIT_PROCESS_DIED,
     UsageError,
@@ -22,8 +21,10 @@ from sil.cli.common import (
     print_summary,
     uav_count,
 )
-from sil.run.runspec import RunSpec
-from sil.run.scenario_files import available_cases
+from sil.experiment.scenario import ScenarioError
+from sil.experiment.scenario_files import available_cases
+from sil.simulation.envelope import check_start
+from sil.wire.runspec import RunSpec
 
 __all__ = [
     "add_gcs_arguments",
@@ -37,13 +38,8 @@ __all__ = [
 ]
 
 
-def build_spec(args: argparse.Namespace, run_id: str | None = None,
-               command: str = "sil run") -> RunSpec:
-    """The run's configuration from the command line (the scenario is validated here).
-
-    When the number of UAVs differs from the scenario's start points, ``command`` says on
-    stderr, in one line, where the vehicles start instead.
-    """
+def build_spec(args: argparse.Namespace, run_id: str | None = None) -> RunSpec:
+    """The run's configuration from the command line (the scenario is validated here)."""
     try:
         spec = RunSpec.create(
             case=args.case, scenario_path=args.scenario, n_uavs=args.uavs,
@@ -53,12 +49,11 @@ def build_spec(args: argparse.Namespace, run_id: str | None = None,
             formation_size_m=getattr(args, "formation_size", None),
             topology=getattr(args, "topology", None),
         )
+        check_start(spec.scenario(), spec.n_uavs)
     except ScenarioError as exc:
         raise UsageError(str(exc)) from None
     except ValueError as exc:
         raise UsageError(f"formation: {exc}") from None
-    for note in spec.scenario().flight_notes(spec.n_uavs):
-        print(f"{command}: note: {note}", file=sys.stderr, flush=True)
     return spec
 
 
@@ -137,11 +132,11 @@ def add_gcs_arguments(parser: argparse.ArgumentParser, required: bool = False) -
 
 
 def open_gcs_bridge(args: argparse.Namespace, spec: RunSpec):
-    """The :class:`sil.mavlink.gcs_bridge.GcsBridge` of ``--gcs`` (``None`` without it)."""
+    """The :class:`sil.processes.gcs_bridge.GcsBridge` of ``--gcs`` (``None`` without it)."""
     if not getattr(args, "gcs", None):
         return None
     from bridge.gcs import GcsError, GcsTelemetry, Home
-    from sil.mavlink.gcs_bridge import GcsBridge
+    from sil.processes.gcs_bridge import GcsBridge
 
     try:
         telemetry = GcsTelemetry(args.gcs, spec.n_uavs, spec.tuning_object().translational_period_s,
@@ -181,9 +176,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _run_inprocess(spec: RunSpec, log_path: Path, metadata: dict, args: argparse.Namespace) -> int:
-    from sil.logs.recorder_node import open_run_log
     from sil.logs.recording import RecordingError
-    from sil.run.closed_loop import fly_in_process
+    from sil.processes.recorder_node import open_run_log
+    from sil.simulation.closed_loop import fly_in_process
 
     if spec.realtime_factor is not None:
         raise UsageError("--realtime needs the distributed run (drop --inprocess)")
@@ -229,8 +224,8 @@ def _run_inprocess(spec: RunSpec, log_path: Path, metadata: dict, args: argparse
 def _run_distributed(
     spec: RunSpec, log_path: Path, metadata: dict, args: argparse.Namespace
 ) -> int:
-    from sil.run.supervisor import DistributedRun, RunStartError
-    from sil.run.transport import free_loopback_port
+    from sil.processes.supervisor import DistributedRun, RunStartError
+    from sil.wire.transport import free_loopback_port
 
     if args.gcs:
         open_gcs_bridge(args, spec).close()  # bad endpoints fail here, before anything starts
@@ -271,22 +266,22 @@ def _run_distributed(
 def cmd_world(args: argparse.Namespace) -> int:
     """``sil world``: serve a run as its hub."""
     from bridge.mavlink_link import LinkError
-    from sil.run.stop_signals import install_stop_handlers
-    from sil.run.transport import TransportError
-    from sil.run.world import WorldOptions, WorldServer
+    from sil.processes.stop_signals import install_stop_handlers
+    from sil.processes.world import WorldOptions, WorldServer
+    from sil.wire.transport import TransportError
 
     check_config(args.zenoh_config)
     if args.autopilot_physics is not None:
         from sil.cli.physics import serve_autopilot_physics
 
         duration, args.duration = args.duration, None  # physics seconds, not the scenario's
-        return serve_autopilot_physics(args, build_spec(args, args.run_id, "sil world"), duration)
+        return serve_autopilot_physics(args, build_spec(args, args.run_id), duration)
     if args.mavlink is not None:
         _check_vehicle_base(args.mavlink)
         # Vehicles flown from outside run on the wall clock, until --duration or Ctrl-C.
         args.realtime = args.realtime or 1.0
         args.duration = args.duration or math.inf
-    spec = build_spec(args, args.run_id, "sil world")
+    spec = build_spec(args, args.run_id)
     ensure_plant("sil world")
     options = WorldOptions(
         listen=(args.listen,), zenoh_config=args.zenoh_config,
@@ -327,9 +322,9 @@ def _check_vehicle_base(base: str) -> None:
 
 def cmd_controller(args: argparse.Namespace) -> int:
     """``sil controller``: fly one UAV of a run."""
-    from sil.run.controller_node import ControllerError, ControllerNode
-    from sil.run.stop_signals import install_stop_handlers
-    from sil.run.transport import TransportError
+    from sil.processes.controller_node import ControllerError, ControllerNode
+    from sil.processes.stop_signals import install_stop_handlers
+    from sil.wire.transport import TransportError
 
     check_config(args.zenoh_config)
     node = ControllerNode(args.uav, [args.connect], args.run, args.zenoh_config)
@@ -343,9 +338,9 @@ def cmd_controller(args: argparse.Namespace) -> int:
 def cmd_record(args: argparse.Namespace) -> int:
     """``sil record``: log a run to MCAP."""
     from sil.logs.metadata import run_metadata
-    from sil.logs.recorder_node import RecorderNode
-    from sil.run.stop_signals import install_stop_handlers
-    from sil.run.transport import TransportError
+    from sil.processes.recorder_node import RecorderNode
+    from sil.processes.stop_signals import install_stop_handlers
+    from sil.wire.transport import TransportError
 
     check_config(args.zenoh_config)
     check_log_path(args.log, args.force)
@@ -369,9 +364,9 @@ def cmd_gcs(args: argparse.Namespace) -> int:
     """``sil gcs``: follow a run and stream it to ground stations until the world is gone."""
     import zenoh
 
-    from sil.run.authentication import claim_observer_role
-    from sil.run.runspec import RunSpec
-    from sil.run.transport import Keys, TransportError, open_session
+    from sil.wire.authentication import claim_observer_role
+    from sil.wire.runspec import RunSpec
+    from sil.wire.transport import Keys, TransportError, open_session
 
     check_config(args.zenoh_config)
     try:

@@ -144,7 +144,7 @@ def print_analysis(report: dict[str, Any], console: Console | None = None) -> No
 
 def cmd_tuning_map(args: argparse.Namespace) -> int:
     """``sil tuning-map``: the grid flown, printed (and drawn with ``--plot``)."""
-    from sil.run.scenario_files import load_case
+    from sil.experiment.scenario_files import load_case
     from sil.study.tuning_map import plot_map, tuning_map
 
     with working("sil tuning-map", f"flying {2 * len(args.weights) * len(args.horizons)} "

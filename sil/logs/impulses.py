@@ -19,8 +19,9 @@ from typing import Any
 
 from interfaces.types import POSITION, VELOCITY
 from sil.logs.metrics import bound_metrics, impulse_response
-from sil.run.closed_loop import FlightResult, fly_in_process
-from sil.run.runspec import RunSpec
+from sil.simulation.closed_loop import fly_in_process
+from sil.wire.results import FlightResult
+from sil.wire.runspec import RunSpec
 
 __all__ = ["WINDOW_S", "isolated_impulses", "worst_over_uavs"]
 

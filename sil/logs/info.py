@@ -26,10 +26,7 @@ from sil.logs.metrics import settled_error
 from sil.logs.reader import LogContents, read_log
 from sil.logs.report import flight_metrics, formation_note, larger
 from sil.logs.summary import flight_from_contents
-from sil.run.closed_loop import FlightResult
-from sil.run.messages import RunEvent, Timing
-from sil.run.runspec import RunSpec
-from sil.run.timeliness import (
+from sil.simulation.timeliness import (
     ON_TIME,
     OVERRUN_END,
     OVERRUN_TOTALS,
@@ -37,6 +34,9 @@ from sil.run.timeliness import (
     RunTimeliness,
     run_timeliness,
 )
+from sil.wire.messages import RunEvent, Timing
+from sil.wire.results import FlightResult
+from sil.wire.runspec import RunSpec
 
 __all__ = ["LogSummary", "run_metrics", "summarize_log"]
 

@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 
 from sil.logs.reader import LogContents
-from sil.run.ground import FLOWN_HEIGHT_M
-from sil.run.messages import MotorOutputs, VehicleInputs, VehicleState
+from sil.simulation.ground import FLOWN_HEIGHT_M
+from sil.wire.messages import MotorOutputs, VehicleInputs, VehicleState
 
 __all__ = ["motor_summary", "scenario_truth"]
 
@@ -102,8 +102,8 @@ def scenario_truth(physics: LogContents, fly: LogContents) -> list[dict[str, Any
         ``peak_pwm_us`` (per motor).
     """
     from sil.logs.summary import flight_from_contents
-    from sil.run.messages import RunEvent
-    from sil.run.runspec import RunSpec
+    from sil.wire.messages import RunEvent
+    from sil.wire.runspec import RunSpec
 
     spec = RunSpec.from_json(fly.metadata["spec"]["json"])
     period = spec.tuning_object().translational_period_s

@@ -110,7 +110,7 @@ def neighbour_pairs(flight: Any) -> list[tuple[int, int]]:
 
     Parameters
     ----------
-    flight : sil.run.closed_loop.FlightResult
+    flight : sil.simulation.closed_loop.FlightResult
 
     Returns
     -------
@@ -129,7 +129,7 @@ def pair_errors(flight: Any, pairs: list[tuple[int, int]]) -> np.ndarray:
 
     Parameters
     ----------
-    flight : sil.run.closed_loop.FlightResult
+    flight : sil.simulation.closed_loop.FlightResult
     pairs : list of (int, int)
         0-based UAV pairs, as :func:`neighbour_pairs`.
 
@@ -237,7 +237,7 @@ def formation_error_figure(flight: Any, title: str) -> Any:
 
     Parameters
     ----------
-    flight : sil.run.closed_loop.FlightResult
+    flight : sil.simulation.closed_loop.FlightResult
     title : str
         The run, for the second line of the title.
 
@@ -339,7 +339,7 @@ def trajectories_figure(flight: Any, title: str) -> Any:
 
     Parameters
     ----------
-    flight : sil.run.closed_loop.FlightResult
+    flight : sil.simulation.closed_loop.FlightResult
     title : str
         The run, for the second line of the title.
 

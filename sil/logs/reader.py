@@ -19,7 +19,6 @@ import heapq
 import importlib
 import json
 import os
-import re
 import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -42,7 +41,8 @@ from mcap.records import (
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from sil.logs.recording import LOG_FORMAT, METADATA_NAME
-from sil.run.messages import message_class
+from sil.wire.messages import message_class
+from sil.wire.topics import parse_uav_topic
 
 __all__ = [
     "ChannelInfo",
@@ -189,14 +189,11 @@ def read_log(path: str | os.PathLike[str]) -> LogContents:
     return contents
 
 
-_UAV_TOPIC = re.compile(r"/uav/([0-9]{1,6})/")
-
-
 def _check_metadata(contents: LogContents) -> None:
     """What the log says of itself against what it holds, before any reader sizes anything by
     it: ``n_uavs`` an integer of 1..255, the run configuration's the same, and no channel of a
     UAV beyond it (a crafted ``n_uavs: "100000"`` is refused, not allocated)."""
-    from sil.run.runspec import MAX_UAVS, RunSpec
+    from sil.wire.runspec import MAX_UAVS, RunSpec
 
     path = contents.path
     text = contents.metadata[METADATA_NAME].get("n_uavs", "")
@@ -212,8 +209,9 @@ def _check_metadata(contents: LogContents) -> None:
         if declared != n:
             raise LogError(f"{path}: its metadata says {n} UAVs, its run configuration "
                            f"{declared}")
-    beyond = sorted({int(m.group(1)) for topic in contents.channels
-                     if (m := _UAV_TOPIC.match(topic)) and not 1 <= int(m.group(1)) <= n})
+    uavs = {parsed[0] for topic in contents.channels
+            if (parsed := parse_uav_topic(topic.lstrip("/"))) is not None}
+    beyond = sorted(uav for uav in uavs if not 1 <= uav <= n)
     if beyond:
         raise LogError(f"{path}: its metadata says {n} UAVs but it holds channels of UAV "
                        f"{beyond[0]}")
@@ -225,7 +223,7 @@ def decode(msg: LogMessage) -> Any:
     Returns
     -------
     object
-        For protobuf channels the message (``sil.*`` via :func:`sil.run.messages.message_class`,
+        For protobuf channels the message (``sil.*`` via :func:`sil.wire.messages.message_class`,
         ``foxglove.*`` via ``foxglove_schemas_protobuf``); for JSON channels a ``dict``.
 
     Raises

@@ -1,7 +1,7 @@
 """The flight log: every message of a run, plus Foxglove views of it, in one MCAP file.
 
 A :class:`FlightRecorder` is fed the messages that cross Zenoh (key expressions relative to
-``sil/<run>/``, see :mod:`sil.run.messages`) and writes, per message,
+``sil/<run>/``, see :mod:`sil.wire.messages`) and writes, per message,
 
 - the **raw** channel ``/<key>``: the exact protobuf bytes, schema ``sil.<Type>``;
 - **derived** channels, computed deterministically from the payload with the same log time:
@@ -36,7 +36,6 @@ import errno
 import json
 import math
 import os
-import re
 import threading
 from collections import deque
 from collections.abc import Mapping
@@ -58,8 +57,9 @@ from bridge.attitude_target import AttitudeTargetCodec, CodecError
 from bridge.frames import euler_rates_to_body_rates, flu_to_frd
 from sil.logs.disk_reserve import DiskReserve
 from sil.logs.mcap_writer import MessageWriter
-from sil.run.messages import message_class
-from sil.run.timeliness import LATE, OVERRUN
+from sil.simulation.timeliness import LATE, OVERRUN
+from sil.wire.messages import message_class
+from sil.wire.topics import parse_uav_topic
 
 __all__ = [
     "LOG_FORMAT",
@@ -78,7 +78,7 @@ LOG_FORMAT = "formation-sil-flight-log/1"
 _COMPRESSION = {
     "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE,
 }
-#: Leaf of ``uav/<i>/<leaf>`` (or the whole topic) -> ``sil.run.messages`` type of the payload.
+#: Leaf of ``uav/<i>/<leaf>`` (or the whole topic) -> ``sil.wire.messages`` type of the payload.
 _RAW_TYPE = {
     "state": "VehicleState",
     "attitude_target": "MavlinkFrame",
@@ -90,9 +90,6 @@ _RAW_TYPE = {
     "clock": "Clock",
     "event": "RunEvent",
 }
-_UAV_TOPIC = re.compile(
-    r"uav/([0-9]+)/(" + "|".join(k for k in _RAW_TYPE if k not in ("clock", "event")) + ")"
-)
 _MEDIA_TYPES = {
     ".toml": "application/toml",
     ".json": "application/json",
@@ -536,9 +533,9 @@ class FlightRecorder:
             The file cannot be written (disk full, ...).
         """
         uav = 0
-        match = _UAV_TOPIC.fullmatch(topic)
-        if match is not None:
-            uav, kind = int(match.group(1)), match.group(2)
+        parsed = parse_uav_topic(topic)
+        if parsed is not None and parsed[1] in _RAW_TYPE and parsed[1] not in ("clock", "event"):
+            uav, kind = parsed
             if not 1 <= uav <= self.n_uavs:
                 raise ValueError(f"{topic}: UAVs are numbered 1..{self.n_uavs}")
         elif topic in ("clock", "event"):
@@ -619,7 +616,7 @@ class FlightRecorder:
                             f"{time_s:.2f} s, complete ({size:.1f} MiB)")
 
     def event(self, time_s: float, kind: str, text: str, uav: int = 0) -> None:
-        """Record a :class:`~sil.run.messages.RunEvent` on ``event`` at simulation time
+        """Record a :class:`~sil.wire.messages.RunEvent` on ``event`` at simulation time
         ``time_s``."""
         payload = self._raw_classes["event"](
             time_s=time_s, kind=kind, uav=uav, text=text

@@ -22,8 +22,8 @@ from sil.logs.metrics import (
     settled_error,
     sustained_oscillation,
 )
-from sil.run.closed_loop import FlightResult
-from sil.run.timeliness import RunTimeliness
+from sil.simulation.timeliness import RunTimeliness
+from sil.wire.results import FlightResult
 
 __all__ = [
     "TIMELINESS_NOTE",
@@ -292,8 +292,8 @@ def print_flight_summary(result: FlightResult, console: Console | None = None,
 def add_timeliness(rows: list[dict[str, Any]],
                    timeliness: RunTimeliness | None) -> list[dict[str, Any]]:
     """``rows`` (per UAV, with ``"uav"``), each given ``"commands"``: its UAV's late, held and
-    skipped counts (:class:`sil.run.timeliness.CommandCounts` as a dict), or None when they were
-    not counted (a lockstep run: nothing is ever late there)."""
+    skipped counts (:class:`sil.simulation.timeliness.CommandCounts` as a dict), or None when
+    they were not counted (a lockstep run: nothing is ever late there)."""
     for row in rows:
         counts = None if timeliness is None else timeliness.uavs.get(row["uav"])
         row["commands"] = None if counts is None else counts.as_dict()

@@ -8,12 +8,11 @@ import numpy as np
 
 from sil.logs.reader import LogContents, LogError, decode, read_log
 from sil.logs.recording import METADATA_NAME
-from sil.run.closed_loop import TARGET_FIELDS, FlightResult
-from sil.run.messages import RunEvent
-from sil.run.protocol import decode_state
-from sil.run.runspec import RunSpec
-from sil.run.timeliness import RunTimeliness, run_timeliness
-from sil.run.uav import TickDiagnostics
+from sil.simulation.timeliness import RunTimeliness, run_timeliness
+from sil.wire.messages import RunEvent
+from sil.wire.protocol import decode_state
+from sil.wire.results import TARGET_FIELDS, FlightResult, TickDiagnostics
+from sil.wire.runspec import RunSpec
 
 __all__ = ["command_timeliness", "flight_from_contents", "flight_from_log", "phase_outcomes"]
 
@@ -177,5 +176,5 @@ def phase_outcomes(log: LogContents) -> dict[int, dict[str, str]]:
 
 def command_timeliness(log: LogContents) -> RunTimeliness | None:
     """A realtime run's late, held and skipped commands per UAV and the world's overruns, from
-    its totals events (:mod:`sil.run.timeliness`); ``None`` for a lockstep log."""
+    its totals events (:mod:`sil.simulation.timeliness`); ``None`` for a lockstep log."""
     return run_timeliness(RunEvent.FromString(message.data) for message in log.messages(["event"]))

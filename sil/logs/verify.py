@@ -1,9 +1,9 @@
 """``sil replay --verify``: prove that a log's commands follow from its states.
 
-Fresh :class:`~sil.run.lockstep.ControllerCore` instances are built from the run's recorded
-configuration (the :class:`~sil.run.runspec.RunSpec` in the log's metadata) and fed the recorded
-states, tick after tick; every SET_ATTITUDE_TARGET they produce must equal the recorded one, byte
-for byte.  Nothing of the recording machine is needed but the log: no FMU, no Zenoh.
+Fresh :class:`~sil.simulation.controller_core.ControllerCore` instances are built from the run's
+recorded configuration (the :class:`~sil.wire.runspec.RunSpec` in the log's metadata) and fed the
+recorded states, tick after tick; every SET_ATTITUDE_TARGET they produce must equal the recorded
+one, byte for byte.  Nothing of the recording machine is needed but the log: no FMU, no Zenoh.
 
 A difference is named by UAV, tick and field: a MAVLink header field (``seq``,
 ``target_system`` ...), a payload field (``q[2]``, ``thrust`` ...), ``checksum``, or the
@@ -21,10 +21,10 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.attitude_target import frame_header, payload_values
 from sil.logs.reader import LogContents, LogError
-from sil.run.lockstep import ControllerCore
-from sil.run.messages import MavlinkFrame
-from sil.run.protocol import decode_state
-from sil.run.runspec import RunSpec
+from sil.simulation.controller_core import ControllerCore
+from sil.wire.messages import MavlinkFrame
+from sil.wire.protocol import decode_state
+from sil.wire.runspec import RunSpec
 
 __all__ = ["Difference", "VerifyReport", "frame_difference", "verify_log"]
 

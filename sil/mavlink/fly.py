@@ -24,12 +24,12 @@ from pathlib import Path
 from typing import Any
 
 from sil.logs.metadata import run_metadata
-from sil.logs.recorder_node import open_run_log
-from sil.run.launcher import ChildProcess, Launcher
-from sil.run.messages import RunEvent
-from sil.run.protocol import event_payload, split_bundle
-from sil.run.runspec import RunSpec
-from sil.run.transport import Keys, free_loopback_port, open_session
+from sil.processes.launcher import ChildProcess, Launcher
+from sil.processes.recorder_node import open_run_log
+from sil.wire.messages import RunEvent
+from sil.wire.protocol import event_payload, split_bundle
+from sil.wire.runspec import RunSpec
+from sil.wire.transport import Keys, free_loopback_port, open_session
 
 __all__ = ["FlyOutcome", "fly_formation"]
 
@@ -112,7 +112,7 @@ def fly_formation(
 
     Raises
     ------
-    sil.run.transport.TransportError
+    sil.wire.transport.TransportError
         The hub's Zenoh session cannot be opened.
     """
     listen = f"tcp/127.0.0.1:{free_loopback_port()}"

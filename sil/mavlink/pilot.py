@@ -64,9 +64,9 @@ from bridge.frames import (
     quaternion_from_ned_euler,
     quaternion_ned_frd_to_euler,
 )
-from controller.scenario import Scenario
 from controller.trajectory import PiecewiseLinear, Trajectory
 from interfaces.types import AttitudeTarget
+from sil.experiment.scenario import Scenario
 from sil.mavlink.autopilot_settings import (
     ARDUPILOT_PARAMETERS,
     PX4_PARAMETERS,
@@ -78,15 +78,14 @@ from sil.mavlink.autopilot_settings import (
 from sil.mavlink.common_frame import FrameError, ScenarioFrame
 from sil.mavlink.flight_plan import FlightPath, landing_path, takeoff_path
 from sil.mavlink.vehicle_client import VehicleClient, VehicleError
-from sil.run.lockstep import ControllerCore
-from sil.run.messages import MavlinkFrame, VehicleState, message_class
-from sil.run.protocol import bundle_payload, event_payload, split_bundle, state_payload
-from sil.run.runspec import RunSpec
-from sil.run.transport import Keys
+from sil.simulation.controller_core import ControllerCore
+from sil.wire.messages import MavlinkFrame, VehicleState, message_class
+from sil.wire.protocol import bundle_payload, event_payload, split_bundle, state_payload
+from sil.wire.runspec import RunSpec
+from sil.wire.transport import Keys
 
-__all__ = ["PHASES", "PhaseError", "Pilot", "PilotOptions", "state_from_telemetry"]
+__all__ = ["PhaseError", "Pilot", "PilotOptions", "state_from_telemetry"]
 
-PHASES = ("connect", "configure", "frame", "arm", "takeoff", "scenario", "landing", "disarm")
 _GUIDED_NOGPS, _LAND = 20, 9
 _PX4_OFFBOARD = 6  # main mode, PX4 custom mode encoding
 _SPOOL_S = 2.5  # ArduCopter: motors start 2 s after arming, then spool up

@@ -34,8 +34,8 @@ def fly_cell(case: str, kind: str, input_weight: float, horizon: int,
     tuning's), ``inner_loop`` (False: the paper's TS model) and ``speed_margin_m_s`` (the TS
     bounds its velocity that much below the scenario's bound) change the TS further."""
     from controller.tunings import get_tuning
-    from sil.run.closed_loop import fly_in_process
-    from sil.run.scenario_files import load_case
+    from sil.experiment.scenario_files import load_case
+    from sil.simulation.closed_loop import fly_in_process
 
     base = get_tuning("default")
     steps = constraint_horizon or base.ts_constraint_horizon or horizon

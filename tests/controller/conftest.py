@@ -15,14 +15,14 @@ _REPO_ROOT = Path(__file__).resolve().parents[2]
 if str(_REPO_ROOT) not in sys.path:  # allow running without an installed package
     sys.path.insert(0, str(_REPO_ROOT))
 
-from controller.scenario import Scenario  # noqa: E402
 from controller.tunings import get_tuning  # noqa: E402
+from sil.experiment.scenario import Scenario  # noqa: E402
 
 SCENARIO_DIR = _REPO_ROOT / "sil" / "run" / "scenarios"
 
 
 def case_mapping(name: str) -> dict[str, Any]:
-    """A fresh (deep-copied, mutable) mapping of ``sil/run/scenarios/<name>.toml``."""
+    """A fresh (deep-copied, mutable) mapping of ``sil/experiment/scenarios/<name>.toml``."""
     with open(SCENARIO_DIR / f"{name}.toml", "rb") as fh:
         return copy.deepcopy(tomllib.load(fh))
 
@@ -46,7 +46,7 @@ def flights() -> Callable[..., Any]:
     Closed-loop runs are the expensive part of this suite; tests that look at the same run share
     it through this cache.
     """
-    from sil.run.closed_loop import fly_in_process
+    from sil.simulation.closed_loop import fly_in_process
 
     cache: dict[tuple[Any, ...], Any] = {}
 

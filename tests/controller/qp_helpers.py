@@ -76,10 +76,10 @@ def flown_ts_ticks(case: str, kind: str, duration_s: float | None = None,
     from unittest import mock
 
     from controller.mpc import IncrementalMpc
-    from controller.scenario import Scenario
     from controller.tunings import get_tuning
-    from sil.run.closed_loop import fly_in_process
-    from sil.run.scenario_files import SCENARIO_DIR
+    from sil.experiment.scenario import Scenario
+    from sil.experiment.scenario_files import SCENARIO_DIR
+    from sil.simulation.closed_loop import fly_in_process
 
     with open(SCENARIO_DIR / f"{case}.toml", "rb") as handle:
         scenario = Scenario.from_mapping(tomllib.load(handle))

@@ -9,7 +9,7 @@ from controller.attitude import AttitudeController, AttitudeControllerBank
 from controller.dense_qp import FAILED, SOFTENED, SOLVED, UNCONSTRAINED, ActiveSetSolver, fits
 from controller.qp import OsqpSolver, make_solver
 from interfaces.types import AttitudeTarget
-from sil.run.scenario_files import load_case
+from sil.experiment.scenario_files import load_case
 from tests.controller.qp_helpers import kkt_violation, random_feasible_qp
 
 STATUS_NAMES = {UNCONSTRAINED: "unconstrained", SOLVED: "solved", SOFTENED: "softened",

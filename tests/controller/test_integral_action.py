@@ -11,9 +11,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from controller.scenario import Scenario
 from controller.tunings import get_tuning
-from sil.run.closed_loop import fly_in_process
+from sil.experiment.scenario import Scenario
+from sil.simulation.closed_loop import fly_in_process
 
 DISTURBANCE = [0.4, -0.1, 0.1, 0.3, 0.3, 0.1]
 HOVER = np.array([0.0, 0.0, 1.0])

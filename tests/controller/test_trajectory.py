@@ -7,8 +7,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from controller.scenario import Scenario
 from controller.trajectory import PiecewiseLinear
+from sil.experiment.scenario import Scenario
 
 # (t, position, velocity) of the leader, by hand from eq. (35):
 # x = 3 (t <= 10), 3 + (t - 10);  y = 1.732 + t (t <= 10), 11.732;  z = 0.1 + t (t <= 10), 10.1.

@@ -15,7 +15,7 @@ from controller.models import LinearModel, augment, translational_model
 from controller.mpc import IncrementalMpc, MpcLimits, dlqr
 from controller.mpc_tuning import MpcTuning
 from controller.params import QuadrotorParams
-from controller.scenario import Scenario, ScenarioError
+from sil.experiment.scenario import Scenario, ScenarioError
 
 BASE = dict(
     kind="impc",

@@ -32,9 +32,9 @@ from pathlib import Path
 
 import zenoh
 
-from sil.run.messages import RunEvent
-from sil.run.protocol import split_bundle
-from sil.run.transport import Keys, open_session, pack_tick
+from sil.wire.messages import RunEvent
+from sil.wire.protocol import split_bundle
+from sil.wire.transport import Keys, open_session, pack_tick
 
 PREFIX = b"acl-attack:"
 PERIOD_S = 0.05

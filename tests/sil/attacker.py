@@ -24,9 +24,9 @@ import zenoh
 
 from bridge.attitude_target import AttitudeTargetCodec
 from interfaces.types import AttitudeTarget
-from sil.run.messages import MavlinkFrame
-from sil.run.protocol import bundle_payload, decode_state_batch, split_bundle, state_batch_payload
-from sil.run.transport import Keys, open_session
+from sil.wire.messages import MavlinkFrame
+from sil.wire.protocol import bundle_payload, decode_state_batch, split_bundle, state_batch_payload
+from sil.wire.transport import Keys, open_session
 
 MAX_THRUST_N = 11.23
 

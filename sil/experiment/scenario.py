@@ -1,0 +1,391 @@
+"""Scenarios (the paper's Case 1 and Case 2, or a user's own) as validated plain data.
+
+A scenario is read from a mapping (the command line loads it from TOML).  Unknown keys, missing
+keys and out-of-range values raise :class:`ScenarioError` naming the key, for example
+``limits.velocity_max_m_s: must be > 0, got -1``.  See ``sil/experiment/scenarios/case1.toml`` for
+the layout.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from controller.attitude import AttitudeLimits
+from controller.consensus import FormationGraph, adjacency, formation_offsets
+from controller.params import QuadrotorParams
+from controller.trajectory import PiecewiseLinear, Trajectory
+
+__all__ = ["Impulse", "Scenario", "ScenarioError", "ScenarioLimits"]
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be used; the message names the offending key."""
+
+
+@dataclass(frozen=True)
+class Impulse:
+    """An additional acceleration on the TS over ``start_s < t <= end_s`` (eq. 37), on the
+    UAVs ``uavs`` (1-based; empty: every UAV, as in the paper)."""
+
+    start_s: float
+    end_s: float
+    acceleration_m_s2: np.ndarray
+    uavs: tuple[int, ...] = ()
+
+    def active(self, t: float, uav: int | None = None) -> bool:
+        """Whether ``t`` lies in ``(start_s, end_s]`` (and the impulse reaches ``uav``)."""
+        reaches = uav is None or not self.uavs or uav in self.uavs
+        return reaches and self.start_s < t <= self.end_s
+
+
+@dataclass(frozen=True)
+class ScenarioLimits:
+    """State and input bounds of section 5.1 (plus the commanded-tilt bound of the TS)."""
+
+    velocity_max_m_s: float
+    command_tilt_max_rad: float
+    tilt_max_rad: float
+    yaw_max_rad: float
+    roll_pitch_rate_max_rad_s: float
+    yaw_rate_max_rad_s: float
+    thrust_max_n: float
+    roll_pitch_input_max: float
+    yaw_input_max: float
+
+    def attitude_limits(self) -> AttitudeLimits:
+        """The RS part of the limits."""
+        return AttitudeLimits(
+            tilt_max_rad=self.tilt_max_rad,
+            yaw_max_rad=self.yaw_max_rad,
+            roll_pitch_rate_max_rad_s=self.roll_pitch_rate_max_rad_s,
+            yaw_rate_max_rad_s=self.yaw_rate_max_rad_s,
+            roll_pitch_input_max=self.roll_pitch_input_max,
+            yaw_input_max=self.yaw_input_max,
+        )
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A formation flight to simulate.
+
+    Attributes
+    ----------
+    name, description : str
+    duration_s : float
+    shape, topology : str
+        Formation geometry and communication graph (see :mod:`controller.consensus`).
+    size_m : float
+        Circumradius or spacing of the formation.
+    consensus_gain_n_per_m : ndarray of shape (3,)
+        ``k_x, k_y, k_z`` of eq. (8).
+    trajectory : Trajectory
+        The leader's (UAV 1's) reference.
+    initial_positions_m : ndarray of shape (n, 3)
+        Start positions for a formation of exactly ``n`` vehicles.
+    limits : ScenarioLimits
+    disturbance : ndarray of shape (6,)
+        Constant ``d1..d6`` (rad/s^2 for roll, pitch, yaw; m/s^2 for x, y, z), unknown to the
+        controller.
+    impulses : tuple of Impulse
+    plant : QuadrotorParams
+        The true parameters of the simulated vehicles.
+    nominal : QuadrotorParams
+        The controllers' model (differences are the model uncertainty of eq. 1).
+    """
+
+    name: str
+    description: str
+    duration_s: float
+    shape: str
+    topology: str
+    size_m: float
+    consensus_gain_n_per_m: np.ndarray
+    trajectory: Trajectory
+    initial_positions_m: np.ndarray
+    limits: ScenarioLimits
+    disturbance: np.ndarray
+    impulses: tuple[Impulse, ...]
+    plant: QuadrotorParams
+    nominal: QuadrotorParams
+
+    # -------------------------------------------------------------- derived
+    def formation(self, n: int) -> FormationGraph:
+        """The formation of ``n`` vehicles (a triangle of other than 3 becomes a ring)."""
+        shape = "ring" if self.shape == "triangle" and n != 3 else self.shape
+        return FormationGraph(
+            formation_offsets(shape, n, self.size_m),  # type: ignore[arg-type]
+            adjacency(self.topology, n),  # type: ignore[arg-type]
+            self.consensus_gain_n_per_m,
+        )
+
+    @property
+    def n_start_points(self) -> int:
+        """How many start points ``[initial] positions_m`` lists: the scenario's own number of
+        UAVs, flown when no other number is asked for."""
+        return int(self.initial_positions_m.shape[0])
+
+    def start_points_note(self, n: int) -> str:
+        """What :meth:`initial_positions` does for ``n`` vehicles, when it is not to start each
+        at its listed point (``""`` when the scenario lists exactly ``n``)."""
+        m = self.n_start_points
+        if n == m:
+            return ""
+        return (f"the scenario lists {m} start point{'s' if m != 1 else ''} and {n} UAV"
+                f"{'s' if n != 1 else ''} fly: each starts on its own reference at t = 0, "
+                f"the listed points are not used")
+
+    def flight_notes(self, n: int) -> list[str]:
+        """What flying ``n`` vehicles does differently from what the scenario lists: its
+        :meth:`start_points_note`, and impulses naming UAVs beyond ``n`` (they reach only the
+        UAVs that fly, or none)."""
+        notes = [self.start_points_note(n)]
+        for k, impulse in enumerate(self.impulses):
+            beyond = [uav for uav in impulse.uavs if uav > n]
+            if beyond:
+                names = ", ".join(str(uav) for uav in beyond)
+                reach = ("reaches no UAV" if len(beyond) == len(impulse.uavs) else
+                         "reaches only the others")
+                notes.append(f"disturbance.impulse[{k}] names UAV {names}, beyond the {n} "
+                             f"that fly: it {reach}")
+        return [note for note in notes if note]
+
+    def initial_positions(self, n: int) -> np.ndarray:
+        """Start positions of ``n`` vehicles.
+
+        The listed positions when the scenario lists exactly ``n``; otherwise each vehicle starts
+        on its own reference at ``t = 0`` (the listed points belong to the scenario's own
+        formation of :attr:`n_start_points`; :meth:`start_points_note` says so).
+        """
+        if n == self.initial_positions_m.shape[0]:
+            return self.initial_positions_m.copy()
+        graph = self.formation(n)
+        return np.array(
+            [self.trajectory.sample(0.0, graph.reference_offset(i)).position_m for i in range(n)]
+        )
+
+    def disturbance_at(self, t: float, uav: int | None = None) -> np.ndarray:
+        """``d1..d6`` plus the impulses active at time ``t`` on UAV ``uav`` (1-based; ``None``:
+        every impulse, whichever UAVs it reaches)."""
+        d = self.disturbance.copy()
+        for impulse in self.impulses:
+            if impulse.active(t, uav):
+                d[3:] += impulse.acceleration_m_s2
+        return d
+
+    @property
+    def per_uav_impulses(self) -> bool:
+        """Whether some impulse reaches only some UAVs."""
+        return any(impulse.uavs for impulse in self.impulses)
+
+    # -------------------------------------------------------------- parsing
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any]) -> Scenario:
+        """Validate and build a scenario from a TOML-like mapping.
+
+        Raises
+        ------
+        ScenarioError
+            Naming the first unknown, missing or out-of-range key.
+        """
+        top = _Table(data, "")
+        top.only("scenario", "formation", "trajectory", "initial", "limits", "disturbance", "plant")
+        sc = top.table("scenario")
+        sc.only("name", "description", "duration_s")
+        name = sc.string("name")
+        description = sc.string("description", default="")
+        duration = sc.number("duration_s", low=0.0, high=86400.0, low_open=True)
+
+        fm = top.table("formation")
+        fm.only("shape", "size_m", "topology", "consensus_gain_n_per_m")
+        shape = fm.choice("shape", ("triangle", "ring", "line", "grid"))
+        size = fm.number("size_m", low=0.0, high=1e4, low_open=True)
+        topology = fm.choice("topology", ("complete", "ring"))
+        gains = fm.vector("consensus_gain_n_per_m", 3, low=0.0, low_open=True)
+
+        tr = top.table("trajectory")
+        tr.only("x", "y", "z")
+        axes = []
+        for axis in ("x", "y", "z"):
+            rows = tr.get(axis)
+            try:
+                axes.append(PiecewiseLinear.from_rows(rows))
+            except (TypeError, ValueError) as exc:
+                raise ScenarioError(f"trajectory.{axis}: {exc}") from None
+        trajectory = Trajectory(*axes)
+
+        ini = top.table("initial")
+        ini.only("positions_m")
+        positions = ini.matrix("positions_m", 3)
+
+        lm = top.table("limits")
+        fields = (
+            "velocity_max_m_s", "command_tilt_max_rad", "tilt_max_rad", "yaw_max_rad",
+            "roll_pitch_rate_max_rad_s", "yaw_rate_max_rad_s", "thrust_max_n",
+            "roll_pitch_input_max", "yaw_input_max",
+        )
+        lm.only(*fields)
+        values = {f: lm.number(f, low=0.0, low_open=True) for f in fields}
+        for f in ("command_tilt_max_rad", "tilt_max_rad"):
+            if values[f] > math.pi / 2 + 1e-12:
+                raise ScenarioError(f"limits.{f}: must be <= pi/2, got {values[f]}")
+        if values["command_tilt_max_rad"] >= math.pi / 2:
+            raise ScenarioError("limits.command_tilt_max_rad: must be < pi/2")
+        limits = ScenarioLimits(**values)
+
+        db = top.table("disturbance", optional=True)
+        disturbance = np.zeros(6)
+        impulses: list[Impulse] = []
+        if db is not None:
+            db.only("constant", "impulse")
+            disturbance = db.vector("constant", 6, default=np.zeros(6))
+            for k, raw in enumerate(db.get("impulse", default=[])):
+                imp = _Table(raw, f"disturbance.impulse[{k}]")
+                imp.only("start_s", "end_s", "acceleration_m_s2", "uavs")
+                start = imp.number("start_s", low=0.0)
+                end = imp.number("end_s", low=start, low_open=True, allow_inf=True)
+                impulses.append(Impulse(start, end, imp.vector("acceleration_m_s2", 3),
+                                        imp.uav_list("uavs")))
+
+        try:
+            nominal = QuadrotorParams(max_thrust_n=limits.thrust_max_n)
+        except ValueError as exc:
+            raise ScenarioError(f"limits.thrust_max_n: {exc}") from None
+        plant_table = top.table("plant", optional=True)
+        plant = nominal
+        if plant_table is not None:
+            names = ("mass_kg", "arm_length_m", "ixx", "iyy", "izz", "jr")
+            plant_table.only(*names)
+            overrides = {
+                n: plant_table.number(n, low=0.0, low_open=n != "jr")
+                for n in names
+                if n in plant_table.data
+            }
+            try:
+                plant = replace(nominal, **overrides)
+            except ValueError as exc:
+                raise ScenarioError(f"plant: {exc}") from None
+        return cls(
+            name, description, duration, shape, topology, size, gains, trajectory, positions,
+            limits, disturbance, tuple(impulses), plant, nominal,
+        )
+
+
+class _Table:
+    """Strict access to one TOML table; every error names ``prefix.key``."""
+
+    def __init__(self, data: Any, prefix: str) -> None:
+        if not isinstance(data, Mapping):
+            raise ScenarioError(f"{prefix or 'scenario file'}: must be a table")
+        self.data, self.prefix = data, prefix
+
+    def key(self, name: str) -> str:
+        return f"{self.prefix}.{name}" if self.prefix else name
+
+    def only(self, *allowed: str) -> None:
+        for name in self.data:
+            if name not in allowed:
+                raise ScenarioError(
+                    f"{self.key(name)}: unknown key (allowed here: {', '.join(allowed)})"
+                )
+
+    _MISSING = object()
+
+    def get(self, name: str, default: Any = _MISSING) -> Any:
+        if name not in self.data:
+            if default is _Table._MISSING:
+                raise ScenarioError(f"{self.key(name)}: missing key")
+            return default
+        return self.data[name]
+
+    def table(self, name: str, optional: bool = False) -> _Table | None:
+        if optional and name not in self.data:
+            return None
+        return _Table(self.get(name), self.key(name))
+
+    def string(self, name: str, default: Any = _MISSING) -> str:
+        value = self.get(name, default)
+        if not isinstance(value, str):
+            raise ScenarioError(f"{self.key(name)}: must be a string, got {value!r}")
+        return value
+
+    def choice(self, name: str, options: tuple[str, ...]) -> str:
+        value = self.string(name)
+        if value not in options:
+            raise ScenarioError(
+                f"{self.key(name)}: must be one of {', '.join(options)}, got {value!r}"
+            )
+        return value
+
+    def number(
+        self,
+        name: str,
+        low: float = -math.inf,
+        high: float = math.inf,
+        low_open: bool = False,
+        allow_inf: bool = False,
+    ) -> float:
+        value = self.get(name)
+        return _check_number(self.key(name), value, low, high, low_open, allow_inf)
+
+    def vector(
+        self, name: str, length: int, default: Any = _MISSING, low: float = -math.inf,
+        low_open: bool = False,
+    ) -> np.ndarray:
+        value = self.get(name, default)
+        if isinstance(value, np.ndarray):
+            return value
+        if not isinstance(value, list) or len(value) != length:
+            raise ScenarioError(
+                f"{self.key(name)}: must be a list of {length} numbers, got {value!r}"
+            )
+        return np.array(
+            [_check_number(f"{self.key(name)}[{i}]", v, low, math.inf, low_open, False)
+             for i, v in enumerate(value)]
+        )
+
+    def uav_list(self, name: str) -> tuple[int, ...]:
+        """An optional list of 1-based UAV ids (empty when absent)."""
+        value = self.get(name, [])
+        if not isinstance(value, list) or any(
+            isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 255 for v in value
+        ):
+            raise ScenarioError(f"{self.key(name)}: must be a list of UAV ids 1..255, "
+                                f"got {value!r}")
+        return tuple(value)
+
+    def matrix(self, name: str, columns: int) -> np.ndarray:
+        value = self.get(name)
+        if not isinstance(value, list) or not value:
+            raise ScenarioError(f"{self.key(name)}: must be a non-empty list of rows")
+        rows = []
+        for i, row in enumerate(value):
+            if not isinstance(row, list) or len(row) != columns:
+                raise ScenarioError(f"{self.key(name)}[{i}]: must be a list of {columns} numbers")
+            rows.append([_check_number(f"{self.key(name)}[{i}]", v) for v in row])
+        return np.array(rows)
+
+
+def _check_number(
+    key: str,
+    value: Any,
+    low: float = -math.inf,
+    high: float = math.inf,
+    low_open: bool = False,
+    allow_inf: bool = False,
+) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ScenarioError(f"{key}: must be a number, got {value!r}")
+    value = float(value)
+    if math.isnan(value) or (math.isinf(value) and not allow_inf):
+        raise ScenarioError(f"{key}: must be a finite number, got {value}")
+    if value < low or (low_open and value == low) or value > high:
+        bound = f"> {low}" if low_open else f">= {low}"
+        if high < math.inf:
+            bound += f" and <= {high}"
+        raise ScenarioError(f"{key}: must be {bound}, got {value}")
+    return value

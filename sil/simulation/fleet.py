@@ -1,0 +1,192 @@
+"""The autopilots and airframes of a world: each vehicle's attitude loop (the RS of the chosen
+controller) at its own rate driving one plant FMU.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controller.attitude import AttitudeControllerBank
+from controller.dense_qp import FAILED, SOFTENED
+from controller.qp_problem import SolverName
+from controller.smc import SlidingModeAttitude
+from controller.tunings import Tuning
+from fmu.plant import PlantError, QuadrotorPlant
+from interfaces.types import AttitudeTarget
+from sil.experiment.scenario import Scenario
+from sil.simulation.companion import ControllerKind
+from sil.simulation.ground import FLOWN_HEIGHT_M, Ground, Touchdown
+
+__all__ = ["CONTROL_INPUTS", "DISTURBANCE_INPUTS", "Fleet"]
+
+#: The states whose bounds a flight's summary checks: vx, vy, vz, phi_dot, theta_dot.
+_BOUNDED_STATES = np.array([3, 4, 5, 9, 10])
+CONTROL_INPUTS = ("thrust", "torque_roll", "torque_pitch", "torque_yaw")
+DISTURBANCE_INPUTS = ("dist_roll", "dist_pitch", "dist_yaw", "dist_x", "dist_y", "dist_z")
+
+
+class Fleet:
+    """The autopilots and airframes of a world: attitude loops plus plant FMUs.
+
+    The attitude loops of the MPC controllers step together (:class:`AttitudeControllerBank`);
+    the SMC's inner loops one by one.
+
+    Parameters
+    ----------
+    plants : list of QuadrotorPlant
+        One plant instance per vehicle (started at its initial position).
+    scenario, tuning, kind, solver
+        As for :class:`Companion`.
+    """
+
+    def __init__(
+        self,
+        plants: list[QuadrotorPlant],
+        scenario: Scenario,
+        tuning: Tuning,
+        kind: ControllerKind,
+        solver: SolverName = "active-set",
+    ) -> None:
+        self.plants, self.scenario, self.tuning = plants, scenario, tuning
+        n = len(plants)
+        limits = scenario.limits.attitude_limits()
+        self._bank: AttitudeControllerBank | None = None
+        self._smc: list[SlidingModeAttitude] = []
+        if kind == "smc":
+            self._smc = [
+                SlidingModeAttitude(scenario.nominal, tuning.smc, limits.mpc_limits().input_max)
+                for _ in range(n)
+            ]
+        else:
+            self._bank = AttitudeControllerBank(
+                scenario.nominal, tuning.rotational(kind), limits, n, solver
+            )
+        self._controls = [plant.bind_inputs(CONTROL_INPUTS) for plant in plants]
+        self._disturbance_ports = [plant.bind_inputs(DISTURBANCE_INPUTS) for plant in plants]
+        self.states = np.array([plant.read_outputs() for plant in plants])
+        self._inputs = np.zeros((n, 4))
+        self._last_disturbance: list[np.ndarray | None] = [None] * n
+        #: Whether each vehicle's motors run (a disarmed vehicle's are stopped).
+        self.motors = np.ones(n, dtype=bool)
+        self.ground = Ground(scenario.plant.g)
+        #: Vehicles out of the flight: their plants are no longer stepped, their states kept.
+        self.frozen = np.zeros(n, dtype=bool)
+        #: Whether each vehicle has flown since its last contact with the ground.
+        self._flown = self.states[:, 2] > FLOWN_HEIGHT_M
+        #: The touchdowns of the last :meth:`fly`; a hard one froze its vehicle on the ground.
+        self.touchdowns: list[Touchdown] = []
+        #: The plants that failed in the last :meth:`fly` (index, error), frozen as they were.
+        self.plant_errors: list[tuple[int, str]] = []
+        #: Attitude-loop QPs that could not be solved, per vehicle (since the start).
+        self.attitude_failures = np.zeros(n, dtype=int)
+        #: Attitude-loop steps of the last :meth:`fly` whose state bounds were softened, per
+        #: vehicle, and the largest slack of each constrained state over them.
+        self.attitude_softened = np.zeros(n, dtype=int)
+        self.attitude_state_names: tuple[str, ...] = (
+            self._bank.soft_state_names if self._bank is not None else ())
+        self.attitude_slack = np.zeros((n, len(self.attitude_state_names)))
+        #: Peak ``|vx|, |vy|, |vz|, |phi_dot|, |theta_dot|`` of each vehicle over the last
+        #: :meth:`fly`, sampled at the attitude-loop rate (the bounds the TS and RS impose).
+        self.state_peaks = np.zeros((n, 5))
+
+    def attitude_softening(self, index: int) -> dict[str, float]:
+        """Vehicle ``index``'s softened attitude states of the last period and their largest
+        slack."""
+        return {name: float(eps) for name, eps in
+                zip(self.attitude_state_names, self.attitude_slack[index], strict=True)
+                if eps > 0.0}
+
+    def set_motors(self, index: int, running: bool) -> None:
+        """Start or stop vehicle ``index``'s motors (a stopped vehicle's attitude loop starts
+        afresh when they run again)."""
+        if running and not self.motors[index] and self._bank is not None:
+            self._bank.reset(index, self.states[index])
+        self.motors[index] = running
+
+    def freeze(self, index: int, state: np.ndarray) -> None:
+        """Take vehicle ``index`` out of the flight: motors stopped, its state ``state`` from now
+        on (its plant is no longer stepped)."""
+        self.states[index] = state
+        self.frozen[index] = True
+        self.motors[index] = False
+
+    def _watch_ground(self, touching: np.ndarray, time_s: float) -> None:
+        """Note the touchdowns of the states at ``time_s``; a hard one stops its vehicle there:
+        on the ground, still (in the step that reached the ground its contact was not yet
+        applied, so the vertical speed is the speed it hit with)."""
+        self._flown |= self.states[:, 2] > FLOWN_HEIGHT_M
+        landing = touching & self._flown & ~self.frozen
+        for i in np.flatnonzero(landing):
+            self._flown[i] = False
+            touchdown = Touchdown(int(i), max(0.0, -float(self.states[i, 5])), time_s)
+            self.touchdowns.append(touchdown)
+            if touchdown.hard:
+                stopped = self.states[i].copy()
+                stopped[2] = 0.0
+                stopped[3:6] = 0.0
+                stopped[9:12] = 0.0
+                self.freeze(int(i), stopped)
+
+    def _apply_disturbances(self, t: float, sample_s: float) -> None:
+        """Set each plant's disturbance inputs for time ``t``, with the ground's reaction for a
+        vehicle that touches it at ``sample_s`` (only when they change)."""
+        per_uav = self.scenario.per_uav_impulses
+        shared = None if per_uav else self.scenario.disturbance_at(t)
+        touching = self.states[:, 2] < self.ground.rest_depth_m
+        self._watch_ground(touching, sample_s)
+        for i, port in enumerate(self._disturbance_ports):
+            if self.frozen[i]:
+                continue
+            disturbance = self.scenario.disturbance_at(t, i + 1) if per_uav else shared
+            assert disturbance is not None
+            if touching[i]:
+                disturbance = disturbance + self.ground.contact(self.states[i])
+            last = self._last_disturbance[i]
+            if last is None or not np.array_equal(disturbance, last):
+                port.set(disturbance)
+                self._last_disturbance[i] = disturbance
+
+    def fly(self, targets: list[AttitudeTarget], t0: float) -> np.ndarray:
+        """Track each vehicle's target for one TS period from ``t0``.
+
+        Returns the peak ``|U1..U4|`` of each vehicle over the period, shape (n, 4).  A frozen
+        vehicle (:meth:`freeze`) is not flown; the touchdowns are in :attr:`touchdowns`, and a
+        plant FMU that fails freezes its vehicle, noted in :attr:`plant_errors`.
+        """
+        dt = self.tuning.attitude_period_s
+        peaks = np.zeros_like(self._inputs)
+        self.attitude_softened[:] = 0
+        self.attitude_slack[:] = 0.0
+        self.state_peaks[:] = 0.0
+        thrust = np.array([target.thrust_n for target in targets])
+        self.touchdowns, self.plant_errors = [], []
+        for j in range(self.tuning.attitude_steps_per_tick):
+            self._apply_disturbances(t0 + j * dt + 0.5 * dt, t0 + j * dt)
+            if self._bank is not None:
+                torques, status, slack = self._bank.step(self.states, targets)
+                self.attitude_failures += status == FAILED
+                self.attitude_softened += status == SOFTENED
+                np.maximum(self.attitude_slack, slack, out=self.attitude_slack)
+            else:
+                torques = np.array(
+                    [smc.step(state, target)
+                     for smc, state, target in zip(self._smc, self.states, targets, strict=True)]
+                )
+            self._inputs[:, 0] = thrust
+            self._inputs[:, 1:] = torques
+            self._inputs[~self.motors] = 0.0
+            for i, plant in enumerate(self.plants):
+                if self.frozen[i]:
+                    continue
+                self._controls[i].set(self._inputs[i])
+                try:
+                    plant.step(dt)
+                except PlantError as exc:  # its state untouched: frozen as it was
+                    self.plant_errors.append((i, str(exc)))
+                    self.freeze(i, self.states[i].copy())
+                    continue
+                plant.read_outputs(self.states[i])
+            np.maximum(peaks, np.abs(self._inputs), out=peaks)
+            np.maximum(self.state_peaks, np.abs(self.states[:, _BOUNDED_STATES]),
+                       out=self.state_peaks)
+        return peaks

@@ -1,0 +1,166 @@
+"""What every process of a run must agree on, passed from the world to whoever joins."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import secrets
+import tomllib
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+
+from controller.tunings import Tuning, get_tuning
+from sil.experiment.scenario import Scenario
+from sil.experiment.scenario_files import SCENARIO_DIR, load_case, load_scenario_file
+
+#: At most this many UAVs: each is a MAVLink system, and system ids are 1..255.
+MAX_UAVS = 255
+#: A scenario file larger than this is not one (a log or a peer that says so is refused).
+MAX_SCENARIO_BYTES = 1 << 20
+
+__all__ = ["RunSpec"]
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """The configuration of one run.
+
+    Attributes
+    ----------
+    run_id : str
+        Namespaces the key expressions, ``sil/<run_id>/...``.
+    scenario_toml : str
+        The scenario file's text (controllers elsewhere build the same scenario from it).
+    scenario_source : str
+        Where it came from (``case2`` or a path), for people.
+    n_uavs : int
+    controller : str
+        ``impc``, ``rmpc`` or ``smc``.
+    tuning : str
+        ``default`` or ``paper``.
+    solver : str
+        ``active-set``, ``osqp`` or ``hildreth`` (``interfaces.types.SOLVER_NAMES``).
+    duration_s : float or None
+        Override of the scenario's duration.
+    realtime_factor : float or None
+        ``None`` for lockstep.
+    formation_shape, formation_size_m, topology : optional
+        Overrides of the scenario's formation (``--formation``, ``--formation-size``,
+        ``--topology``).
+    """
+
+    run_id: str
+    scenario_toml: str
+    scenario_source: str
+    n_uavs: int
+    controller: str
+    tuning: str
+    solver: str
+    duration_s: float | None = None
+    realtime_factor: float | None = None
+    formation_shape: str | None = None
+    formation_size_m: float | None = None
+    topology: str | None = None
+
+    def __post_init__(self) -> None:
+        # What arrives in a log or a grant is checked before anything is sized by it.
+        if not (isinstance(self.n_uavs, int) and not isinstance(self.n_uavs, bool)
+                and 1 <= self.n_uavs <= MAX_UAVS):
+            raise ValueError(f"n_uavs must be an integer in 1..{MAX_UAVS}, got {self.n_uavs!r}")
+        for name in ("run_id", "scenario_toml", "scenario_source", "controller", "tuning",
+                     "solver"):
+            if not isinstance(getattr(self, name), str):
+                raise ValueError(f"{name} must be a string")
+        if len(self.scenario_toml) > MAX_SCENARIO_BYTES:
+            raise ValueError(f"the scenario is larger than {MAX_SCENARIO_BYTES} bytes")
+        for name in ("duration_s", "realtime_factor", "formation_size_m"):
+            value = getattr(self, name)
+            if value is not None and not (isinstance(value, int | float)
+                                          and not isinstance(value, bool) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+
+    @classmethod
+    def create(
+        cls,
+        *,
+        n_uavs: int | None,
+        controller: str,
+        tuning: str,
+        solver: str,
+        case: int | str = 2,
+        scenario_path: Path | None = None,
+        run_id: str | None = None,
+        **overrides: object,
+    ) -> RunSpec:
+        """A new run of the packaged ``case`` or of the scenario file ``scenario_path``.
+
+        The scenario is read and validated here and the formation is checked for ``n_uavs``
+        (``None``: as many UAVs as the scenario lists start points);
+        ``overrides`` are the optional fields (``duration_s``, ``realtime_factor``,
+        ``formation_shape``, ``formation_size_m``, ``topology``).  Without ``run_id`` one is made
+        of the scenario, the controller, the time and a random suffix.
+
+        Raises
+        ------
+        sil.experiment.scenario.ScenarioError
+            An unreadable or invalid scenario (the message names the key).
+        ValueError
+            A formation that cannot hold ``n_uavs``.
+        """
+        if scenario_path is not None:
+            scenario = load_scenario_file(scenario_path)  # validates, naming the key
+            text, source = scenario_path.read_text(), str(scenario_path)
+        else:
+            scenario = load_case(case)
+            text, source = (SCENARIO_DIR / f"case{case}.toml").read_text(), f"case{case}"
+        if n_uavs is None:
+            n_uavs = scenario.n_start_points
+        if run_id is None:
+            stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+            run_id = f"{Path(source).stem}-{controller}-{stamp}-{secrets.token_hex(2)}"
+        spec = cls(run_id=run_id, scenario_toml=text, scenario_source=source, n_uavs=n_uavs,
+                   controller=controller, tuning=tuning, solver=solver,
+                   **overrides)  # type: ignore[arg-type]
+        spec.scenario().formation(spec.n_uavs)
+        return spec
+
+    def scenario(self) -> Scenario:
+        """The scenario, parsed and validated, with the formation overrides applied."""
+        scenario = Scenario.from_mapping(tomllib.loads(self.scenario_toml))
+        overrides: dict[str, object] = {}
+        if self.formation_shape is not None:
+            overrides["shape"] = self.formation_shape
+        if self.formation_size_m is not None:
+            overrides["size_m"] = self.formation_size_m
+        if self.topology is not None:
+            overrides["topology"] = self.topology
+        return replace(scenario, **overrides) if overrides else scenario
+
+    def tuning_object(self) -> Tuning:
+        """The tuning."""
+        return get_tuning(self.tuning)
+
+    def to_json(self) -> str:
+        """Serialised form (sorted keys: the same spec gives the same bytes)."""
+        return json.dumps(asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_json(cls, text: str | bytes) -> RunSpec:
+        """Parse :meth:`to_json` output.
+
+        Raises
+        ------
+        ValueError
+            Not a run configuration: not JSON, unknown or missing fields, values out of range.
+        """
+        try:
+            fields = json.loads(text)
+        except (ValueError, RecursionError) as exc:
+            raise ValueError(f"not a run configuration: {exc}") from None
+        if not isinstance(fields, dict):
+            raise ValueError("not a run configuration: not a JSON object")
+        try:
+            return cls(**fields)
+        except TypeError as exc:
+            raise ValueError(f"not a run configuration: {exc}") from None
+
