@@ -1,4 +1,5 @@
-"""The suite leaves the checkout as it found it: tests write only to temporary directories.
+"""The suite leaves the checkout as it found it: tests write only to temporary directories; and
+the markers of the quick loop (``pytest -m "not slow"``) are set here, by file, in one table.
 
 At the end of the session the checkout's ``git status --porcelain --ignored`` is compared with
 its state at the start; any file the suite added or changed (a default ``logs/<run>.mcap``, a
@@ -68,3 +69,28 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
 
 
 _BEFORE = pytest.StashKey[set[str] | None]()
+
+
+#: Test files (or folders) by marker.  ``processes``: they start real processes of a run over
+#: Zenoh (world, controllers, recorder, pilots) or clone the checkout; ``sitl``: they fly the
+#: real ArduCopter SITL (skipped, saying why, without it); ``slow``: more than a few seconds
+#: each, left out of the quick loop.  A file not listed runs in the quick loop.
+MARKED: dict[str, tuple[str, ...]] = {
+    "tests/sil/processes/": ("processes", "slow"),
+    "tests/sil/mavlink/test_arducopter.py": ("sitl", "processes", "slow"),
+    "tests/sil/mavlink/test_ardupilot_sitl.py": ("sitl", "processes", "slow"),
+    "tests/sil/mavlink/test_fly_phases.py": ("processes", "slow"),
+    "tests/sil/logs/test_disk_full.py": ("processes", "slow"),
+    "tests/sil/cli/test_bad_input_properties.py": ("slow",),
+    "tests/test_readme.py": ("processes", "slow"),
+    "tests/test_benchmarks.py": ("processes", "slow"),
+}
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        path = Path(str(item.fspath)).resolve().relative_to(ROOT).as_posix()
+        for prefix, markers in MARKED.items():
+            if path == prefix or (prefix.endswith("/") and path.startswith(prefix)):
+                for marker in markers:
+                    item.add_marker(marker)
