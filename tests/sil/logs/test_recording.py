@@ -22,7 +22,8 @@ from bridge.attitude_target import AttitudeTargetCodec
 from bridge.frames import quaternion_from_rotation, rotation_from_euler
 from interfaces.types import AttitudeTarget
 from sil.logs.reader import LogError, LogMessage, decode, read_log
-from sil.logs.recording import FlightRecorder, RecordingError, quaternion_xyzw_from_euler
+from sil.logs.recording import FlightRecorder, RecordingError
+from sil.logs.views.pose import quaternion_xyzw_from_euler
 from sil.wire.messages import (
     Clock,
     ControllerDiagnostics,
