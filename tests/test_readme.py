@@ -1,15 +1,17 @@
-"""Every command of the README works as typed, in a fresh shell, from a fresh clone.
+"""Every command of the README and of its docs pages works as typed, in a fresh shell, from a
+fresh clone.
 
-Each ``sh`` block of README.md runs as one ``bash -e`` script in a fresh clone of the repository
-(the README of the working tree copied in, the installed virtual environment linked as
-``.venv``), in an empty environment: no ``PATH`` entry for the virtual environment, nothing
-activated.  Long flights are shortened with ``--duration`` (the one change made to a command;
+Each ``sh`` block of README.md and of the docs pages it sends a newcomer to (``PAGES``) runs as
+one ``bash -e`` script in a fresh clone of the repository (those pages of the working tree
+copied in, the installed virtual environment linked as ``.venv``), in an empty environment: no
+``PATH`` entry for the virtual environment, nothing activated.  A block that two pages share
+runs once.  Long flights are shortened with ``--duration`` (the one change made to a command;
 ``sil bench run`` also measures its scaling table for 3 UAVs only, ``--scaling 3``);
 a benchmark may exit 1 (a missed target is its verdict, printed), anything else must exit 0.
 Every log a block names must then read back as a completed flight, and every figure directory
 or file it names must exist.  ``python`` blocks run with the environment's interpreter.  A block
 preceded by ``<!-- readme-test: skip ... -->`` is the set-up itself (installing, starting this
-suite) and is not run.
+suite) and is not run.  ``text`` blocks (an autopilot's build, program output) are not run.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import re
 import shutil
 import subprocess
 import sys
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,29 +30,53 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
+#: The pages whose blocks run, README first; docs/remote-controllers.md is not one of them (its
+#: blocks name other machines: ``HOST``, ``R``; tests/sil/processes/test_remote.py runs them).
+PAGES = [README] + [ROOT / "docs" / f"{name}.md" for name in (
+    "running", "logs", "mavlink", "security", "scenarios", "foxglove", "library")]
 SHORT_S = "2"
-_BLOCK = re.compile(r"(<!-- readme-test: skip[^>]*-->\s*\n)?```(sh|python)\n(.*?)```", re.S)
+_BLOCK = re.compile(
+    r"(<!-- readme-test: skip[^>]*-->\s*\n)?[ \t]*```(sh|python)\n(.*?)```", re.S)
 _SIL = re.compile(
     r"(?P<cmd>\S*\.venv/bin/sil (?P<sub>run|world|fly|bench run|tuning-map)\b[^&#;|\n]*)")
+_LINK = re.compile(r"\]\((?!https?://|#)([^)#\s]+)(?:#[^)]*)?\)")
 
 
 @dataclass(frozen=True)
 class Block:
+    page: str
     heading: str
     language: str
     text: str
     skip: bool
 
 
-def readme_blocks() -> list[Block]:
-    """The README's ``sh`` and ``python`` blocks, each with the heading it stands under."""
-    text = README.read_text()
+def page_blocks(page: Path) -> list[Block]:
+    """The ``sh`` and ``python`` blocks of ``page``, each with the heading it stands under."""
+    text = page.read_text()
     blocks = []
     for match in _BLOCK.finditer(text):
         headings = re.findall(r"^## (.+)$", text[: match.start()], re.M)
-        blocks.append(Block(headings[-1] if headings else "top", match.group(2),
-                            match.group(3), match.group(1) is not None))
+        blocks.append(Block(page.stem, headings[-1] if headings else "top", match.group(2),
+                            textwrap.dedent(match.group(3)), match.group(1) is not None))
     return blocks
+
+
+def readme_blocks() -> list[Block]:
+    """The blocks of README.md."""
+    return page_blocks(README)
+
+
+def blocks_to_run() -> list[Block]:
+    """Every page's blocks that run, each text once (the first page that holds it)."""
+    seen: set[str] = set()
+    out = []
+    for page in PAGES:
+        for block in page_blocks(page):
+            if not block.skip and block.text not in seen:
+                seen.add(block.text)
+                out.append(block)
+    return out
 
 
 def shortened(line: str) -> str:
@@ -78,15 +105,15 @@ def named_outputs(block: Block) -> tuple[list[str], list[str]]:
     return logs, other
 
 
-BLOCKS = [b for b in readme_blocks() if not b.skip]
+BLOCKS = blocks_to_run()
 
 
 def _ids() -> list[str]:
-    seen: dict[str, int] = {}
+    seen: dict[tuple[str, str], int] = {}
     out = []
     for block in BLOCKS:
-        n = seen[block.heading] = seen.get(block.heading, 0) + 1
-        out.append(f"{block.heading}-{n}".replace(" ", "_"))
+        n = seen[block.page, block.heading] = seen.get((block.page, block.heading), 0) + 1
+        out.append(f"{block.page}-{block.heading}-{n}".replace(" ", "_"))
     return out
 
 
@@ -94,7 +121,8 @@ def _ids() -> list[str]:
 def clone(tmp_path_factory: pytest.TempPathFactory) -> Path:
     where = tmp_path_factory.mktemp("readme") / "formation-sil"
     subprocess.run(["git", "clone", "-q", str(ROOT), str(where)], check=True, timeout=120)
-    shutil.copyfile(README, where / "README.md")  # the README being written, not the last commit
+    for page in PAGES:  # the pages being written, not the last commit's
+        shutil.copyfile(page, where / page.relative_to(ROOT))
     (where / ".venv").symlink_to(Path(sys.prefix))
     return where
 
@@ -110,6 +138,22 @@ def _fresh_environment(home: Path) -> dict[str, str]:
 def test_the_readme_has_commands_to_run() -> None:
     assert any(b.language == "sh" and "sil run --uavs 3 --case 2" in b.text for b in BLOCKS)
     assert any(b.skip and "pytest" in b.text for b in readme_blocks())
+
+
+def test_the_readme_sets_up_in_two_commands_and_has_a_quick_loop() -> None:
+    setup = next(b for b in readme_blocks() if b.skip)
+    commands = [line for line in setup.text.splitlines() if line.strip()]
+    assert len(commands) == 2, commands
+    assert "pip install -e '.[test]'" in commands[0]
+    assert commands[1].startswith(".venv/bin/python -m pytest ")
+    assert any(b.skip and '-m pytest -m "not slow"' in b.text for b in readme_blocks())
+
+
+def test_the_pages_link_to_files_that_exist() -> None:
+    broken = [f"{page.relative_to(ROOT)}: {target}" for page in PAGES
+              for target in _LINK.findall(page.read_text())
+              if not (page.parent / target).exists()]
+    assert broken == []
 
 
 def test_long_flights_are_shortened_and_benchmarks_may_miss() -> None:
