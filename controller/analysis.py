@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
+from controller.dlqr import dlqr
 from controller.models import augment, rotational_model, translational_model
-from controller.mpc import IncrementalMpc, MpcLimits, dlqr
+from controller.mpc import IncrementalMpc, MpcLimits
 from controller.params import QuadrotorParams
 from controller.tunings import Tuning
 

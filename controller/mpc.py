@@ -32,6 +32,7 @@ import numpy as np
 import scipy.linalg
 
 from controller.dense_qp import FAILED, SOFTENED, SOLVED, UNCONSTRAINED, MpcKernel, fits
+from controller.dlqr import dlqr
 from controller.models import AugmentedModel
 from controller.mpc_tuning import MpcTuning
 from controller.qp import (
@@ -49,7 +50,6 @@ __all__ = [
     "IncrementalMpc",
     "MpcLimits",
     "MpcSolution",
-    "dlqr",
     "prediction_matrices",
 ]
 
@@ -161,33 +161,6 @@ def prediction_matrices(
         for j in range(min(i + 1, control_horizon)):
             Phi[i * n : (i + 1) * n, j * m : (j + 1) * m] = powers[i - j] @ B_hat
     return F, Phi
-
-
-def dlqr(
-    A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Stabilising DARE solution and LQR gain, ``u = -K x``.
-
-    Raises
-    ------
-    ValueError
-        If the DARE has no stabilising solution.
-    """
-    try:
-        S = scipy.linalg.solve_discrete_are(A, B, Q, R)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise ValueError(
-            f"the DARE has no stabilising solution ({exc}); check that the outputs are "
-            "weighted (output_weight > 0) and that beta is not so small that A_hat/beta "
-            "cannot be stabilised"
-        ) from None
-    K = np.linalg.solve(R + B.T @ S @ B, B.T @ S @ A)
-    if not np.all(np.isfinite(K)) or max(abs(np.linalg.eigvals(A - B @ K))) >= 1.0:
-        raise ValueError(
-            "the DARE has no stabilising solution for these weights; increase output_weight "
-            "or move beta closer to 1"
-        )
-    return S, K
 
 
 class IncrementalMpc:

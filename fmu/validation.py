@@ -10,7 +10,7 @@ import fmpy
 from fmpy.model_description import read_build_description
 from fmpy.validation import validate_fmu as fmpy_validate_fmu
 
-from fmu.build import MODEL_IDENTIFIER
+from fmu.build import MODEL_IDENTIFIER, VARIABLES_HEADER, FmuBuildError, variables_header
 from fmu.plant import INPUT_NAMES, OUTPUT_NAMES, PARAMETER_NAMES
 
 __all__ = ["validate_fmu"]
@@ -32,7 +32,8 @@ def _check_archive(path: Path) -> list[str]:
     binary = f"binaries/{fmpy.platform}/{MODEL_IDENTIFIER}{fmpy.sharedLibraryExtension}"
     with zipfile.ZipFile(path) as zf:
         names = set(zf.namelist())
-    for required in ("modelDescription.xml", binary, "sources/buildDescription.xml"):
+    for required in ("modelDescription.xml", binary, "sources/buildDescription.xml",
+                     f"sources/{VARIABLES_HEADER}"):
         if required not in names:
             problems.append(f"{required} is missing from the FMU archive")
     return problems
@@ -61,6 +62,7 @@ def _check_description(path: Path) -> list[str]:
     for source in sources:
         if f"sources/{source}" not in names:
             problems.append(f"source file {source} listed in modelDescription.xml is missing")
+    problems += _check_variables_header(path)
     variables = {v.name: v for v in md.modelVariables}
     for name, causality in _EXPECTED_CAUSALITY:
         v = variables.get(name)
@@ -77,6 +79,19 @@ def _check_description(path: Path) -> list[str]:
     except Exception as exc:  # report any failure as a problem
         problems.append(f"sources/buildDescription.xml is invalid: {exc}")
     return problems
+
+
+def _check_variables_header(path: Path) -> list[str]:
+    """The shipped variables.h is the one the shipped modelDescription.xml generates."""
+    try:
+        expected = variables_header(path)
+    except FmuBuildError as exc:
+        return [str(exc)]
+    with zipfile.ZipFile(path) as zf:
+        shipped = zf.read(f"sources/{VARIABLES_HEADER}").decode()
+    if shipped != expected:
+        return [f"sources/{VARIABLES_HEADER} is not the one modelDescription.xml generates"]
+    return []
 
 
 def _check_simulation(path: Path) -> list[str]:
@@ -102,7 +117,8 @@ def validate_fmu(path: Path | str, simulate: bool = True) -> list[str]:
     """Validate the Quadrotor FMU.
 
     Runs FMPy's validation (schema, variable names, ModelStructure, units, start values),
-    checks the archive layout, capabilities, variable names and causalities, the
+    checks the archive layout, capabilities, variable names and causalities, that the shipped
+    ``sources/variables.h`` is the one its ``modelDescription.xml`` generates, the
     ``buildDescription.xml``, and (optionally) that the binary loads and a 1 s free fall
     simulated with :func:`fmpy.simulate_fmu` matches ``-g t**2 / 2``.
 

@@ -1,10 +1,12 @@
 /*
  * FMI 2.0 Co-Simulation glue for the quadrotor plant (model.c).
  *
- * Value references index one flat array of doubles per instance:
- *   0..11   outputs    (the 12 states, see model.h)
- *   12..22  inputs     (see model.h)
- *   23..33  parameters (mass arm_length Ixx Iyy Izz Jr g x0 y0 z0 h_internal)
+ * Value references index one flat array of doubles per instance.  They come from one table,
+ * the ModelVariables of modelDescription.xml: fmu/build.py generates variables.h from it (the
+ * GUID, VR_<NAME> for each variable, the first value reference of each causality, the names
+ * and start values), and refuses a table whose value references are not 0, 1, 2, ... in order,
+ * with the outputs (the 12 states, see model.h) first, then the inputs (see model.h), then the
+ * parameters.
  *
  * Log messages are formatted here and handed to the logger already expanded; by
  * construction they never contain a '%' character.
@@ -16,21 +18,34 @@
 
 #include "fmi2Functions.h"
 #include "model.h"
+#include "variables.h"
 
-#define QR_GUID "{58305f09-f8f4-4937-8c5c-2966960e505b}"
+/* A compile-time check (C99 has no _Static_assert): a negative array size fails the build. */
+#define QR_CHECK(name, condition) typedef char qr_check_##name[(condition) ? 1 : -1]
 
-#define VR_STATE0 0u
-#define VR_INPUT0 12u
-#define VR_PARAM0 23u
-#define NVR 34u
+/* fmi2DoStep hands the outputs to the model as its state vector and the inputs as its input
+ * vector: both in model.h's order. */
+QR_CHECK(outputs_are_the_states,
+         VR_INPUT0 - VR_STATE0 == QR_NX && VR_X - VR_STATE0 == QR_X &&
+             VR_Y - VR_STATE0 == QR_Y && VR_Z - VR_STATE0 == QR_Z &&
+             VR_VX - VR_STATE0 == QR_VX && VR_VY - VR_STATE0 == QR_VY &&
+             VR_VZ - VR_STATE0 == QR_VZ && VR_PHI - VR_STATE0 == QR_PHI &&
+             VR_THETA - VR_STATE0 == QR_THETA && VR_PSI - VR_STATE0 == QR_PSI &&
+             VR_PHI_DOT - VR_STATE0 == QR_PHI_DOT && VR_THETA_DOT - VR_STATE0 == QR_THETA_DOT &&
+             VR_PSI_DOT - VR_STATE0 == QR_PSI_DOT);
+QR_CHECK(inputs_are_the_model_inputs,
+         VR_PARAM0 - VR_INPUT0 == QR_NU && VR_THRUST - VR_INPUT0 == QR_U1 &&
+             VR_TORQUE_ROLL - VR_INPUT0 == QR_U2 && VR_TORQUE_PITCH - VR_INPUT0 == QR_U3 &&
+             VR_TORQUE_YAW - VR_INPUT0 == QR_U4 &&
+             VR_ROTOR_SPEED_RESIDUAL - VR_INPUT0 == QR_OMEGA_R &&
+             VR_DIST_ROLL - VR_INPUT0 == QR_D_ROLL && VR_DIST_PITCH - VR_INPUT0 == QR_D_PITCH &&
+             VR_DIST_YAW - VR_INPUT0 == QR_D_YAW && VR_DIST_X - VR_INPUT0 == QR_D_X &&
+             VR_DIST_Y - VR_INPUT0 == QR_D_Y && VR_DIST_Z - VR_INPUT0 == QR_D_Z);
 
-enum { P_MASS, P_ARM, P_IXX, P_IYY, P_IZZ, P_JR, P_G, P_X0, P_Y0, P_Z0, P_H, NP };
-
-static const char *const kNames[NVR] = {
-    "x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "phi_dot", "theta_dot", "psi_dot",
-    "thrust", "torque_roll", "torque_pitch", "torque_yaw", "rotor_speed_residual",
-    "dist_roll", "dist_pitch", "dist_yaw", "dist_x", "dist_y", "dist_z",
-    "mass", "arm_length", "Ixx", "Iyy", "Izz", "Jr", "g", "x0", "y0", "z0", "h_internal"};
+/* The parameters giving the initial position, and the state each one starts. */
+#define N_INITIAL_POSITION 3u
+static const unsigned kInitialPosition[N_INITIAL_POSITION][2] = {
+    {VR_X0, VR_X}, {VR_Y0, VR_Y}, {VR_Z0, VR_Z}};
 
 #define SNAPSHOT_MAGIC 0x51524631u /* "QRF1" */
 #define SNAPSHOT_VERSION 1u
@@ -112,28 +127,27 @@ static void qr_free(fmi2CallbackFreeMemory release, void *p) {
     }
 }
 
-static double *param(Instance *c, int which) { return &c->s.v[VR_PARAM0 + (unsigned)which]; }
-
 static void params_from_instance(const Instance *c, QrParams *p) {
-    const double *v = &c->s.v[VR_PARAM0];
-    p->mass = v[P_MASS];
-    p->arm_length = v[P_ARM];
-    p->Ixx = v[P_IXX];
-    p->Iyy = v[P_IYY];
-    p->Izz = v[P_IZZ];
-    p->Jr = v[P_JR];
-    p->g = v[P_G];
+    const double *v = c->s.v;
+    p->mass = v[VR_MASS];
+    p->arm_length = v[VR_ARM_LENGTH];
+    p->Ixx = v[VR_IXX];
+    p->Iyy = v[VR_IYY];
+    p->Izz = v[VR_IZZ];
+    p->Jr = v[VR_JR];
+    p->g = v[VR_G];
 }
 
 /* Reset the state vector to the initial state defined by the parameters. */
 static void apply_initial_state(Instance *c) {
     unsigned i;
     for (i = 0; i < QR_NX; i++) c->s.v[VR_STATE0 + i] = 0.0;
-    c->s.v[VR_STATE0 + QR_X] = *param(c, P_X0);
-    c->s.v[VR_STATE0 + QR_Y] = *param(c, P_Y0);
-    c->s.v[VR_STATE0 + QR_Z] = *param(c, P_Z0);
+    for (i = 0; i < N_INITIAL_POSITION; i++) {
+        c->s.v[kInitialPosition[i][1]] = c->s.v[kInitialPosition[i][0]];
+    }
 }
 
+/* Every variable at its start value (modelDescription.xml), the state where it starts. */
 static void reset_instance(Instance *c) {
     QrParams p;
     memset(&c->s, 0, sizeof(c->s));
@@ -141,19 +155,9 @@ static void reset_instance(Instance *c) {
     c->s.version = SNAPSHOT_VERSION;
     c->s.mode = MODE_INSTANTIATED;
     c->s.time = 0.0;
-    qr_default_params(&p);
-    *param(c, P_MASS) = p.mass;
-    *param(c, P_ARM) = p.arm_length;
-    *param(c, P_IXX) = p.Ixx;
-    *param(c, P_IYY) = p.Iyy;
-    *param(c, P_IZZ) = p.Izz;
-    *param(c, P_JR) = p.Jr;
-    *param(c, P_G) = p.g;
-    *param(c, P_X0) = 0.0;
-    *param(c, P_Y0) = 0.0;
-    *param(c, P_Z0) = 0.0;
-    *param(c, P_H) = 1e-3;
+    memcpy(c->s.v, kStart, sizeof(c->s.v));
     apply_initial_state(c);
+    params_from_instance(c, &p);
     qr_coefficients(&p, &c->coeffs);
 }
 
@@ -162,7 +166,7 @@ static fmi2Status check_and_prepare(Instance *c) {
     QrParams p;
     const char *reason = NULL;
     const char *bad;
-    int i;
+    unsigned i;
 
     params_from_instance(c, &p);
     bad = qr_check_params(&p, &reason);
@@ -174,15 +178,16 @@ static fmi2Status check_and_prepare(Instance *c) {
         LOG_ERR(c, "Invalid parameter %s = %g: %s.", bad, vr < NVR ? c->s.v[vr] : 0.0, reason);
         return fmi2Error;
     }
-    for (i = P_X0; i <= P_Z0; i++) {
-        if (!isfinite(*param(c, i))) {
-            LOG_ERR(c, "Invalid parameter %s = %g: must be finite.", kNames[VR_PARAM0 + (unsigned)i],
-                    *param(c, i));
+    for (i = 0; i < N_INITIAL_POSITION; i++) {
+        const unsigned vr = kInitialPosition[i][0];
+        if (!isfinite(c->s.v[vr])) {
+            LOG_ERR(c, "Invalid parameter %s = %g: must be finite.", kNames[vr], c->s.v[vr]);
             return fmi2Error;
         }
     }
-    if (!(isfinite(*param(c, P_H)) && *param(c, P_H) > 0.0)) {
-        LOG_ERR(c, "Invalid parameter h_internal = %g: must be finite and > 0.", *param(c, P_H));
+    if (!(isfinite(c->s.v[VR_H_INTERNAL]) && c->s.v[VR_H_INTERNAL] > 0.0)) {
+        LOG_ERR(c, "Invalid parameter h_internal = %g: must be finite and > 0.",
+                c->s.v[VR_H_INTERNAL]);
         return fmi2Error;
     }
     qr_coefficients(&p, &c->coeffs);
@@ -739,7 +744,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     }
     if (dt == 0.0) return fmi2OK;
 
-    h_internal = *param(inst, P_H);
+    h_internal = inst->s.v[VR_H_INTERNAL];
     if (h_internal > dt * (1.0 + REL_TOL)) {
         LOG_ERR(inst, "fmi2DoStep: h_internal = %g s is larger than the communication step "
                       "size %g s.", h_internal, dt);

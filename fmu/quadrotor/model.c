@@ -7,16 +7,6 @@
 #include <math.h>
 #include <string.h>
 
-void qr_default_params(QrParams *p) {
-    p->mass = 0.65;
-    p->arm_length = 0.23;
-    p->Ixx = 7.5e-3;
-    p->Iyy = 7.5e-3;
-    p->Izz = 1.3e-2;
-    p->Jr = 6e-5;
-    p->g = 9.81;
-}
-
 const char *qr_check_params(const QrParams *p, const char **reason) {
     static const char *const must_be_positive = "must be finite and > 0";
     static const char *const must_be_non_negative = "must be finite and >= 0";

@@ -44,9 +44,6 @@ typedef struct {
     double b1, b2, b3, b4, b5;
 } QrCoeffs;
 
-/* Default parameter values. */
-void qr_default_params(QrParams *p);
-
 /*
  * Check the parameters for physical consistency.
  * Returns NULL when valid, otherwise the name of the first offending parameter

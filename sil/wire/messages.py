@@ -1,7 +1,8 @@
 """The messages that cross Zenoh (and land in the MCAP log), as protobuf types.
 
-Defined here in code (no ``protoc`` step): one ``sil/messages.proto`` file descriptor built with
-``descriptor_pb2``, so the log can embed its schema and Foxglove decodes every channel.
+Their schema is ``messages.proto`` beside this module, each field with its own number: read at
+import (:mod:`sil.wire.proto_schema`, no ``protoc`` step) into one file descriptor named
+``sil/messages.proto``, so the log can embed its schema and Foxglove decodes every channel.
 
 Key expressions, under ``sil/<run>/``:
 
@@ -41,11 +42,16 @@ place of the ``states`` batch (:mod:`sil.processes.replay`).
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
+from sil.wire.proto_schema import parse_proto
+
 __all__ = [
+    "DESCRIPTOR_NAME",
+    "SCHEMA_PATH",
     "STATE_FIELDS",
     "Bundle",
     "Clock",
@@ -58,154 +64,42 @@ __all__ = [
     "Timing",
     "VehicleInputs",
     "VehicleState",
+    "file_descriptor",
     "message_class",
 ]
 
+#: The 12 states of one UAV, in the order of ``VehicleState``'s fields 4..15 and of the rows of
+#: ``StateBatch.states``.
 STATE_FIELDS = (
     "x", "y", "z", "vx", "vy", "vz", "phi", "theta", "psi", "phi_dot", "theta_dot", "psi_dot",
 )
 
-_T = descriptor_pb2.FieldDescriptorProto
-#: message -> fields ``(name, type, label[, message type name])``, numbered from 1 in order.
-_MESSAGES: dict[str, list[tuple]] = {
-    "VehicleState": [
-        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
-        ("time_s", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
-        *((name, _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL) for name in STATE_FIELDS),
-        ("failsafe", _T.TYPE_BOOL, _T.LABEL_OPTIONAL),
-        # out of the flight (left its envelope, hit the ground): disarmed, its state frozen
-        ("crashed", _T.TYPE_BOOL, _T.LABEL_OPTIONAL),
-    ],
-    "StateBatch": [
-        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
-        ("time_s", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        # N x 12 float64, little-endian, row-major in STATE_FIELDS order (UAV 1 first)
-        ("states", _T.TYPE_BYTES, _T.LABEL_OPTIONAL),
-        ("failsafe", _T.TYPE_BOOL, _T.LABEL_REPEATED),
-        # per UAV, whether it has crashed (empty: none has)
-        ("crashed", _T.TYPE_BOOL, _T.LABEL_REPEATED),
-    ],
-    "MavlinkFrame": [
-        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
-        ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
-        ("frame", _T.TYPE_BYTES, _T.LABEL_OPTIONAL),
-    ],
-    "ControllerDiagnostics": [
-        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
-        ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
-        ("status", _T.TYPE_STRING, _T.LABEL_OPTIONAL),
-        ("solved", _T.TYPE_BOOL, _T.LABEL_OPTIONAL),
-        ("iterations", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
-        ("active_constraints", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
-        ("cost", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("ref_x", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("ref_y", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("ref_z", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("consensus_x", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("consensus_y", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("consensus_z", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        # the states whose bounds the tick had to soften, and by how much (m/s, rad, rad/s)
-        ("softened_states", _T.TYPE_STRING, _T.LABEL_REPEATED),
-        ("slack", _T.TYPE_DOUBLE, _T.LABEL_REPEATED),
-        # the controller's collective thrust U1 [N], before an autopilot's mapping of the field
-        ("thrust_n", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-    ],
-    "VehicleInputs": [
-        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
-        ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
-        ("peak_thrust_n", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("peak_u2", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("peak_u3", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("peak_u4", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("attitude_qp_failures", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
-        ("failsafe", _T.TYPE_BOOL, _T.LABEL_OPTIONAL),
-        # attitude-loop steps of the period whose state bounds were softened, which states,
-        # and the largest slack of each over the period
-        ("attitude_softened_steps", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
-        ("attitude_softened_states", _T.TYPE_STRING, _T.LABEL_REPEATED),
-        ("attitude_slack", _T.TYPE_DOUBLE, _T.LABEL_REPEATED),
-        # peak |vx|, |vy|, |vz| [m/s] and |phi_dot|, |theta_dot| [rad/s] over the period
-        ("peak_vx", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("peak_vy", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("peak_vz", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("peak_roll_rate", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("peak_pitch_rate", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-    ],
-    "Heartbeat": [
-        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
-        ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
-        ("frame", _T.TYPE_BYTES, _T.LABEL_OPTIONAL),
-    ],
-    "Timing": [
-        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
-        ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
-        ("solve_time_us", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),  # the whole controller tick
-        ("qp_time_us", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),  # its QP solves (0: unconstrained)
-        # states this controller has not answered since its start: it fell behind (a realtime
-        # run) and answered a newer state instead (sil.processes.controller_node)
-        ("states_skipped", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
-    ],
-    # What an autopilot's PWM did to one vehicle (sil world --autopilot-physics), per TS tick.
-    "MotorOutputs": [
-        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
-        ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
-        ("time_s", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),  # the vehicle's physics time
-        ("pwm_us", _T.TYPE_UINT32, _T.LABEL_REPEATED),  # motor 1..4, last frame of the tick
-        ("peak_pwm_us", _T.TYPE_UINT32, _T.LABEL_REPEATED),  # motor 1..4, over the tick
-        ("rotor_speed_rad_s", _T.TYPE_DOUBLE, _T.LABEL_REPEATED),  # motor 1..4
-        # the FMU's inputs of the last frame: U1 [N], U2, U3 [N], U4 [N m], Omega_r [rad/s]
-        ("thrust_n", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("u2", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("u3", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("u4", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("omega_r", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        # the specific force sent as imu.accel_body (FRD, m/s^2)
-        ("accel_x", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("accel_y", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("accel_z", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("on_ground", _T.TYPE_BOOL, _T.LABEL_OPTIONAL),
-        ("frame_rate_hz", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
-        ("frame_count", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
-        # since the start: frames stepped, skipped by SITL (lost), repeated, SITL restarts
-        ("frames", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
-        ("frames_lost", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
-        ("frames_duplicate", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
-        ("resets", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
-    ],
-    "Clock": [
-        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
-        ("time_s", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-    ],
-    "RunEvent": [
-        ("time_s", _T.TYPE_DOUBLE, _T.LABEL_OPTIONAL),
-        ("kind", _T.TYPE_STRING, _T.LABEL_OPTIONAL),
-        ("uav", _T.TYPE_UINT32, _T.LABEL_OPTIONAL),
-        ("text", _T.TYPE_STRING, _T.LABEL_OPTIONAL),
-    ],
-    # One message of a bundle: its topic (relative to sil/<run>/), tick and payload bytes.
-    "Part": [
-        ("topic", _T.TYPE_STRING, _T.LABEL_OPTIONAL),
-        ("tick", _T.TYPE_UINT64, _T.LABEL_OPTIONAL),
-        ("payload", _T.TYPE_BYTES, _T.LABEL_OPTIONAL),
-    ],
-    "Bundle": [
-        ("parts", _T.TYPE_MESSAGE, _T.LABEL_REPEATED, ".sil.Part"),
-    ],
-}
+#: The schema's file beside this module, and the name its descriptor is registered under (the
+#: name every log's protobuf schemas carry, kept from before the file existed).
+SCHEMA_PATH = Path(__file__).with_name("messages.proto")
+DESCRIPTOR_NAME = "sil/messages.proto"
+
+
+def file_descriptor() -> descriptor_pb2.FileDescriptorProto:
+    """The schema of every message, as read from :data:`SCHEMA_PATH`.
+
+    Returns
+    -------
+    FileDescriptorProto
+        Package ``sil``, the messages and their fields with the numbers the file gives them.
+
+    Raises
+    ------
+    ProtoSchemaError
+        If the file is not in the subset :func:`sil.wire.proto_schema.parse_proto` reads.
+    """
+    text = SCHEMA_PATH.read_text(encoding="utf-8")
+    return parse_proto(text, DESCRIPTOR_NAME, source=str(SCHEMA_PATH))
 
 
 def _build_pool() -> descriptor_pool.DescriptorPool:
-    file_proto = descriptor_pb2.FileDescriptorProto(
-        name="sil/messages.proto", package="sil", syntax="proto3"
-    )
-    for name, fields in _MESSAGES.items():
-        message = file_proto.message_type.add(name=name)
-        for number, (field_name, field_type, label, *type_name) in enumerate(fields, start=1):
-            message.field.add(name=field_name, number=number, type=field_type, label=label,
-                              type_name=type_name[0] if type_name else None)
     pool = descriptor_pool.DescriptorPool()
-    pool.Add(file_proto)
+    pool.Add(file_descriptor())
     return pool
 
 

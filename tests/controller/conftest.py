@@ -18,7 +18,7 @@ if str(_REPO_ROOT) not in sys.path:  # allow running without an installed packag
 from controller.tunings import get_tuning  # noqa: E402
 from sil.experiment.scenario import Scenario  # noqa: E402
 
-SCENARIO_DIR = _REPO_ROOT / "sil" / "run" / "scenarios"
+SCENARIO_DIR = _REPO_ROOT / "sil" / "experiment" / "scenarios"
 
 
 def case_mapping(name: str) -> dict[str, Any]:

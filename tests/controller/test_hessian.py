@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+from controller.dlqr import dlqr
 from controller.models import AugmentedModel, augment, rotational_model, translational_model
-from controller.mpc import IncrementalMpc, MpcLimits, dlqr
+from controller.mpc import IncrementalMpc, MpcLimits
 from controller.mpc_tuning import MpcTuning
 from controller.params import QuadrotorParams
 from controller.tunings import get_tuning

@@ -11,8 +11,9 @@ from typing import Any
 import numpy as np
 import pytest
 
+from controller.dlqr import dlqr
 from controller.models import LinearModel, augment, translational_model
-from controller.mpc import IncrementalMpc, MpcLimits, dlqr
+from controller.mpc import IncrementalMpc, MpcLimits
 from controller.mpc_tuning import MpcTuning
 from controller.params import QuadrotorParams
 from sil.experiment.scenario import Scenario, ScenarioError

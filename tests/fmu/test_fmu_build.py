@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import threading
 import zipfile
 from pathlib import Path
@@ -40,6 +41,7 @@ def test_source_fmu_layout(fmu_path: Path) -> None:
         "model.c",
         "model.h",
         "fmi2Functions.c",
+        "variables.h",
         "buildDescription.xml",
         "fmi2Functions.h",
         "fmi2FunctionTypes.h",
@@ -54,10 +56,19 @@ def test_source_fmu_layout(fmu_path: Path) -> None:
     assert float(md.defaultExperiment.stepSize) == 0.01
 
 
-def test_guid_matches_c_source(fmu_path: Path) -> None:
+def test_guid_and_value_references_come_from_the_description(fmu_path: Path) -> None:
+    """The C sources carry no value reference or GUID of their own: the shipped header has
+    them, generated from the shipped modelDescription.xml."""
     md = fmpy.read_model_description(str(fmu_path))
-    c_source = (fmu_sources_dir() / "fmi2Functions.c").read_text()
-    assert f'#define QR_GUID "{md.guid}"' in c_source
+    with zipfile.ZipFile(fmu_path) as zf:
+        header = zf.read("sources/variables.h").decode()
+    assert f'#define QR_GUID "{md.guid}"' in header
+    for v in md.modelVariables:
+        assert re.search(rf"^    VR_{v.name.upper()} = +{v.valueReference}, ", header, re.M)
+    assert "#define VR_INPUT0 12u" in header and "#define NVR 34u" in header
+    glue = (fmu_sources_dir() / "fmi2Functions.c").read_text()
+    assert md.guid not in glue and not re.search(r"#define (VR_\w+|NVR) \d", glue)
+    assert not (fmu_sources_dir() / "variables.h").exists()  # generated, never checked in
 
 
 def test_all_fmi2_functions_are_exported(fmu_path: Path, tmp_path: Path) -> None:
