@@ -39,9 +39,9 @@ from bridge.frames import (
 )
 from bridge.geodetic import displaced
 from bridge.mavlink_link import LinkError, parse_endpoint
+from interfaces.ardupilot import GUIDED, GUIDED_MODES
 
 __all__ = [
-    "GUIDED_MODE",
     "GcsError",
     "GcsTelemetry",
     "Home",
@@ -51,7 +51,6 @@ __all__ = [
 ]
 
 #: ArduCopter's GUIDED custom mode: what a GCS shows for a vehicle flown by a companion.
-GUIDED_MODE = 4
 _AUTOPILOT_COMPONENT = 1
 _SENSORS = (
     mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink2.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -188,11 +187,11 @@ class GcsTelemetry:
         self.links = []
 
 
-def status_messages(failsafe: bool, armed: bool = True, custom_mode: int = GUIDED_MODE
+def status_messages(failsafe: bool, armed: bool = True, custom_mode: int = GUIDED
                     ) -> list[object]:
     """HEARTBEAT (quadrotor, ArduPilot, the mode and armed state) and SYS_STATUS."""
     base = (mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED
-            | (mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED if custom_mode in (4, 20) else 0)
+            | (mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED if custom_mode in GUIDED_MODES else 0)
             | (mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0))
     if failsafe:
         state = mavlink2.MAV_STATE_CRITICAL

@@ -41,11 +41,10 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from bridge.gcs import Home, attitude_target_message, state_messages, status_messages
 from bridge.mavlink_link import MavlinkStream, parse_endpoint
+from interfaces.ardupilot import GUIDED_MODES, LAND, STABILIZE
 
 __all__ = ["GUIDED_MODES", "VehicleLink", "unknown_params_text", "vehicle_endpoint"]
 
-GUIDED_MODES = (4, 20)  # ArduCopter GUIDED, GUIDED_NOGPS
-_STABILIZE, _LAND = 0, 9
 _FORCE_DISARM = 21196.0
 _THROTTLE_IGNORE = mavlink2.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
 _ATTITUDE_IGNORE = mavlink2.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
@@ -123,7 +122,7 @@ class VehicleLink:
         self.home = (home or Home()).moved(north, east, up)
         self.stream = MavlinkStream(endpoint, uav, 1)
         self.drops = self.stream.drops
-        self.armed, self.mode = False, _STABILIZE
+        self.armed, self.mode = False, STABILIZE
         #: Whether the world's land detector says the vehicle is landed (disarm allowed).
         self.landed = True
         #: Why the vehicle crashed ("" while it flies): it stays disarmed.
@@ -338,7 +337,7 @@ class VehicleLink:
     def _landed_state(self) -> int:
         if not self.armed or self.landed:
             return mavlink2.MAV_LANDED_STATE_ON_GROUND
-        if self.mode == _LAND:
+        if self.mode == LAND:
             return mavlink2.MAV_LANDED_STATE_LANDING
         return mavlink2.MAV_LANDED_STATE_IN_AIR
 

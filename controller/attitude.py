@@ -8,6 +8,7 @@ paper: the reference of the error state is ``X_hat_ref = [0; phi_r, theta_r, psi
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -127,7 +128,8 @@ class AttitudeController:
 
 
 class AttitudeControllerBank:
-    """``n`` attitude controllers of one tuning, stepped together.
+    """``n`` attitude controllers of one tuning, stepped together: the RS of IMPC or RMPC as a
+    world's :class:`~controller.contract.AttitudeLoops`.
 
     Every vehicle of a world flies the same RS MPC, so the unconstrained step of all of them is
     one matrix product; only the vehicles whose unconstrained optimum violates a constraint go
@@ -172,15 +174,15 @@ class AttitudeControllerBank:
             self._x_prev[index] = np.asarray(state)[_RS_COLUMNS]
 
     def step(
-        self, states: np.ndarray, targets: list[AttitudeTarget]
+        self, states: np.ndarray, targets: Sequence[AttitudeTarget]
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """One attitude-loop step of every vehicle.
+        """One attitude-loop step of every vehicle (:meth:`controller.contract.AttitudeLoops.step`).
 
         Parameters
         ----------
         states : ndarray of shape (n, 12)
             The vehicles' states.
-        targets : list of AttitudeTarget
+        targets : sequence of AttitudeTarget
             Their latest targets.
 
         Returns

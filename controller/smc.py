@@ -21,14 +21,22 @@ Inner loop (RS, period ``T_R``), for each angle ``eta`` of ``(phi, theta, psi)``
 ``sw`` is ``sign`` (the classical law, which chatters at a finite sample rate) or, with a boundary
 layer, the saturation ``sat(x) = clip(x, -1, 1)`` (the paper's remark after Figure 9, ref. [38]).
 Inputs are clipped to the actuator bounds, as a real vehicle's would be.
+
+Both loops implement :mod:`controller.contract`: :class:`SlidingModePosition` is the TS law (no
+QP: its ticks report :data:`~controller.contract.NO_QP`; it keeps no past states, so a tick not
+answered changes nothing), :class:`SlidingModeAttitudeBank` the inner loops of a world's
+vehicles.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from controller.contract import NO_QP, TickDiagnostics
+from controller.dense_qp import UNCONSTRAINED
 from controller.params import QuadrotorParams
 from controller.thrust import AttitudeTargetShaper
 from interfaces.types import (
@@ -40,7 +48,12 @@ from interfaces.types import (
     ReferenceSample,
 )
 
-__all__ = ["SlidingModeAttitude", "SlidingModeGains", "SlidingModePosition"]
+__all__ = [
+    "SlidingModeAttitude",
+    "SlidingModeAttitudeBank",
+    "SlidingModeGains",
+    "SlidingModePosition",
+]
 
 
 @dataclass(frozen=True)
@@ -104,15 +117,20 @@ class SlidingModePosition:
         reference: ReferenceSample,
         consensus_force_n: np.ndarray,
         yaw_rad: float = 0.0,
-    ) -> AttitudeTarget:
-        """One TS tick (same arguments as the MPC's TS controller)."""
+    ) -> tuple[AttitudeTarget, TickDiagnostics]:
+        """One TS tick (:meth:`controller.contract.TranslationalLaw.step`): the target, and
+        :data:`~controller.contract.NO_QP`."""
         g = self.gains
         e = state[POSITION] - reference.position_m
         e_dot = state[VELOCITY] - reference.velocity_m_s
         s = e_dot + g.lambda_position * e
         accel = -g.lambda_position * e_dot - g.k_position * g.switch(s, g.boundary_position)
         force = self.params.mass_kg * accel + consensus_force_n
-        return self._shaper.shape(force, yaw_rad)[0]
+        return self._shaper.shape(force, yaw_rad)[0], NO_QP
+
+    def observe(self, state: np.ndarray, reference: ReferenceSample) -> None:
+        """A tick not answered: nothing to remember (the law acts on the current error only,
+        and the eq. (20) rates are of the targets sent)."""
 
 
 class SlidingModeAttitude:
@@ -164,3 +182,62 @@ class SlidingModeAttitude:
         s = e_dot + g.lambda_attitude * e
         accel = -gyro - g.lambda_attitude * e_dot - g.k_attitude * g.switch(s, g.boundary_attitude)
         return np.clip(accel / self._a, -self.input_max, self.input_max)
+
+
+class SlidingModeAttitudeBank:
+    """The inner loops of ``n`` vehicles, one :class:`SlidingModeAttitude` each, stepped as the
+    world's :class:`~controller.contract.AttitudeLoops` (no QP: every step ``UNCONSTRAINED``, no
+    slack).
+
+    Parameters
+    ----------
+    params, gains, input_max, rotor_speed_residual
+        As for :class:`SlidingModeAttitude`.
+    n : int
+        Number of vehicles.
+    """
+
+    #: No constrained states: the inputs are clipped, the states not bounded.
+    soft_state_names: tuple[str, ...] = ()
+
+    def __init__(
+        self,
+        params: QuadrotorParams,
+        gains: SlidingModeGains,
+        input_max: np.ndarray,
+        n: int,
+        rotor_speed_residual: float = 0.0,
+    ) -> None:
+        self.loops = [SlidingModeAttitude(params, gains, input_max, rotor_speed_residual)
+                      for _ in range(n)]
+        self._status = np.full(n, UNCONSTRAINED, dtype=np.intp)
+        self._slack = np.zeros((n, 0))
+        self._status.flags.writeable = self._slack.flags.writeable = False
+
+    def step(
+        self, states: np.ndarray, targets: Sequence[AttitudeTarget]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """One inner-loop step of every vehicle (:meth:`controller.contract.AttitudeLoops.step`).
+
+        Parameters
+        ----------
+        states : ndarray of shape (n, 12)
+            The vehicles' states.
+        targets : sequence of AttitudeTarget
+            Their latest targets.
+
+        Returns
+        -------
+        torques : ndarray of shape (n, 3)
+            ``[U2, U3, U4]`` of every vehicle.
+        status : ndarray of shape (n,)
+            ``UNCONSTRAINED`` for all (read-only).
+        slack : ndarray of shape (n, 0)
+            No constrained states (read-only).
+        """
+        steps = zip(self.loops, states, targets, strict=True)
+        torques = np.array([loop.step(state, target) for loop, state, target in steps])
+        return torques, self._status, self._slack
+
+    def reset(self, index: int, state: np.ndarray) -> None:
+        """Vehicle ``index``'s motors start again: nothing to forget (the law keeps no state)."""

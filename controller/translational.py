@@ -24,9 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from controller.contract import TickDiagnostics
 from controller.inner_loop import InnerLoop, realised_horizontal_force
 from controller.models import augment, translational_model
-from controller.mpc import IncrementalMpc, MpcLimits, MpcSolution
+from controller.mpc import IncrementalMpc, MpcLimits
 from controller.mpc_tuning import MpcTuning
 from controller.params import QuadrotorParams
 from controller.qp_problem import SolverName
@@ -80,7 +81,8 @@ class TranslationalLimits:
 
 
 class TranslationalController:
-    """TS MPC of one UAV plus its consensus term, producing :class:`AttitudeTarget`.
+    """TS MPC of one UAV plus its consensus term, producing :class:`AttitudeTarget`: IMPC or
+    RMPC (by its tuning's ``kind``) as a :class:`~controller.contract.TranslationalLaw`.
 
     Parameters
     ----------
@@ -131,8 +133,8 @@ class TranslationalController:
         reference: ReferenceSample,
         consensus_force_n: np.ndarray,
         yaw_rad: float = 0.0,
-    ) -> tuple[AttitudeTarget, MpcSolution]:
-        """One TS tick.
+    ) -> tuple[AttitudeTarget, TickDiagnostics]:
+        """One TS tick (:meth:`controller.contract.TranslationalLaw.step`).
 
         Parameters
         ----------
@@ -141,7 +143,7 @@ class TranslationalController:
         reference : ReferenceSample
             This vehicle's reference at this tick.
         consensus_force_n : ndarray of shape (3,)
-            ``u_c(k)`` of eq. (8).
+            ``u_c(k)`` of eq. (8) [N].
         yaw_rad : float
             Reference yaw ``psi_r`` (the paper uses 0).
 
@@ -149,8 +151,8 @@ class TranslationalController:
         -------
         target : AttitudeTarget
             Thrust, reference angles and their rates.
-        solution : MpcSolution
-            The QP's diagnostics.
+        diagnostics : TickDiagnostics
+            The QP's report (its constrained states named by ``mpc.soft_state_names``).
         """
         x, x_ref = self._model_states(state, reference)
         if self._x_prev is None:
@@ -167,7 +169,7 @@ class TranslationalController:
         if self._delay:
             self._sent = np.vstack((shaped.realized_force_n[:2], self._sent[:-1]))
         self._thrust_n = target.thrust_n
-        return target, solution
+        return target, TickDiagnostics.of(solution, self.mpc.soft_state_names)
 
     def observe(self, state: np.ndarray, reference: ReferenceSample) -> None:
         """A tick this controller does not answer (it fell behind and answers a newer state).

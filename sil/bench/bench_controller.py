@@ -27,8 +27,7 @@ from unittest import mock
 
 import numpy as np
 
-import sil.simulation.companion
-import sil.simulation.fleet
+import controller.registry
 from controller.attitude import AttitudeController, AttitudeControllerBank
 from controller.mpc import MpcSolution
 from controller.qp_problem import SolverName
@@ -144,9 +143,9 @@ def record(scenario: Scenario, tuning: Tuning, kind: str, n_uavs: int = 3) -> Re
             return super().step(states, targets)
 
     with (
-        mock.patch.object(sil.simulation.companion, "TranslationalController",
+        mock.patch.object(controller.registry, "TranslationalController",
                           RecordingTranslational),
-        mock.patch.object(sil.simulation.fleet, "AttitudeControllerBank", RecordingAttitudeBank),
+        mock.patch.object(controller.registry, "AttitudeControllerBank", RecordingAttitudeBank),
     ):
         flight = fly_in_process(scenario, tuning, n_uavs=n_uavs, controller=kind)  # type: ignore[arg-type]
     return Recording(tuning, kind, ts_logs[0], rs_logs[0], flight.completed)

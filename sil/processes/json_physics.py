@@ -54,6 +54,7 @@ from fmu.motors import Airframe, MotorModel, MotorOutput
 from fmu.plant import INPUT_NAMES, QuadrotorPlant
 from sil.experiment.scenario import Scenario
 from sil.simulation.ground import Ground
+from sil.simulation.loads import ExternalLoads
 from sil.wire.messages import MotorOutputs
 from sil.wire.protocol import clock_payload, event_payload, inputs_payload, state_payload
 from sil.wire.topics import Publication, uav_topic
@@ -132,11 +133,10 @@ class AutopilotVehicle:
         self._initial = self.plant.snapshot()
         self.motors = MotorModel(airframe)
         self.ground = ground or Ground(g=self.params.g)
-        #: Above this height the ground cannot touch the vehicle (its contact is not computed).
-        self._contact_height_m = self.ground.rest_depth_m
-        self._contact_z = 0.0
-        self._constant_disturbance = (scenario.disturbance.tolist() if not scenario.impulses
-                                      else None)
+        #: The disturbances act once airborne, their clock from the take-off.
+        self._loads = ExternalLoads(self.ground, disturbed_on_ground=False)
+        self._on_ground = False
+        self._constant_disturbance = scenario.disturbance if not scenario.impulses else None
         self.counter = FrameCounter()
         self.bad_packets = 0
         self.last_packet_wall_s = 0.0
@@ -167,23 +167,21 @@ class AutopilotVehicle:
     @property
     def on_ground(self) -> bool:
         """Whether the ground pushes the vehicle now."""
-        return self._contact_z > 0.0
+        return self._on_ground
 
     def _external_accelerations(self) -> list[float]:
-        """The disturbance inputs for the next frame: ground contact, and the scenario's
-        disturbances while airborne (their clock starts at the take-off)."""
-        s = self.state
-        if s[2] <= self._contact_height_m:
-            contact = self.ground.contact(np.asarray(s))
-            self._contact_z = float(contact[5])
-            if self._contact_z > 0.0:
-                return contact.tolist()
-        self._contact_z = 0.0
+        """The disturbance inputs for the next frame (:class:`ExternalLoads`): the ground's
+        contact while it pushes, the scenario's disturbances once airborne."""
+        inputs, self._on_ground = self._loads.inputs(self.state, self._disturbance)
+        return inputs.tolist()
+
+    def _disturbance(self) -> np.ndarray:
+        """The scenario's disturbance now, airborne: its clock starts at the take-off."""
         if self.takeoff_s is None:
             self.takeoff_s = self.time_s
         if self._constant_disturbance is not None:
             return self._constant_disturbance
-        return self.scenario.disturbance_at(self.time_s - self.takeoff_s, self.uav).tolist()
+        return self.scenario.disturbance_at(self.time_s - self.takeoff_s, self.uav)
 
     def _specific_force(self) -> tuple[float, float, float]:
         """What the accelerometer reads: thrust and external forces per unit mass, FRD."""

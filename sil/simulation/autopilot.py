@@ -17,6 +17,8 @@ the same rules on our vehicles as on a real ArduCopter SITL (ArduCopter's
   with a thrust that no longer lifts (below 60 % of the weight); a disarm is refused until then
   unless forced (21196).
 - **Disarmed**: the motors stop; the ground (:mod:`sil.simulation.ground`) holds the vehicle.
+
+The mode numbers are ArduCopter's (:mod:`interfaces.ardupilot`).
 """
 
 from __future__ import annotations
@@ -26,11 +28,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from interfaces.ardupilot import GUIDED_NOGPS, LAND
 from interfaces.types import AttitudeTarget
 
-__all__ = ["GUIDED_NOGPS", "LAND", "ArduCopterRules", "ardupilot_parameters"]
+__all__ = ["GUIDED_NOGPS", "LAND", "ArduCopterRules", "Landing", "ardupilot_parameters"]
 
-GUIDED, GUIDED_NOGPS, LAND = 4, 20, 9
 _THRUST_IS_THRUST = 8  # GUID_OPTIONS bit 3
 _CLIMB_INTEGRAL_GAIN = 2.0  # 1/s^2: its integral (it winds the thrust down on the ground)
 _MAX_BOOST = 2.0
@@ -47,6 +49,22 @@ def ardupilot_parameters(hover_throttle: float) -> dict[str, float]:
         "WPNAV_SPEED_UP": 250.0, "WPNAV_SPEED_DN": 150.0, "ATC_ANGLE_BOOST": 1.0,
         "LAND_SPEED": 50.0, "ARMING_CHECK": 1.0, "DISARM_DELAY": 10.0, "PSC_VELZ_P": 5.0,
     }
+
+
+@dataclass(frozen=True)
+class Landing:
+    """What the land detector said at the end of a period.
+
+    Attributes
+    ----------
+    landed : bool
+        The vehicle has just been declared landed (it was not at the start of the period).
+    disarms : bool
+        And it disarms itself: it was armed and in LAND mode.
+    """
+
+    landed: bool = False
+    disarms: bool = False
 
 
 @dataclass
@@ -127,3 +145,26 @@ class ArduCopterRules:
         elif not on_ground or thrust_n > self.weight_n:
             self.landed = False
         return self.landed
+
+    def end_period(self, state: np.ndarray, thrust_n: float, dt_s: float, mode: int,
+                   armed: bool) -> Landing:
+        """The land detector over one period (:meth:`detect_landing`) and what ArduCopter does
+        when it fires: in LAND mode, an armed vehicle disarms itself.
+
+        Parameters
+        ----------
+        state : ndarray of shape (12,)
+            The vehicle's state at the end of the period.
+        thrust_n : float
+            Its thrust over the period [N] (0 with its motors stopped).
+        dt_s : float
+            The period [s].
+        mode : int
+            Its flight mode (:mod:`interfaces.ardupilot`).
+        armed : bool
+            Whether its motors run.
+        """
+        was = self.landed
+        if not self.detect_landing(state, thrust_n, dt_s) or was:
+            return Landing()
+        return Landing(landed=True, disarms=armed and mode == LAND)

@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from controller.qp_problem import SolverName
+from controller.registry import ControllerKind
 from controller.tunings import Tuning
 from interfaces.types import AttitudeTarget
 from sil.experiment.scenario import Scenario
-from sil.simulation.companion import ControllerKind
 from sil.simulation.controller_core import ControllerCore
 from sil.simulation.world_core import WorldCore
 from sil.wire.results import TARGET_FIELDS, FlightResult, TickDiagnostics
@@ -55,7 +55,8 @@ def fly_in_process(
     tuning : Tuning
     n_uavs : int
         Formation size (followers beyond the scenario's get offsets from its shape).
-    controller : {"impc", "rmpc", "smc"}
+    controller : str
+        A name of :data:`controller.registry.CONTROLLERS` (``"impc"``, ``"rmpc"``, ``"smc"``).
     solver : {"active-set", "osqp", "hildreth"}
     fmu_path : Path, optional
         Plant FMU (built on first use when omitted).

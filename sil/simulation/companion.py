@@ -1,25 +1,22 @@
-"""One UAV's companion computer: the TS controller (IMPC, RMPC or the SMC outer loop) plus the
-consensus term, turning states into an :class:`AttitudeTarget` each TS tick.
+"""One UAV's companion computer: the TS law of the run's controller (IMPC, RMPC, the SMC's outer
+loop, ...: :mod:`controller.registry`) plus the consensus term, turning states into an
+:class:`AttitudeTarget` each TS tick.
 """
 
 from __future__ import annotations
 
-from typing import Literal
-
 import numpy as np
 
+from controller.contract import TranslationalLaw
 from controller.qp_problem import SolverName
-from controller.smc import SlidingModePosition
-from controller.translational import TranslationalController, TranslationalLimits
+from controller.registry import CONTROLLER_KINDS, ControllerKind, controller_named
+from controller.translational import TranslationalLimits
 from controller.tunings import Tuning
 from interfaces.types import POSITION
 from sil.experiment.scenario import Scenario
-from sil.wire.results import CompanionOutput, TickDiagnostics
+from sil.wire.results import CompanionOutput
 
 __all__ = ["CONTROLLER_KINDS", "Companion", "ControllerKind", "translational_limits"]
-
-ControllerKind = Literal["impc", "rmpc", "smc"]
-CONTROLLER_KINDS: tuple[ControllerKind, ...] = ("impc", "rmpc", "smc")
 
 
 def translational_limits(scenario: Scenario, tuning: Tuning) -> TranslationalLimits:
@@ -49,8 +46,14 @@ class Companion:
         Formation size.
     scenario : Scenario
     tuning : Tuning
-    kind : {"impc", "rmpc", "smc"}
+    kind : str
+        A name of :data:`controller.registry.CONTROLLERS` (``"impc"``, ``"rmpc"``, ``"smc"``).
     solver : {"active-set", "osqp", "hildreth"}
+
+    Raises
+    ------
+    ValueError
+        ``kind`` names no controller.
     """
 
     def __init__(
@@ -62,23 +65,15 @@ class Companion:
         kind: ControllerKind,
         solver: SolverName = "active-set",
     ) -> None:
-        if kind not in CONTROLLER_KINDS:
-            raise ValueError(f"unknown controller {kind!r}: use impc, rmpc or smc")
+        make = controller_named(kind).translational
         self.index, self.scenario, self.tuning, self.kind = index, scenario, tuning, kind
         self.graph = scenario.formation(n_uavs)
         self.offset_m = self.graph.reference_offset(index)
         self.neighbours = self.graph.neighbours(index)
-        limits = translational_limits(scenario, tuning)
-        self._mpc: TranslationalController | None = None
-        self._smc: SlidingModePosition | None = None
-        if kind == "smc":
-            self._smc = SlidingModePosition(
-                scenario.nominal, tuning.smc, tuning.translational_period_s, limits.max_tilt_rad
-            )
-        else:
-            self._mpc = TranslationalController(
-                scenario.nominal, tuning.translational(kind), limits, solver, tuning.ts_inner_loop
-            )
+        #: The TS law (:class:`~controller.contract.TranslationalLaw`).
+        self.law: TranslationalLaw = make(
+            scenario.nominal, tuning, translational_limits(scenario, tuning), solver
+        )
 
     def reference(self, t: float) -> np.ndarray:
         """This UAV's reference position at ``t``."""
@@ -105,18 +100,11 @@ class Companion:
         positions = positions_m.copy()
         positions[self.index] = own_state[POSITION]
         u_c = self.graph.consensus_force(self.index, positions, crashed)
-        if self._smc is not None:
-            target = self._smc.step(own_state, reference, u_c)
-            diagnostics = TickDiagnostics.of(None)
-        else:
-            assert self._mpc is not None
-            target, solution = self._mpc.step(own_state, reference, u_c)
-            diagnostics = TickDiagnostics.of(solution, self._mpc.mpc.soft_state_names)
+        target, diagnostics = self.law.step(own_state, reference, u_c)
         return CompanionOutput(target, diagnostics, reference.position_m, u_c)
 
     def observe(self, k: int, own_state: np.ndarray) -> None:
-        """Tick ``k`` seen but not answered (the controller answers a newer one): the MPC's
-        history takes its state (:meth:`TranslationalController.observe`); the SMC keeps none."""
-        if self._mpc is not None:
-            t = k * self.tuning.translational_period_s
-            self._mpc.observe(own_state, self.scenario.trajectory.sample(t, self.offset_m))
+        """Tick ``k`` seen but not answered (the controller answers a newer one): the law's
+        history takes its state (:meth:`controller.contract.TranslationalLaw.observe`)."""
+        t = k * self.tuning.translational_period_s
+        self.law.observe(own_state, self.scenario.trajectory.sample(t, self.offset_m))

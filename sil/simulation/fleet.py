@@ -1,21 +1,23 @@
 """The autopilots and airframes of a world: each vehicle's attitude loop (the RS of the chosen
-controller) at its own rate driving one plant FMU.
+controller, :mod:`controller.registry`) at its own rate driving one plant FMU.
 """
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-from controller.attitude import AttitudeControllerBank
+from controller.contract import AttitudeLoops
 from controller.dense_qp import FAILED, SOFTENED
 from controller.qp_problem import SolverName
-from controller.smc import SlidingModeAttitude
+from controller.registry import ControllerKind, controller_named
 from controller.tunings import Tuning
 from fmu.plant import PlantError, QuadrotorPlant
 from interfaces.types import AttitudeTarget
 from sil.experiment.scenario import Scenario
-from sil.simulation.companion import ControllerKind
 from sil.simulation.ground import FLOWN_HEIGHT_M, Ground, Touchdown
+from sil.simulation.loads import ExternalLoads
 
 __all__ = ["CONTROL_INPUTS", "DISTURBANCE_INPUTS", "Fleet"]
 
@@ -28,8 +30,8 @@ DISTURBANCE_INPUTS = ("dist_roll", "dist_pitch", "dist_yaw", "dist_x", "dist_y",
 class Fleet:
     """The autopilots and airframes of a world: attitude loops plus plant FMUs.
 
-    The attitude loops of the MPC controllers step together (:class:`AttitudeControllerBank`);
-    the SMC's inner loops one by one.
+    The attitude loops of every vehicle step together (:class:`~controller.contract.AttitudeLoops`
+    of the controller ``kind``).
 
     Parameters
     ----------
@@ -49,18 +51,10 @@ class Fleet:
     ) -> None:
         self.plants, self.scenario, self.tuning = plants, scenario, tuning
         n = len(plants)
-        limits = scenario.limits.attitude_limits()
-        self._bank: AttitudeControllerBank | None = None
-        self._smc: list[SlidingModeAttitude] = []
-        if kind == "smc":
-            self._smc = [
-                SlidingModeAttitude(scenario.nominal, tuning.smc, limits.mpc_limits().input_max)
-                for _ in range(n)
-            ]
-        else:
-            self._bank = AttitudeControllerBank(
-                scenario.nominal, tuning.rotational(kind), limits, n, solver
-            )
+        make = controller_named(kind).attitude
+        self._loops: AttitudeLoops = make(
+            scenario.nominal, tuning, scenario.limits.attitude_limits(), n, solver
+        )
         self._controls = [plant.bind_inputs(CONTROL_INPUTS) for plant in plants]
         self._disturbance_ports = [plant.bind_inputs(DISTURBANCE_INPUTS) for plant in plants]
         self.states = np.array([plant.read_outputs() for plant in plants])
@@ -69,6 +63,7 @@ class Fleet:
         #: Whether each vehicle's motors run (a disarmed vehicle's are stopped).
         self.motors = np.ones(n, dtype=bool)
         self.ground = Ground(scenario.plant.g)
+        self._loads = ExternalLoads(self.ground)
         #: Vehicles out of the flight: their plants are no longer stepped, their states kept.
         self.frozen = np.zeros(n, dtype=bool)
         #: Whether each vehicle has flown since its last contact with the ground.
@@ -82,8 +77,7 @@ class Fleet:
         #: Attitude-loop steps of the last :meth:`fly` whose state bounds were softened, per
         #: vehicle, and the largest slack of each constrained state over them.
         self.attitude_softened = np.zeros(n, dtype=int)
-        self.attitude_state_names: tuple[str, ...] = (
-            self._bank.soft_state_names if self._bank is not None else ())
+        self.attitude_state_names: tuple[str, ...] = self._loops.soft_state_names
         self.attitude_slack = np.zeros((n, len(self.attitude_state_names)))
         #: Peak ``|vx|, |vy|, |vz|, |phi_dot|, |theta_dot|`` of each vehicle over the last
         #: :meth:`fly`, sampled at the attitude-loop rate (the bounds the TS and RS impose).
@@ -99,8 +93,8 @@ class Fleet:
     def set_motors(self, index: int, running: bool) -> None:
         """Start or stop vehicle ``index``'s motors (a stopped vehicle's attitude loop starts
         afresh when they run again)."""
-        if running and not self.motors[index] and self._bank is not None:
-            self._bank.reset(index, self.states[index])
+        if running and not self.motors[index]:
+            self._loops.reset(index, self.states[index])
         self.motors[index] = running
 
     def freeze(self, index: int, state: np.ndarray) -> None:
@@ -128,19 +122,16 @@ class Fleet:
                 self.freeze(int(i), stopped)
 
     def _apply_disturbances(self, t: float, sample_s: float) -> None:
-        """Set each plant's disturbance inputs for time ``t``, with the ground's reaction for a
-        vehicle that touches it at ``sample_s`` (only when they change)."""
-        per_uav = self.scenario.per_uav_impulses
-        shared = None if per_uav else self.scenario.disturbance_at(t)
-        touching = self.states[:, 2] < self.ground.rest_depth_m
-        self._watch_ground(touching, sample_s)
+        """Set each plant's disturbance inputs for time ``t`` (:class:`ExternalLoads`: with the
+        ground's reaction for a vehicle that touches it at ``sample_s``), only when they change."""
+        shared = None if self.scenario.per_uav_impulses else self.scenario.disturbance_at(t)
+        self._watch_ground(self._loads.touching(self.states), sample_s)
         for i, port in enumerate(self._disturbance_ports):
             if self.frozen[i]:
                 continue
-            disturbance = self.scenario.disturbance_at(t, i + 1) if per_uav else shared
-            assert disturbance is not None
-            if touching[i]:
-                disturbance = disturbance + self.ground.contact(self.states[i])
+            acting = (functools.partial(self.scenario.disturbance_at, t, i + 1) if shared is None
+                      else shared)
+            disturbance, _ = self._loads.inputs(self.states[i], acting)
             last = self._last_disturbance[i]
             if last is None or not np.array_equal(disturbance, last):
                 port.set(disturbance)
@@ -162,16 +153,10 @@ class Fleet:
         self.touchdowns, self.plant_errors = [], []
         for j in range(self.tuning.attitude_steps_per_tick):
             self._apply_disturbances(t0 + j * dt + 0.5 * dt, t0 + j * dt)
-            if self._bank is not None:
-                torques, status, slack = self._bank.step(self.states, targets)
-                self.attitude_failures += status == FAILED
-                self.attitude_softened += status == SOFTENED
-                np.maximum(self.attitude_slack, slack, out=self.attitude_slack)
-            else:
-                torques = np.array(
-                    [smc.step(state, target)
-                     for smc, state, target in zip(self._smc, self.states, targets, strict=True)]
-                )
+            torques, status, slack = self._loops.step(self.states, targets)
+            self.attitude_failures += status == FAILED
+            self.attitude_softened += status == SOFTENED
+            np.maximum(self.attitude_slack, slack, out=self.attitude_slack)
             self._inputs[:, 0] = thrust
             self._inputs[:, 1:] = torques
             self._inputs[~self.motors] = 0.0

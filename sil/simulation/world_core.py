@@ -17,12 +17,13 @@ import numpy as np
 
 from bridge.attitude_target import AttitudeTargetCodec, CodecError
 from controller.qp_problem import SolverName
+from controller.registry import ControllerKind
 from controller.tunings import Tuning
 from fmu.plant import QuadrotorPlant, open_fleet
+from interfaces.ardupilot import GUIDED_NOGPS
 from interfaces.types import AttitudeTarget
 from sil.experiment.scenario import Scenario
-from sil.simulation.autopilot import GUIDED_NOGPS, LAND, ArduCopterRules
-from sil.simulation.companion import ControllerKind
+from sil.simulation.autopilot import ArduCopterRules
 from sil.simulation.envelope import fleet_out_of_bounds
 from sil.simulation.fleet import Fleet
 from sil.simulation.ground import TOUCHDOWN_SPEED_MAX_M_S, Touchdown
@@ -342,16 +343,15 @@ class WorldCore:
         """A vehicle with rules: update its land detector; in LAND mode, landed, it disarms."""
         if slot.rules is None or slot.crashed:
             return
-        was = slot.rules.landed
         thrust = 0.0 if slot.grounded else float(slot.peaks[0])
-        landed = slot.rules.detect_landing(self._fleet.states[index], thrust, self.period_s)
-        if landed and not was:
+        landing = slot.rules.end_period(self._fleet.states[index], thrust, self.period_s,
+                                        slot.mode, not slot.grounded)
+        if landing.landed:
             result.publications.append(self.event("landed", "land detector", index + 1))
-            if slot.mode == LAND and not slot.grounded:
-                self.set_grounded(index + 1, True)
-                result.auto_disarmed.append(index + 1)
-                result.publications.append(self.event("disarmed", "landed in LAND mode",
-                                                      index + 1))
+        if landing.disarms:
+            self.set_grounded(index + 1, True)
+            result.auto_disarmed.append(index + 1)
+            result.publications.append(self.event("disarmed", "landed in LAND mode", index + 1))
 
     def _accept(
         self, uav: int, slot: _VehicleSlot, payload: bytes, result: WorldStep

@@ -1,6 +1,7 @@
 """What a flight produced, as the logs, summaries and studies read it (do-mpc's ``Data``):
-one controller tick (:class:`CompanionOutput`, :class:`TickDiagnostics`) and a whole flight
-(:class:`FlightResult`).  The loops that produce them know nothing of how they are shown.
+one controller tick (:class:`CompanionOutput`, with the :class:`TickDiagnostics` of the
+controller's contract, :mod:`controller.contract`) and a whole flight (:class:`FlightResult`).
+The loops that produce them know nothing of how they are shown.
 """
 
 from __future__ import annotations
@@ -9,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controller.mpc import MpcSolution
+from controller.contract import TickDiagnostics
 from controller.tunings import Tuning
 from interfaces.types import POSITION, AttitudeTarget
 from sil.experiment.scenario import Scenario
@@ -29,40 +30,6 @@ class CompanionOutput:
     diagnostics: TickDiagnostics
     reference_m: np.ndarray
     consensus_n: np.ndarray
-
-
-@dataclass(frozen=True)
-class TickDiagnostics:
-    """What one controller reports about one tick (empty QP fields for the SMC).
-
-    ``softened`` names the states whose bounds the tick had to soften (the hard QP was
-    infeasible) and ``slack`` says by how much each (m/s for the TS velocities); ``qp_time_s``
-    is the wall time of its QP solves.
-    """
-
-    status: str
-    solved: bool
-    iterations: int
-    active_constraints: int
-    cost: float
-    softened: tuple[str, ...] = ()
-    slack: tuple[float, ...] = ()
-    qp_time_s: float = 0.0
-
-    @classmethod
-    def of(cls, solution: MpcSolution | None,
-           state_names: tuple[str, ...] = ()) -> TickDiagnostics:
-        """From an MPC solution (``None``: a controller without a QP) and the names of its
-        constrained states (:attr:`controller.mpc.IncrementalMpc.soft_state_names`)."""
-        if solution is None:
-            return cls("no qp", True, 0, 0, 0.0)
-        softened = tuple((name, float(eps)) for name, eps in
-                         zip(state_names, solution.slack, strict=False) if eps > 0.0)
-        return cls(
-            solution.status, solution.solved, solution.iterations, len(solution.active),
-            solution.cost, tuple(name for name, _ in softened),
-            tuple(eps for _, eps in softened), solution.qp_time_s,
-        )
 
 
 TARGET_FIELDS = (

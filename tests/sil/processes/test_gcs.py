@@ -21,7 +21,8 @@ from sil_processes import SIL, WORK_DIR
 
 from bridge.frames import enu_to_ned, euler_to_quaternion_ned_frd
 from bridge.frames import ned_euler_from_quaternion as ned_euler
-from bridge.gcs import GUIDED_MODE, Home
+from bridge.gcs import Home
+from interfaces.ardupilot import GUIDED
 from sil.logs.reader import read_log
 from sil.wire.protocol import decode_state
 from sil.wire.transport import free_loopback_port
@@ -100,7 +101,7 @@ def test_every_uav_is_a_guided_armed_quadrotor(gcs_run: tuple[Path, Listener]) -
         assert len(beats) >= DURATION_S - 1
         for beat in beats:
             assert beat.type == mavlink2.MAV_TYPE_QUADROTOR
-            assert beat.custom_mode == GUIDED_MODE
+            assert beat.custom_mode == GUIDED
             assert beat.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
             assert beat.get_srcComponent() == 1
         assert gcs.messages[(uav, "SYS_STATUS")]
