@@ -11,10 +11,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Protocol
 
 import numpy as np
 
 __all__ = [
+    "AttitudeTelemetry",
+    "LocalPositionTelemetry",
     "body_rates_to_euler_rates",
     "enu_to_body_frd",
     "enu_to_ned",
@@ -31,6 +34,7 @@ __all__ = [
     "quaternion_ned_frd_to_euler",
     "rotation_from_euler",
     "rotation_from_quaternion",
+    "state_from_telemetry",
 ]
 
 #: ``v_ned = T_NED_ENU v_enu`` (a symmetric involution).
@@ -220,3 +224,52 @@ def enu_to_body_frd(roll: float, pitch: float, yaw: float, v_enu: Sequence[float
     fy = R[0][1] * a + R[1][1] * b + R[2][1] * c
     fz = R[0][2] * a + R[1][2] * b + R[2][2] * c
     return (fx, -fy, -fz)
+
+
+class AttitudeTelemetry(Protocol):
+    """What is read of MAVLink's ATTITUDE: ZYX Euler angles of the FRD body in NED [rad] and the
+    body angular rates in FRD [rad/s]."""
+
+    roll: float
+    pitch: float
+    yaw: float
+    rollspeed: float
+    pitchspeed: float
+    yawspeed: float
+
+
+class LocalPositionTelemetry(Protocol):
+    """What is read of MAVLink's LOCAL_POSITION_NED: position [m] and velocity [m/s] in the
+    vehicle's local NED frame."""
+
+    x: float
+    y: float
+    z: float
+    vx: float
+    vy: float
+    vz: float
+
+
+def state_from_telemetry(attitude: AttitudeTelemetry, local: LocalPositionTelemetry) -> np.ndarray:
+    """The simulator state (ENU / FLU, :mod:`interfaces.types`) of a vehicle's telemetry.
+
+    Parameters
+    ----------
+    attitude : AttitudeTelemetry
+        ATTITUDE: ``(roll, pitch, yaw)`` of FRD in NED and ``omega_frd``.
+    local : LocalPositionTelemetry
+        LOCAL_POSITION_NED, in the vehicle's local frame.
+
+    Returns
+    -------
+    numpy.ndarray, shape (12,)
+        ``x y z vx vy vz phi theta psi phi_dot theta_dot psi_dot``: position and velocity in ENU
+        (relative to the vehicle's local origin), ZYX Euler angles of FLU in ENU and their rates.
+    """
+    q = quaternion_from_ned_euler(attitude.roll, attitude.pitch, attitude.yaw)
+    phi, theta, psi = quaternion_ned_frd_to_euler(q)
+    omega_flu = frd_to_flu(np.array([attitude.rollspeed, attitude.pitchspeed, attitude.yawspeed]))
+    rates = body_rates_to_euler_rates(phi, theta, omega_flu)
+    position = ned_to_enu(np.array([local.x, local.y, local.z], dtype=float))
+    velocity = ned_to_enu(np.array([local.vx, local.vy, local.vz], dtype=float))
+    return np.array([*position, *velocity, phi, theta, psi, *rates], dtype=float)

@@ -25,15 +25,10 @@ def run_command(argv: Sequence[str]) -> int:
     from fmu.plant import PlantError
     from sil.cli.fly import cmd_fly, cmd_pilot, cmd_sitl
     from sil.cli.logs import cmd_compare, cmd_info, cmd_plot, cmd_replay
-    from sil.cli.run import (
-        cmd_controller,
-        cmd_gcs,
-        cmd_record,
-        cmd_run,
-        cmd_world,
-    )
+    from sil.cli.run import cmd_controller, cmd_gcs, cmd_record, cmd_run, cmd_world
     from sil.cli.tools import cmd_analyze, cmd_bench, cmd_fmu, cmd_tuning_map
     from sil.experiment.scenario import ScenarioError
+    from sil.processes.run_input import RunInputError
 
     handlers = {
         "fmu": cmd_fmu, "analyze": cmd_analyze, "run": cmd_run, "bench": cmd_bench,
@@ -44,6 +39,6 @@ def run_command(argv: Sequence[str]) -> int:
     }
     try:
         return handlers[args.command](args)
-    except (UsageError, ScenarioError, FmuBuildError, PlantError) as exc:
+    except (UsageError, RunInputError, ScenarioError, FmuBuildError, PlantError) as exc:
         print(f"{command_name(args)}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -1,25 +1,23 @@
-"""What every ``sil`` command shares: the usage error, argument types, path checks, the summary."""
+"""What every ``sil`` command shares: the usage error, argument types, path checks."""
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import os
 from collections.abc import Iterator
 from pathlib import Path
 
 __all__ = [
-    "EXIT_PROCESS_DIED",
     "EXIT_USAGE",
     "UsageError",
     "check_config",
     "check_log_path",
+    "default_log_path",
     "earth_point",
     "ensure_plant",
     "positive_float",
     "positive_int",
-    "print_summary",
     "run_id",
     "uav_count",
     "working",
@@ -27,9 +25,6 @@ __all__ = [
 
 #: Exit status of every user error (bad option, bad value, unreadable file, busy port ...).
 EXIT_USAGE = 2
-#: Exit status of ``sil run`` when a process of the run died (the world or the recorder killed,
-#: the recorder failing); the line before the summary says which and how.
-EXIT_PROCESS_DIED = 3
 
 
 class UsageError(Exception):
@@ -90,6 +85,11 @@ def run_id(text: str) -> str:
     return text
 
 
+def default_log_path(given: Path | None, run: str) -> Path:
+    """The log a command writes: ``--log`` when ``given``, else ``logs/<run id>.mcap``."""
+    return given if given is not None else Path("logs") / f"{run}.mcap"
+
+
 def check_log_path(path: Path, force: bool = False) -> None:
     """Fail early, with the reason, when the log ``path`` cannot be written, or exists and
     ``force`` (``--force``) was not given; creates nothing but its directory."""
@@ -138,60 +138,3 @@ def ensure_plant(command: str) -> Path:
     with working(command, f"building the plant FMU (first use; cached under {cache_root()}, "
                           "FORMATION_SIL_CACHE moves it)"):
         return ensure_fmu()
-
-
-def print_summary(log_path: Path, as_json: bool) -> int:
-    """Print a flight's summary from its log; 0 when the flight completed without a crash,
-    else 1."""
-    from sil.logs.reader import read_log
-    from sil.logs.report import (
-        add_timeliness,
-        flight_metrics,
-        make_console,
-        print_flight_summary,
-        print_phases,
-    )
-    from sil.logs.summary import command_timeliness, flight_from_contents, phase_outcomes
-    from sil.simulation.timeliness import OVERRUN_TOTALS, TOTALS
-    from sil.wire.results import PHASES
-
-    log = read_log(log_path)
-    result, events = flight_from_contents(log)
-    phases = phase_outcomes(log)
-    timeliness = command_timeliness(log)
-    notes = result.scenario.flight_notes(result.n_uavs)
-    if as_json:
-        print(json.dumps({
-            "completed": result.completed,
-            "notes": notes,
-            "stop_reason": result.stop_reason,
-            "crashed": {str(uav): why for uav, why in sorted(result.crashed.items())},
-            "log": str(log_path),
-            "events": events,
-            "phases": {str(uav): outcome for uav, outcome in phases.items()},
-            "uavs": add_timeliness(flight_metrics(result), timeliness),
-            "world_overruns": (None if timeliness is None or timeliness.world is None
-                               else timeliness.world.as_dict()),
-        }))
-    else:
-        console = make_console()
-        shown_apart = ("end", "phase", TOTALS, OVERRUN_TOTALS)  # the tables show them
-        for event in events:
-            if not any(f"  {kind}  " in event for kind in shown_apart):
-                console.print(f"event: {event}")
-        for note in notes:
-            console.print(f"note: {note}")
-        if phases:
-            print_phases(console, phases, PHASES)
-        print_flight_summary(result, console, timeliness)
-        console.print(f"log: {log_path}")
-        if result.tuning.name == "paper" and result.controller in ("impc", "rmpc"):
-            console.print(PAPER_TUNING_NOTE)
-    return 0 if result.completed and not result.crashed else 1
-
-
-#: The last line of a run with the paper's printed tuning.
-PAPER_TUNING_NOTE = ("note: the paper's printed tuning (T_R = T_T = 0.05 s, Nc = 1, R_bar = 0.01) "
-                     "is expected to oscillate or diverge on this cascade: a 20 Hz attitude loop "
-                     "cannot follow the nearly deadbeat TS it asks for; see docs/reproduction.md, "
-                     "'The printed tuning'")

@@ -15,7 +15,6 @@ import math
 import re
 import signal
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -23,8 +22,8 @@ from typing import Any
 from sil.cli.common import (
     UsageError,
     check_log_path,
+    default_log_path,
     positive_float,
-    print_summary,
     run_id,
     uav_count,
 )
@@ -161,6 +160,7 @@ def _pilot_options(args: argparse.Namespace) -> Any:
 def cmd_fly(args: argparse.Namespace) -> int:
     """``sil fly``."""
     from bridge.mavlink_link import LinkError, parse_endpoint
+    from sil.logs.run_summary import print_summary
     from sil.mavlink.fly import fly_formation
     from sil.wire.transport import TransportError
 
@@ -175,7 +175,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
         raise UsageError("--hover-throttle applies to thrust semantics, not --thrust-mode "
                          "climb-rate")
     spec = _fly_spec(args)
-    log_path = args.log if args.log is not None else Path("logs") / f"{spec.run_id}.mcap"
+    log_path = default_log_path(args.log, spec.run_id)
     check_log_path(log_path, args.force)
     try:
         outcome = fly_formation(spec, args.autopilot, log_path, ["sil", *sys.argv[1:]],
@@ -193,6 +193,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
 def cmd_pilot(args: argparse.Namespace) -> int:
     """``sil pilot``: one UAV's flight (started by ``sil fly``); 0 when every phase succeeded."""
     from sil.mavlink.pilot import Pilot
+    from sil.processes.stop_signals import StopRequest, request_stop_on
     from sil.wire.runspec import RunSpec
     from sil.wire.transport import Keys, TransportError, open_session
 
@@ -200,9 +201,8 @@ def cmd_pilot(args: argparse.Namespace) -> int:
         session = open_session("client", connect=[args.connect])
     except TransportError as exc:
         raise UsageError(str(exc)) from None
-    stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stop = StopRequest()
+    request_stop_on(stop)  # for the rest of the process: the pilot lands and disarms
     pilot = None
     try:
         replies = [r.ok for r in session.get(f"{Keys(args.run).root}/info", timeout=10.0)
@@ -232,6 +232,7 @@ def cmd_sitl(args: argparse.Namespace) -> int:
         json_model,
     )
     from sil.processes.json_physics import json_port
+    from sil.processes.stop_signals import StopRequest, request_stop_on
 
     try:
         reference = [float(v) for v in args.home.split(",")]
@@ -243,8 +244,8 @@ def cmd_sitl(args: argparse.Namespace) -> int:
     starts = load_case(args.case).initial_positions(args.uavs)
     homes = [home_at(reference, *(p[:2] if args.spread == "start" else (0.0, 0.0)))
              for p in starts]
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    stop = StopRequest()
+    request_stop_on(stop, (signal.SIGTERM,))  # Ctrl-C stays a KeyboardInterrupt
     try:
         binary = find_arducopter(args.binary)
         model, defaults, extra = args.model, None, []

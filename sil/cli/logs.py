@@ -9,9 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import sys
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -122,7 +120,10 @@ def _verify(log: LogContents) -> int:
 
 
 def _replay(log: LogContents, args: argparse.Namespace) -> int:
+    from sil.cli.run import gcs_options
+    from sil.processes.gcs_follower import open_gcs_bridge
     from sil.processes.replay import Replayer
+    from sil.processes.stop_signals import StopRequest, request_stop_on, restore_handlers
     from sil.wire.transport import TransportError, open_session
 
     try:
@@ -136,17 +137,15 @@ def _replay(log: LogContents, args: argparse.Namespace) -> int:
             where = f"listening on {listen}"
     except TransportError as exc:
         _usage(str(exc))
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set())
-                for sig in (signal.SIGINT, signal.SIGTERM)}
+    stop = StopRequest()
+    previous = request_stop_on(stop)
     try:
         replayer = Replayer(log, session, args.run_id, args.topics,
                             None if args.fast else args.speed)
         print(f"sil replay: {log.path} as run {replayer.spec.run_id}, {where}", file=sys.stderr,
               flush=True)
-        from sil.cli.run import open_gcs_bridge
-
-        gcs = open_gcs_bridge(args, replayer.spec)
+        options = gcs_options(args)
+        gcs = None if options is None else open_gcs_bridge(options, replayer.spec)
         if gcs is None and not replayer.wait_for_subscriber(args.wait, stop) \
                 and not stop.is_set():
             print(f"sil replay: no subscriber within {args.wait:g} s; playing anyway",
@@ -158,8 +157,7 @@ def _replay(log: LogContents, args: argparse.Namespace) -> int:
             if gcs is not None:
                 gcs.close()
     finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        restore_handlers(previous)
         session.close()
     state = "interrupted" if stats.interrupted else "done"
     print(f"sil replay: {state}: {stats.messages} messages in {stats.bundles} bundles over "

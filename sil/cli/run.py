@@ -1,30 +1,36 @@
-"""The ``sil run``, ``sil world``, ``sil controller`` and ``sil record`` commands."""
+"""The ``sil run``, ``sil world``, ``sil controller``, ``sil record`` and ``sil gcs`` commands.
+
+Each checks its input, then calls one function of :mod:`sil.processes` (:mod:`~sil.processes.runs`,
+:mod:`~sil.processes.gcs_follower`, a process's node) that does the rest.
+"""
 
 from __future__ import annotations
 
 import argparse
 import math
-import signal
 import sys
-import threading
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from controller.qp_problem import SOLVER_NAMES
+from controller.registry import CONTROLLER_KINDS
 from sil.cli.common import (
-    EXIT_PROCESS_DIED,
     UsageError,
     check_config,
     check_log_path,
+    default_log_path,
     earth_point,
     ensure_plant,
     positive_float,
-    print_summary,
     uav_count,
 )
 from sil.experiment.scenario import ScenarioError
 from sil.experiment.scenario_files import available_cases
 from sil.simulation.envelope import check_start
 from sil.wire.runspec import RunSpec
+
+if TYPE_CHECKING:
+    from sil.processes.gcs_follower import GcsOptions
 
 __all__ = [
     "add_gcs_arguments",
@@ -35,6 +41,7 @@ __all__ = [
     "cmd_record",
     "cmd_run",
     "cmd_world",
+    "gcs_options",
 ]
 
 
@@ -69,7 +76,7 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, default_case: int) -
 
 def add_controller_arguments(parser: argparse.ArgumentParser) -> None:
     """``--controller``, ``--tuning`` and ``--solver``."""
-    parser.add_argument("--controller", choices=("impc", "rmpc", "smc"), default="impc",
+    parser.add_argument("--controller", choices=CONTROLLER_KINDS, default="impc",
                         help="formation controller (default: %(default)s)")
     parser.add_argument("--tuning", choices=("default", "paper"), default="default",
                         help="controller tuning (default: %(default)s)")
@@ -131,29 +138,20 @@ def add_gcs_arguments(parser: argparse.ArgumentParser, required: bool = False) -
                              "and metres (default: %(default)s, PX4 SITL's home)")
 
 
-def open_gcs_bridge(args: argparse.Namespace, spec: RunSpec):
-    """The :class:`sil.processes.gcs_bridge.GcsBridge` of ``--gcs`` (``None`` without it)."""
+def gcs_options(args: argparse.Namespace) -> GcsOptions | None:
+    """The ground-station stream of ``--gcs``, ``--gcs-rate`` and ``--home`` (``None`` without
+    ``--gcs``)."""
     if not getattr(args, "gcs", None):
         return None
-    from bridge.gcs import GcsError, GcsTelemetry, Home
-    from sil.processes.gcs_bridge import GcsBridge
+    from sil.processes.gcs_follower import GcsOptions
 
-    try:
-        telemetry = GcsTelemetry(args.gcs, spec.n_uavs, spec.tuning_object().translational_period_s,
-                                 args.gcs_rate, Home.parse(args.home))
-    except GcsError as exc:
-        raise UsageError(str(exc)) from None
-    return GcsBridge(telemetry, spec.n_uavs)
-
-
-def _gcs_args(args: argparse.Namespace) -> list[str]:
-    out = [item for endpoint in args.gcs for item in ("--gcs", endpoint)]
-    return [*out, "--gcs-rate", repr(args.gcs_rate), "--home", args.home] if out else []
+    return GcsOptions(tuple(args.gcs), args.gcs_rate, args.home)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
     """``sil run``: distributed by default, ``--inprocess`` for the one-process reference."""
     from sil.logs.metadata import run_metadata
+    from sil.processes.runs import RunOptions, run_distributed, run_inprocess
 
     check_config(args.zenoh_config)
     if args.vehicle_links is not None:
@@ -163,119 +161,38 @@ def cmd_run(args: argparse.Namespace) -> int:
         args.realtime = args.realtime or 1.0  # flown from outside: on the wall clock
         args.duration = args.duration or math.inf  # until --duration or Ctrl-C
     spec = build_spec(args, args.run_id)
-    log_path = args.log if args.log is not None else Path("logs") / f"{spec.run_id}.mcap"
+    log_path = default_log_path(args.log, spec.run_id)
     check_log_path(log_path, args.force)
     if args.listen is not None and not args.listen.startswith(("tcp/", "tls/", "quic/")):
         raise UsageError(f"--listen takes a Zenoh endpoint such as tcp/127.0.0.1:7447, "
                          f"got {args.listen!r}")
+    if args.inprocess and spec.realtime_factor is not None:
+        raise UsageError("--realtime needs the distributed run (drop --inprocess)")
     ensure_plant("sil run")
     metadata = run_metadata(["sil", *sys.argv[1:]] if args.argv is None else args.argv)
-    if args.inprocess:
-        return _run_inprocess(spec, log_path, metadata, args)
-    return _run_distributed(spec, log_path, metadata, args)
-
-
-def _run_inprocess(spec: RunSpec, log_path: Path, metadata: dict, args: argparse.Namespace) -> int:
-    from sil.logs.recording import RecordingError
-    from sil.processes.recorder_node import open_run_log
-    from sil.simulation.closed_loop import fly_in_process
-
-    if spec.realtime_factor is not None:
-        raise UsageError("--realtime needs the distributed run (drop --inprocess)")
-    gcs = open_gcs_bridge(args, spec)
-    try:
-        log = open_run_log(log_path, spec, metadata)
-    except RecordingError as exc:  # no room to start it (nothing is left behind)
-        if gcs is not None:
-            gcs.close()
-        raise UsageError(str(exc)) from None
-    # Ctrl-C and SIGTERM stop the flight between two ticks, never in the middle of a log write
-    # (that would leave the MCAP writer half-way through a record, and the file unreadable).
-    stop = threading.Event()
-    previous = {sig: signal.signal(sig, lambda *_: stop.set())
-                for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        def sink(tick: int, publications: list) -> None:
-            if stop.is_set():
-                raise KeyboardInterrupt
-            for pub in publications:
-                log.add(tick, pub.topic, pub.payload)
-            log.flush_before(tick + 1)
-            if gcs is not None:
-                gcs.feed((pub.topic, tick, pub.payload) for pub in publications)
-
-        fly_in_process(
-            spec.scenario(), spec.tuning_object(), spec.n_uavs, spec.controller,  # type: ignore[arg-type]
-            spec.solver, duration_s=spec.duration_s, sink=sink,  # type: ignore[arg-type]
-            command_timeout_s=args.command_timeout, fail_fast=args.fail_fast,
-        )
-    except RecordingError as exc:  # the disk full: the log ended complete where it filled
-        print(f"sil run: error: {exc}; the flight stopped there", file=sys.stderr)
-        return EXIT_PROCESS_DIED
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        log.close()
-        if gcs is not None:
-            gcs.close()
-    return print_summary(log_path, args.json)
-
-
-def _run_distributed(
-    spec: RunSpec, log_path: Path, metadata: dict, args: argparse.Namespace
-) -> int:
-    from sil.processes.supervisor import DistributedRun, RunStartError
-    from sil.wire.transport import free_loopback_port
-
-    if args.gcs:
-        open_gcs_bridge(args, spec).close()  # bad endpoints fail here, before anything starts
-    run = DistributedRun(
-        spec=spec, log_path=log_path,
-        listen=args.listen or f"tcp/127.0.0.1:{free_loopback_port()}",
-        command_line=metadata["run"]["command_line"],
-        scenario_args=(["--scenario", spec.scenario_source] if args.scenario
-                       else ["--case", str(args.case)]),
-        command_timeout_s=args.command_timeout, tick_timeout_s=args.tick_timeout,
-        fail_fast=args.fail_fast, zenoh_config=args.zenoh_config, gcs_args=_gcs_args(args),
+    options = RunOptions(
+        as_json=args.json, command_timeout_s=args.command_timeout,
+        tick_timeout_s=args.tick_timeout, fail_fast=args.fail_fast, gcs=gcs_options(args),
+        listen=args.listen, zenoh_config=args.zenoh_config,
+        scenario_args=(("--scenario", spec.scenario_source) if args.scenario
+                       else ("--case", str(args.case))),
         vehicle_links=args.vehicle_links,
     )
-    try:
-        status, interrupted, died = run.fly()
-    except RunStartError as exc:
-        raise UsageError(str(exc)) from None
-    for line in died:
-        print(f"sil run: {line}", file=sys.stderr)
-    if status == 2 and not died:
-        return 2
-    if interrupted and not log_path.exists():
-        print("sil run: interrupted before the recorder opened the log: no log written",
-              file=sys.stderr)
-        return 130
-    if died and not log_path.exists():
-        return EXIT_PROCESS_DIED
-    try:
-        code = print_summary(log_path, args.json)
-    except Exception as exc:  # a log that cannot be read is reported, not raised
-        print(f"sil run: error: cannot read the log {log_path}: {exc}", file=sys.stderr)
-        return EXIT_PROCESS_DIED if died else 1
-    if died:
-        return EXIT_PROCESS_DIED
-    return 130 if interrupted else (status if status else code)
+    fly = run_inprocess if args.inprocess else run_distributed
+    return fly(spec, log_path, metadata, options)
 
 
 def cmd_world(args: argparse.Namespace) -> int:
-    """``sil world``: serve a run as its hub."""
-    from bridge.mavlink_link import LinkError
-    from sil.processes.stop_signals import install_stop_handlers
-    from sil.processes.world import WorldOptions, WorldServer
-    from sil.wire.transport import TransportError
+    """``sil world``: serve a run as its hub (or, ``--autopilot-physics``, SITL's physics)."""
+    from sil.processes.runs import serve_world
+    from sil.processes.world import WorldOptions
 
     check_config(args.zenoh_config)
     if args.autopilot_physics is not None:
-        from sil.cli.physics import serve_autopilot_physics
+        from sil.cli.physics import cmd_world_physics
 
         duration, args.duration = args.duration, None  # physics seconds, not the scenario's
-        return serve_autopilot_physics(args, build_spec(args, args.run_id), duration)
+        return cmd_world_physics(args, build_spec(args, args.run_id), duration)
     if args.mavlink is not None:
         _check_vehicle_base(args.mavlink)
         # Vehicles flown from outside run on the wall clock, until --duration or Ctrl-C.
@@ -283,31 +200,13 @@ def cmd_world(args: argparse.Namespace) -> int:
         args.duration = args.duration or math.inf
     spec = build_spec(args, args.run_id)
     ensure_plant("sil world")
-    options = WorldOptions(
+    return serve_world(spec, WorldOptions(
         listen=(args.listen,), zenoh_config=args.zenoh_config,
         command_timeout_s=args.command_timeout, tick_timeout_s=args.tick_timeout,
         startup_timeout_s=args.startup_timeout, fail_fast=args.fail_fast,
         wait_for_recorder=not args.no_recorder, wait_for=tuple(args.wait_for),
         mavlink=args.mavlink,
-    )
-    server = WorldServer(spec, options)
-    install_stop_handlers(server)
-
-    def ready() -> None:
-        print(f"ready {args.listen} {spec.run_id}", flush=True)
-        print(f"sil world: run {spec.run_id} listening on {args.listen}", file=sys.stderr,
-              flush=True)
-        if args.mavlink:
-            from bridge.vehicle_links import vehicle_endpoint
-
-            for uav in range(1, spec.n_uavs + 1):
-                print(f"sil world: UAV {uav} is a MAVLink vehicle on "
-                      f"{vehicle_endpoint(args.mavlink, uav)}", file=sys.stderr, flush=True)
-
-    try:
-        return server.serve(ready)
-    except (TransportError, LinkError) as exc:
-        raise UsageError(str(exc)) from None
+    ))
 
 
 def _check_vehicle_base(base: str) -> None:
@@ -358,52 +257,11 @@ def cmd_record(args: argparse.Namespace) -> int:
     return status
 
 
-
-
 def cmd_gcs(args: argparse.Namespace) -> int:
     """``sil gcs``: follow a run and stream it to ground stations until the world is gone."""
-    import zenoh
-
-    from sil.wire.authentication import claim_observer_role
-    from sil.wire.runspec import RunSpec
-    from sil.wire.transport import Keys, TransportError, open_session
+    from sil.processes.gcs_follower import follow_run
 
     check_config(args.zenoh_config)
-    try:
-        session = open_session("client", connect=[args.connect], config_file=args.zenoh_config)
-    except TransportError as exc:
-        raise UsageError(str(exc)) from None
-    keys = Keys(args.run)
-    try:
-        replies = [r.ok for r in session.get(f"{keys.root}/info", timeout=10.0) if r.ok]
-        if not replies:
-            raise UsageError(f"run {args.run} not found at {args.connect}")
-        spec = RunSpec.from_json(bytes(replies[0].payload))
-        try:
-            grant = claim_observer_role(session, keys, "observer/gcs")
-        except RuntimeError as exc:
-            raise UsageError(str(exc)) from None
-        bridge = open_gcs_bridge(args, spec)
-        gone = threading.Event()
-
-        def on_world(sample: zenoh.Sample) -> None:
-            if sample.kind == zenoh.SampleKind.DELETE:
-                gone.set()
-
-        watch = session.liveliness().declare_subscriber(keys.alive("world"), on_world,
-                                                         history=True)
-        bridge.subscribe(session, keys, grant)
-        token = session.liveliness().declare_token(keys.alive("gcs"))
-        signal.signal(signal.SIGTERM, lambda *_: gone.set())
-        try:
-            while not gone.wait(0.5):
-                pass
-        except KeyboardInterrupt:
-            pass
-        finally:
-            token.undeclare()
-            watch.undeclare()
-            bridge.close()
-    finally:
-        session.close()
-    return 0
+    gcs = gcs_options(args)
+    assert gcs is not None  # --gcs is required
+    return follow_run(args.connect, args.run, gcs, args.zenoh_config)

@@ -6,12 +6,13 @@ from pathlib import Path
 
 import numpy as np
 
+from controller.contract import TickDiagnostics
 from sil.logs.reader import LogContents, LogError, decode, read_log
 from sil.logs.recording import METADATA_NAME
 from sil.simulation.timeliness import RunTimeliness, run_timeliness
 from sil.wire.messages import RunEvent
 from sil.wire.protocol import decode_state
-from sil.wire.results import TARGET_FIELDS, FlightResult, TickDiagnostics
+from sil.wire.results import TARGET_FIELDS, FlightResult
 from sil.wire.runspec import RunSpec
 
 __all__ = ["command_timeliness", "flight_from_contents", "flight_from_log", "phase_outcomes"]

@@ -26,6 +26,7 @@ from typing import Any
 from sil.logs.metadata import run_metadata
 from sil.processes.launcher import ChildProcess, Launcher
 from sil.processes.recorder_node import open_run_log
+from sil.processes.stop_signals import StopRequest, request_stop_on, restore_handlers
 from sil.wire.messages import RunEvent
 from sil.wire.protocol import event_payload, split_bundle
 from sil.wire.runspec import RunSpec
@@ -199,19 +200,15 @@ def fly_formation(
 
     # Ctrl-C and SIGTERM are counted, not raised: an exception in the middle of a log write would
     # leave the MCAP writer half-way through a record, and the file unreadable.
-    signals = [0]
-
-    def on_signal(signum: int, frame: object) -> None:
-        signals[0] += 1
-
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    signals = StopRequest()
+    previous = request_stop_on(signals)
     try:
-        while any(p.alive for p in pilots) and not signals[0]:
+        while any(p.alive for p in pilots) and not signals.count:
             drain(0.2)
-        if signals[0]:
+        if signals.count:
             hub.outcome.interrupted = True
             launcher.signal_all(signal.SIGINT)  # every pilot lands and disarms
-            while any(p.alive for p in pilots) and signals[0] < 2:  # a second one: stop logging
+            while any(p.alive for p in pilots) and signals.count < 2:  # a second: stop logging
                 drain(0.2)
             _wait_all(launcher, pilots, 60.0)
         else:
@@ -232,8 +229,7 @@ def fly_formation(
         for handle in [*handles, go, abort]:
             handle.undeclare()
         session.close()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        restore_handlers(previous)
     return hub.outcome
 
 

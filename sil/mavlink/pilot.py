@@ -25,10 +25,11 @@ failed):
     the phase (no fallback start).  Every pilot holds its start point until ``sil fly`` says
     "go" (every one is ready) or "abort" (one failed);
 ``scenario``
-    the scenario, its state from the telemetry, its neighbours' from their pilots over Zenoh
-    (a neighbour not heard for a second is taken as in formation: one vehicle's fault does not
-    pull the others); it fails when the tracking RMS exceeds ``tracking_bound_m``, and is cut
-    short (then landed) when the error stays above three times that for two seconds;
+    the scenario, its state from the telemetry (:func:`bridge.frames.state_from_telemetry`), its
+    neighbours' from their pilots over Zenoh (a neighbour not heard for a second is taken as in
+    formation: one vehicle's fault does not pull the others; :mod:`sil.mavlink.neighbours`); it
+    fails when the tracking RMS exceeds ``tracking_bound_m``, and is cut short (then landed)
+    when the error stays above three times that for two seconds;
 ``landing``
     a vertical descent at a bounded speed (at most the scenario's speed limit) to a flare height,
     then the autopilot's own landing (ArduCopter LAND; PX4 MAV_CMD_NAV_LAND), whose land
@@ -57,14 +58,10 @@ import numpy as np
 import zenoh
 from pymavlink.dialects.v20 import common as mavlink2
 
-from bridge.frames import (
-    body_rates_to_euler_rates,
-    frd_to_flu,
-    ned_to_enu,
-    quaternion_from_ned_euler,
-    quaternion_ned_frd_to_euler,
-)
+from bridge.frames import state_from_telemetry
 from controller.trajectory import PiecewiseLinear, Trajectory
+from interfaces.ardupilot import GUIDED_NOGPS as _GUIDED_NOGPS
+from interfaces.ardupilot import LAND as _LAND
 from interfaces.types import AttitudeTarget
 from sil.experiment.scenario import Scenario
 from sil.mavlink.autopilot_settings import (
@@ -77,16 +74,16 @@ from sil.mavlink.autopilot_settings import (
 )
 from sil.mavlink.common_frame import FrameError, ScenarioFrame
 from sil.mavlink.flight_plan import FlightPath, landing_path, takeoff_path
+from sil.mavlink.neighbours import Neighbours
 from sil.mavlink.vehicle_client import VehicleClient, VehicleError
 from sil.simulation.controller_core import ControllerCore
-from sil.wire.messages import MavlinkFrame, VehicleState, message_class
-from sil.wire.protocol import bundle_payload, event_payload, split_bundle, state_payload
+from sil.wire.messages import MavlinkFrame, message_class
+from sil.wire.protocol import event_payload, state_payload
 from sil.wire.runspec import RunSpec
 from sil.wire.transport import Keys
 
-__all__ = ["PhaseError", "Pilot", "PilotOptions", "state_from_telemetry"]
+__all__ = ["PhaseError", "Pilot", "PilotOptions"]
 
-_GUIDED_NOGPS, _LAND = 20, 9
 _PX4_OFFBOARD = 6  # main mode, PX4 custom mode encoding
 _SPOOL_S = 2.5  # ArduCopter: motors start 2 s after arming, then spool up
 _SAFE_HEIGHT_M = 2.0
@@ -97,7 +94,6 @@ _FLARE_HEIGHT_M, _DESCENT_M_S = 0.5, 0.5
 _LAND_TIMEOUT_S = 40.0  # vehicle time, from LAND to disarmed
 _DISARM_TRIES = 10
 _LINK_GIVE_UP_S = 10.0
-_NEIGHBOUR_STALE_S = 1.0
 _ABORT_FACTOR, _ABORT_AFTER_S = 3.0, 2.0
 
 
@@ -141,18 +137,6 @@ class PilotOptions:
     body_rates: str = "auto"
 
 
-def state_from_telemetry(attitude: Any, local: Any) -> np.ndarray:
-    """The simulator state (ENU / FLU, :mod:`interfaces.types`) from ATTITUDE and
-    LOCAL_POSITION_NED (in the vehicle's local frame)."""
-    q = quaternion_from_ned_euler(attitude.roll, attitude.pitch, attitude.yaw)
-    phi, theta, psi = quaternion_ned_frd_to_euler(q)
-    omega_flu = frd_to_flu(np.array([attitude.rollspeed, attitude.pitchspeed, attitude.yawspeed]))
-    rates = body_rates_to_euler_rates(phi, theta, omega_flu)
-    position = ned_to_enu(np.array([local.x, local.y, local.z], dtype=float))
-    velocity = ned_to_enu(np.array([local.vx, local.vy, local.vz], dtype=float))
-    return np.array([*position, *velocity, phi, theta, psi, *rates], dtype=float)
-
-
 def _following(scenario: Scenario, own_path: Trajectory, offset: np.ndarray) -> Scenario:
     """The scenario whose leader reference puts this UAV on ``own_path`` (its formation offset
     taken off)."""
@@ -186,7 +170,9 @@ class Pilot:
         self.period_s = self.tuning.translational_period_s
         self.keys = Keys(spec.run_id)
         self.session = session
-        self.publisher = session.declare_publisher(self.keys.controller(uav))
+        graph = self.scenario.formation(spec.n_uavs)
+        self._offsets = [graph.reference_offset(j) for j in range(spec.n_uavs)]
+        self.neighbours = Neighbours(uav, session, self.keys, self._offsets)
         self.events: list[str] = []
         self.outcomes: dict[str, str] = {}
         self.vehicle = VehicleClient(uav, endpoint, lambda kind, text: self._event(kind, text))
@@ -195,15 +181,10 @@ class Pilot:
         self.frame: ScenarioFrame | None = None
         self._frame_offset = np.zeros(3)
         self._ground_z = 0.0
-        graph = self.scenario.formation(spec.n_uavs)
-        self._offsets = [graph.reference_offset(j) for j in range(spec.n_uavs)]
-        self._neighbours: dict[int, tuple[np.ndarray, float]] = {}
-        self._lock = threading.Lock()
         self._go, self._abort = threading.Event(), threading.Event()
         self._go_tick = 0
         self._tick = 0  # the log's tick of the last sample flown
         self._handles: list[Any] = [
-            session.declare_subscriber(self.keys.all_controllers, self._on_bundle),
             session.declare_subscriber(f"{self.keys.root}/go", self._on_go),
             session.declare_subscriber(f"{self.keys.root}/abort", lambda _: self._abort.set()),
         ]
@@ -220,27 +201,11 @@ class Pilot:
             return
         self._go.set()
 
-    def _on_bundle(self, sample: zenoh.Sample) -> None:
-        try:
-            parts = split_bundle(bytes(sample.payload))
-        except Exception:  # not a bundle: ignored
-            return
-        for topic, _, payload in parts:
-            if topic.endswith("/state"):
-                try:
-                    message = VehicleState.FromString(payload)
-                except Exception:
-                    continue
-                position = np.array([message.x, message.y, message.z])
-                if message.uav != self.uav and np.all(np.isfinite(position)):
-                    with self._lock:
-                        self._neighbours[int(message.uav)] = (position, time.monotonic())
-
     def _event(self, kind: str, text: str, tick: int | None = None) -> None:
         self.events.append(f"{kind}: {text}")
         tick = self._tick if tick is None else tick
         payload = event_payload(tick * self.period_s, kind, text, self.uav)
-        self.publisher.put(bundle_payload([("event", tick, payload)]))
+        self.neighbours.publish([("event", tick, payload)])
 
     def _outcome(self, phase: str, ok: bool, detail: str) -> None:
         self.outcomes[phase] = ("ok" if ok else "failed") + (f": {detail}" if detail else "")
@@ -378,24 +343,6 @@ class Pilot:
                                                                  self.period_s)
         return core
 
-    def _neighbour_states(self, core: ControllerCore, state: np.ndarray,
-                          in_formation: bool) -> dict[int, np.ndarray]:
-        """The states the core reads: our own, and each neighbour's position as last heard —
-        or, in take-off and landing (``in_formation``) and for a neighbour not heard for a
-        second, where the formation puts it relative to us (no consensus force)."""
-        now = time.monotonic()
-        with self._lock:
-            heard = dict(self._neighbours)
-        own = self._offsets[self.uav - 1]
-        states = {}
-        for j in core.sources:
-            position = state[:3] - own + self._offsets[j - 1]
-            if not in_formation and j in heard and now - heard[j][1] < _NEIGHBOUR_STALE_S:
-                position = heard[j][0]
-            states[j] = np.concatenate([position, np.zeros(9)])
-        states[self.uav] = state
-        return states
-
     def _fly(self, core: ControllerCore | None, tick_offset: int,
              until: Callable[[int, np.ndarray], bool], *, ticks: int | None = None,
              idle_s: float = 0.0, in_formation: bool = True, stoppable: bool = True) -> int:
@@ -443,12 +390,12 @@ class Pilot:
                 frame = core.link.attitude_target(tick, tick * self.period_s, level)
                 self.stream.write(bytes(MavlinkFrame.FromString(frame).frame))
             else:
-                states = self._neighbour_states(core, state, in_formation)
+                states = self.neighbours.states(core.sources, state, in_formation)
                 publications = core.on_tick(k, states)
                 self.stream.write(bytes(MavlinkFrame.FromString(publications[-1].payload).frame))
                 parts += [(pub.topic, tick, _retick(pub.topic, pub.payload, tick))
                           for pub in publications]
-            self.publisher.put(bundle_payload(parts))
+            self.neighbours.publish(parts)
             k_last = k
             if until(k, state) or (stoppable and self.stop.is_set()):
                 return k + 1
@@ -648,7 +595,7 @@ class Pilot:
         self.vehicle.close()
         for handle in self._handles:
             handle.undeclare()
-        self.publisher.undeclare()
+        self.neighbours.close()
 
 
 def _retick(topic: str, payload: bytes, tick: int) -> bytes:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from sil.processes.exit_status import EXIT_LOG_FAILED
 from sil.processes.launcher import Launcher, LaunchError
+from sil.processes.stop_signals import StopRequest, request_stop_on, restore_handlers
 from sil.wire.runspec import RunSpec
 
 __all__ = ["DistributedRun", "RunStartError", "connect_endpoint"]
@@ -118,24 +119,21 @@ class DistributedRun:
         """
         spec, connect = self.spec, connect_endpoint(self.listen)
         config = self._config_args()
-        stop_requested = threading.Event()
+        # Set by Ctrl-C or SIGTERM, not raised: a handler raising while a child is forked raises
+        # in an at-fork callback, where Python prints "Exception ignored" and drops it.  The
+        # waits below see it (Launcher.wait_or_stop) and raise at a safe point.
+        stop_requested = StopRequest()
         launcher = Launcher(stop=stop_requested)
         stop_progress = threading.Event()
         progress: threading.Thread | None = None
         interrupted = False
         died: list[str] = []
 
-        def on_stop(signum: int, frame: object) -> None:
-            # Not raised here: a handler raising while a child is forked raises in an at-fork
-            # callback, where Python prints "Exception ignored" and drops it.  The waits below
-            # see the event (Launcher.wait_or_stop) and raise at a safe point.
-            stop_requested.set()
-
         def checkpoint() -> None:
             if stop_requested.is_set():
                 raise KeyboardInterrupt
 
-        previous = {sig: signal.signal(sig, on_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+        previous = request_stop_on(stop_requested)
         try:
             world = launcher.start("world", self._world_args(), capture_stdout=True, relay=False)
             checkpoint()
@@ -200,8 +198,7 @@ class DistributedRun:
                 # interpreter exits is torn down by a forced unwind, and the process aborts.
                 progress.join(timeout=10.0)
             launcher.stop_all(grace_s=10.0)
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
+            restore_handlers(previous)
         return status, interrupted, died
 
 

@@ -28,10 +28,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from interfaces.ardupilot import GUIDED_NOGPS, LAND
+from interfaces.ardupilot import LAND
 from interfaces.types import AttitudeTarget
 
-__all__ = ["GUIDED_NOGPS", "LAND", "ArduCopterRules", "Landing", "ardupilot_parameters"]
+__all__ = ["ArduCopterRules", "Landing", "ardupilot_parameters"]
 
 _THRUST_IS_THRUST = 8  # GUID_OPTIONS bit 3
 _CLIMB_INTEGRAL_GAIN = 2.0  # 1/s^2: its integral (it winds the thrust down on the ground)

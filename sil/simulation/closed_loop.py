@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from controller.contract import TickDiagnostics
 from controller.qp_problem import SolverName
 from controller.registry import ControllerKind
 from controller.tunings import Tuning
@@ -22,7 +23,7 @@ from interfaces.types import AttitudeTarget
 from sil.experiment.scenario import Scenario
 from sil.simulation.controller_core import ControllerCore
 from sil.simulation.world_core import WorldCore
-from sil.wire.results import TARGET_FIELDS, FlightResult, TickDiagnostics
+from sil.wire.results import TARGET_FIELDS, FlightResult
 from sil.wire.topics import Publication
 
 __all__ = ["LogSink", "fly_in_process"]

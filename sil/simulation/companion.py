@@ -9,14 +9,14 @@ import numpy as np
 
 from controller.contract import TranslationalLaw
 from controller.qp_problem import SolverName
-from controller.registry import CONTROLLER_KINDS, ControllerKind, controller_named
+from controller.registry import ControllerKind, controller_named
 from controller.translational import TranslationalLimits
 from controller.tunings import Tuning
 from interfaces.types import POSITION
 from sil.experiment.scenario import Scenario
 from sil.wire.results import CompanionOutput
 
-__all__ = ["CONTROLLER_KINDS", "Companion", "ControllerKind", "translational_limits"]
+__all__ = ["Companion", "translational_limits"]
 
 
 def translational_limits(scenario: Scenario, tuning: Tuning) -> TranslationalLimits:

@@ -12,10 +12,11 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 
 from controller.qp_problem import SolverName
+from controller.registry import ControllerKind
 from controller.tunings import Tuning
 from interfaces.types import POSITION, AttitudeTarget
 from sil.experiment.scenario import Scenario
-from sil.simulation.companion import Companion, ControllerKind
+from sil.simulation.companion import Companion
 from sil.wire.protocol import (
     CompanionLink,
     diagnostics_payload,

@@ -15,7 +15,7 @@ from controller.tunings import Tuning
 from interfaces.types import POSITION, AttitudeTarget
 from sil.experiment.scenario import Scenario
 
-__all__ = ["PHASES", "TARGET_FIELDS", "CompanionOutput", "FlightResult", "TickDiagnostics"]
+__all__ = ["PHASES", "TARGET_FIELDS", "CompanionOutput", "FlightResult"]
 
 #: The phases a pilot of an external vehicle flies (``sil fly``), in order; each is logged as a
 #: ``phase`` event with its outcome.

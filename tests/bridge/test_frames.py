@@ -88,3 +88,15 @@ def test_mavlink_euler_angles_round_trip_through_the_quaternion() -> None:
     # Simulator level, facing east (psi = 0 in ENU): MAVLink roll 0, pitch 0, yaw +90 degrees.
     q = euler_to_quaternion_ned_frd(0.0, 0.0, 0.0)
     np.testing.assert_allclose(ned_euler_from_quaternion(q), (0.0, 0.0, math.pi / 2), atol=1e-12)
+
+
+def test_state_from_telemetry_inverts_the_vehicle_frames() -> None:
+    from bridge.gcs import Home, state_messages
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        state = np.concatenate([rng.uniform(-5, 5, 6), rng.uniform(-0.6, 0.6, 2),
+                                rng.uniform(-3, 3, 1), rng.uniform(-1, 1, 3)])
+        attitude, _, local, _ = state_messages(0, state, Home())
+        np.testing.assert_allclose(frames.state_from_telemetry(attitude, local), state,
+                                   atol=1e-9)

@@ -1,10 +1,11 @@
 """The pilot's decisions without a vehicle: the autopilot's settings read into thrust semantics,
 take-off and landing paths, one frame for vehicles with different homes, ArduPilot's flat earth,
-and our vehicles' ArduCopter rules."""
+the neighbours' states it flies with, and our vehicles' ArduCopter rules."""
 
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ import pytest
 from bridge.gcs import Home
 from bridge.geodetic import displaced, north_east_offset
 from controller.params import QuadrotorParams
+from interfaces.ardupilot import LAND
 from interfaces.types import AttitudeTarget
 from sil.mavlink.autopilot_settings import (
     SettingsError,
@@ -20,7 +22,10 @@ from sil.mavlink.autopilot_settings import (
 )
 from sil.mavlink.common_frame import FrameError, ScenarioFrame
 from sil.mavlink.flight_plan import landing_path, takeoff_path
-from sil.simulation.autopilot import LAND, ArduCopterRules, ardupilot_parameters
+from sil.mavlink.neighbours import STALE_S, Neighbours
+from sil.simulation.autopilot import ArduCopterRules, ardupilot_parameters
+from sil.wire.protocol import bundle_payload, event_payload, state_payload
+from sil.wire.transport import Keys, free_loopback_port, open_session
 
 VEHICLE = QuadrotorParams()
 ARDUCOPTER = {"GUID_OPTIONS": 8.0, "MOT_THST_HOVER": 0.39, "WPNAV_SPEED_UP": 250.0,
@@ -147,6 +152,47 @@ def test_one_frame_for_vehicles_with_different_homes() -> None:
                     b'"altitude_offset_m": 0}'):
         with pytest.raises(FrameError):
             ScenarioFrame.from_json(hostile)
+
+
+def test_neighbours_are_heard_while_fresh_and_otherwise_in_formation() -> None:
+    offsets = [np.array([0.0, 0.0, 0.0]), np.array([0.0, -2.0, 0.0]), np.array([0.0, -4.0, 0.0])]
+    now = [100.0]
+    session = open_session("peer", listen=[f"tcp/127.0.0.1:{free_loopback_port()}"])
+    keys = Keys("neighbours")
+    own = np.array([1.0, 2.0, 3.0, *np.zeros(9)])
+    first = Neighbours(1, session, keys, offsets, clock=lambda: now[0])
+    second = Neighbours(2, session, keys, offsets)
+    try:
+        # Not heard: where the formation puts it relative to UAV 1 (p_i - d_i + d_j).
+        formation = first.states((1, 2, 3), own, in_formation=False)
+        assert set(formation) == {1, 2, 3} and formation[1] is own
+        np.testing.assert_allclose(formation[2], [1.0, 0.0, 3.0, *np.zeros(9)])
+        np.testing.assert_allclose(formation[3][:3], [1.0, -2.0, 3.0])
+        # UAV 2's bundle over Zenoh: its position, while fresh and outside take-off / landing.
+        heard = np.array([5.0, 6.0, 7.0, *np.ones(9)])
+        second.publish([("event", 4, event_payload(0.2, "ready", "", 2)),
+                        ("uav/2/state", 4, state_payload(4, 0.2, 2, heard, False))])
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and \
+                first.states((1, 2), own, in_formation=False)[2][0] != 5.0:
+            time.sleep(0.01)
+        np.testing.assert_allclose(first.states((1, 2), own, in_formation=False)[2],
+                                   [5.0, 6.0, 7.0, *np.zeros(9)])
+        np.testing.assert_allclose(first.states((1, 2), own, in_formation=True)[2][:3],
+                                   [1.0, 0.0, 3.0])
+        now[0] += STALE_S
+        np.testing.assert_allclose(first.states((1, 2), own, in_formation=False)[2][:3],
+                                   [1.0, 0.0, 3.0])
+        # A non-finite position and garbage are not heard.
+        lost = state_payload(5, 0.25, 3, np.full(12, np.nan), False)
+        first.hear(bundle_payload([("uav/3/state", 5, lost), ("uav/3/state", 5, b"\xff")]))
+        first.hear(b"\xff not a bundle")
+        np.testing.assert_allclose(first.states((1, 3), own, in_formation=False)[3][:3],
+                                   [1.0, -2.0, 3.0])
+    finally:
+        first.close()
+        second.close()
+        session.close()
 
 
 def test_our_vehicles_read_the_thrust_field_as_arducopter_does() -> None:

@@ -18,7 +18,6 @@ from sil_processes import Processes, wait_until
 
 from bridge.mavlink_link import MavlinkStream
 from sil.logs.info import summarize_log
-from sil.mavlink.pilot import state_from_telemetry
 from sil.wire.results import PHASES
 from sil.wire.transport import free_loopback_port
 
@@ -200,17 +199,6 @@ def test_an_idle_client_never_holds_a_vehicle_hostage(procs: Processes) -> None:
     assert world.wait(30) == 130  # type: ignore[attr-defined]
     # Refused: the pilot's attempts in the idle client's first 2 s, then the intruder.
     assert "idle_peer_replaced 1" in world.stderr() and "connection_refused" in world.stderr()
-
-
-def test_state_from_telemetry_inverts_the_vehicle_frames() -> None:
-    from bridge.gcs import Home, state_messages
-
-    rng = np.random.default_rng(3)
-    for _ in range(20):
-        state = np.concatenate([rng.uniform(-5, 5, 6), rng.uniform(-0.6, 0.6, 2),
-                                rng.uniform(-3, 3, 1), rng.uniform(-1, 1, 3)])
-        attitude, _, local, _ = state_messages(0, state, Home())
-        np.testing.assert_allclose(state_from_telemetry(attitude, local), state, atol=1e-9)
 
 
 @pytest.mark.parametrize("n_uavs", [3])
