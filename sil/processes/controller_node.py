@@ -158,7 +158,8 @@ class ControllerNode:
         # Realtime: a state that comes more than a few periods after the last answer may be the
         # head of a backlog (this process was paused); the rest of it is let in before choosing.
         wall_period_s = period / spec.realtime_factor if spec.realtime_factor else None
-        answered_at, settled = time.monotonic(), False
+        answered_at: float | None = None  # no gap before the first answer: nothing to catch up
+        settled = False
         try:
             while True:
                 try:
@@ -179,11 +180,13 @@ class ControllerNode:
                 tick, _, states, _, crashed = decode_state_batch(item)  # type: ignore[arg-type]
                 if tick < next_tick or states.shape[0] != spec.n_uavs:
                     continue  # a tick already answered, or not a batch of this run
-                settle_s = 0.0
-                if (wall_period_s is not None and not settled
+                quiet_s = cap_s = 0.0
+                if (wall_period_s is not None and answered_at is not None and not settled
                         and time.monotonic() - answered_at > _BACKLOG_GAP_PERIODS * wall_period_s):
-                    settle_s, settled = min(_SETTLE_S, wall_period_s), True  # once per gap
-                if _newer_states_waiting(self._inbox, pending, tick, settle_s):
+                    # once per gap; a backlog comes in a burst, the world's states one per period
+                    quiet_s = min(_SETTLE_S, wall_period_s / 4)
+                    cap_s, settled = wall_period_s, True
+                if _newer_states_waiting(self._inbox, pending, tick, quiet_s, cap_s):
                     # Behind the world (a realtime run; lockstep never sends ahead): the
                     # newest state is answered, this one only joins the history (counted).
                     core.skip_state_batch(tick, states)
@@ -212,24 +215,26 @@ class ControllerNode:
 
 #: A state this many wall periods after the last answer may head a backlog ...
 _BACKLOG_GAP_PERIODS = 3.0
-#: ... whose rest is let in until the inbox has been quiet this long (at most a wall period).
+#: ... whose rest is let in until the inbox has been quiet this long (at most a quarter of a
+#: wall period, so that the world's next state, a period later, is not taken for the burst),
+#: for at most a wall period in all.
 _SETTLE_S = 0.01
 
 
 def _newer_states_waiting(inbox: queue.SimpleQueue[tuple[str, object]],
                           pending: deque[tuple[str, object]], tick: int,
-                          settle_s: float = 0.0) -> bool:
+                          quiet_s: float = 0.0, cap_s: float = 0.0) -> bool:
     """Whether a state batch newer than ``tick`` is waiting behind the one in hand.
 
     What has arrived moves from ``inbox`` to the end of ``pending`` (kept in order), which is
-    searched.  With ``settle_s > 0`` the inbox is read until it has been quiet for
-    ``settle_s``, and for at most ``4 settle_s`` in all (a backlog arriving after a pause).
+    searched.  With ``quiet_s > 0`` the inbox is read until it has been quiet for ``quiet_s``,
+    and for at most ``cap_s`` in all (a backlog arriving after a pause).
     """
-    deadline = time.monotonic() + 4 * settle_s
+    deadline = time.monotonic() + cap_s
     while True:
         try:
-            if settle_s > 0:
-                wait_s = min(settle_s, deadline - time.monotonic())
+            if quiet_s > 0:
+                wait_s = min(quiet_s, deadline - time.monotonic())
                 pending.append(inbox.get(timeout=wait_s) if wait_s > 0 else inbox.get_nowait())
             else:
                 pending.append(inbox.get_nowait())

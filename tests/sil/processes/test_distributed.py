@@ -463,7 +463,12 @@ def test_second_controller_for_a_flown_uav_is_refused(procs: Processes, run_id: 
     assert summary["completed"] is True
     refused = [e for e in events_of(log_path) if e.kind == "claim_refused"]
     assert [e.uav for e in refused] == [1], refused
-    assert attitude_ticks(log_path, 1) == list(range(ticks))  # the rightful one flew on
+    # The rightful controller flew on to the end: a command for every tick, but for the states
+    # it skipped when it fell behind the wall clock (it answers the newest; a loaded machine).
+    flown = attitude_ticks(log_path, 1)
+    skipped = max((t.states_skipped for t in timings_of(log_path, 1)), default=0)
+    assert flown == sorted(set(flown)) and flown[-1] >= ticks - 1 - skipped, flown[-5:]
+    assert ticks - len(flown) <= skipped, (ticks, len(flown), skipped)
 
 
 def test_second_claim_during_startup_is_refused_and_logged(procs: Processes, run_id: str,
