@@ -17,14 +17,25 @@ ATTITUDE_TARGET             ``rate_hz``      the last SET_ATTITUDE_TARGET the UA
 ==========================  ===============  =================================================
 
 ``time_boot_ms`` is the simulation time.  Frames are converted in :mod:`bridge.frames` only.
+
+The stream is telemetry only: what ground stations send is read (``udpin`` learns from it where
+to send) and otherwise ignored.  With a signing key (:mod:`bridge.signing`) every message is
+signed, and what ground stations send is checked: unsigned or wrongly signed messages are
+counted (:attr:`GcsTelemetry.drops`), and a ``udpin`` endpoint streams only to the senders of
+correctly signed ones (without a key, to every address that sent it anything).  ``tcp`` and
+``tcpin`` endpoints are :class:`bridge.mavlink_link.MavlinkStream` ends: a ``tcpin`` endpoint
+serves several ground stations at once.
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
+import time
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from pymavlink import mavutil
@@ -38,7 +49,8 @@ from bridge.frames import (
     ned_euler_from_quaternion,
 )
 from bridge.geodetic import displaced
-from bridge.mavlink_link import LinkError, parse_endpoint
+from bridge.mavlink_link import LinkError, MavlinkStream, new_parser, pack, parse_endpoint
+from bridge.signing import Signing
 from interfaces.ardupilot import GUIDED, GUIDED_MODES
 
 __all__ = [
@@ -108,6 +120,8 @@ class GcsTelemetry:
     rate_hz : float
         Rate of the attitude and position messages (at most one per tick).
     home : Home
+    signing_key : bytes, optional
+        The MAVLink 2 signing key (32 bytes, :func:`bridge.signing.read_key_file`).
 
     Raises
     ------
@@ -116,20 +130,28 @@ class GcsTelemetry:
     """
 
     def __init__(self, endpoints: Sequence[str], n_uavs: int, period_s: float,
-                 rate_hz: float = 10.0, home: Home | None = None) -> None:
+                 rate_hz: float = 10.0, home: Home | None = None,
+                 signing_key: bytes | None = None) -> None:
         self.home = home or Home()
-        self.links = []
+        self.signing = Signing(signing_key) if signing_key is not None else None
+        self.links: list[Any] = []
+        self._drops: Counter[str] = Counter()
+        self._parsers: dict[int, Any] = {}  # id(link) -> its byte stream's parser (udpout)
         for endpoint in endpoints:
             try:
-                parse_endpoint(endpoint, ("udpout", "udpin", "tcp", "tcpin"))
+                kind, _, _ = parse_endpoint(endpoint, ("udpout", "udpin", "tcp", "tcpin"))
             except LinkError as exc:
                 self.close()
                 raise GcsError(f"GCS endpoint: {exc}") from None
             try:
-                self.links.append(mavutil.mavlink_connection(endpoint, autoreconnect=True))
+                if kind in ("tcp", "tcpin"):
+                    link: Any = MavlinkStream(endpoint, 0, 0, signing_key=signing_key)
+                else:
+                    link = mavutil.mavlink_connection(endpoint)
             except Exception as exc:  # socket errors, bad host names
                 self.close()
                 raise GcsError(f"cannot open GCS endpoint {endpoint!r}: {exc}") from None
+            self.links.append(link)
         self._mav = [
             mavlink2.MAVLink(None, srcSystem=uav, srcComponent=_AUTOPILOT_COMPONENT)
             for uav in range(1, n_uavs + 1)
@@ -163,21 +185,67 @@ class GcsTelemetry:
                     if target is not None:
                         out.append(target)
             for message in out:
-                data = message.pack(mav)  # type: ignore[attr-defined]
+                data = pack(message, mav, self.signing)
                 for link in self.links:
                     with contextlib.suppress(OSError):  # a GCS that went away: the run goes on
                         link.write(data)
 
+    @property
+    def drops(self) -> Counter[str]:
+        """What ground stations sent that was refused, by reason (with a key: ``unsigned``,
+        ``bad_signature``, ``stale_timestamp``; ``bad_data``, ``connection_refused`` ...)."""
+        total = Counter(self._drops)
+        for link in self.links:
+            if isinstance(link, MavlinkStream):
+                total.update(link.drops)
+        return total
+
     def _listen(self) -> None:
         """Read (and ignore) what ground stations sent: ``udpin`` learns where to send from it,
-        ``tcpin`` accepts its connection so."""
+        ``tcpin`` accepts its connections so; with a key, what is not signed with it is
+        counted, and teaches ``udpin`` nothing."""
         for link in self.links:
+            if isinstance(link, MavlinkStream):
+                link.poll(0.0)
+                continue
             for _ in range(100):
                 try:
-                    if not link.recv():
+                    if not self._receive(link):
                         break
                 except OSError:
                     break
+
+    def _receive(self, link: Any) -> bool:
+        """One datagram from a UDP ``link``; whether there was one."""
+        if self.signing is None:
+            return bool(link.recv())
+        if not link.udp_server:  # udpout: the ground station's address is ours to know
+            data = link.recv()
+            if data:
+                parser = self._parsers.setdefault(id(link), new_parser())
+                self._signed(parser.parse_buffer(data) or [])
+            return bool(data)
+        try:
+            data, sender = link.port.recvfrom(65535)
+        except (BlockingIOError, InterruptedError):
+            return False
+        if self._signed(new_parser().parse_buffer(data) or []):  # a datagram: whole frames
+            link.clients.add(sender)  # where pymavlink's udpin sends
+            link.clients_last_alive[sender] = time.time()
+        return True
+
+    def _signed(self, messages: list[Any]) -> bool:
+        """Check ``messages`` with the key, counting the refused; whether one was accepted."""
+        assert self.signing is not None
+        accepted = False
+        for message in messages:
+            refused = "bad_data" if message.get_type() == "BAD_DATA" \
+                else self.signing.check(message)
+            if refused:
+                self._drops[refused] += 1
+            else:
+                accepted = True
+        return accepted
 
     def close(self) -> None:
         """Close every link."""

@@ -1,13 +1,21 @@
-"""A MAVLink 2 byte stream over TCP that survives its peer: reconnects, drops and counts garbage.
+"""A MAVLink 2 byte stream over TCP that survives its peers: reconnects, drops and counts garbage.
 
-:class:`MavlinkStream` is either end of a link — ``tcpin:HOST:PORT`` (listen, one peer at a
-time, as an autopilot SITL's serial port) or ``tcp:HOST:PORT`` (connect, and reconnect when the
-peer comes back).  A listening end is never held hostage: a new connection takes the port from
-a peer that has sent no valid MAVLink message for :data:`IDLE_PEER_S` (an idle or
-garbage-only client, as ArduPilot SITL's serial port takes a new connection), and is refused
-(closed, counted) while the current peer is talking.  Incoming bytes go through pymavlink's
-parser in robust mode: garbage, bad CRCs and unknown messages are dropped and counted
-(:attr:`MavlinkStream.drops`), never raised.
+:class:`MavlinkStream` is either end of a link — ``tcpin:HOST:PORT`` (listen) or
+``tcp:HOST:PORT`` (connect, and reconnect when the peer comes back).
+
+A listening end serves up to :data:`MAX_PEERS` connections at once, as an autopilot answers
+every ground station on its links (ArduPilot streams to, and takes commands from, all of them;
+SITL's one-client serial port let the first client lock every other out).  Each peer gets the
+telemetry (:meth:`MavlinkStream.send` with no ``to``) and the answers to its own requests
+(``to=`` its number).  When every place is taken, a newcomer replaces the peer that has sent no
+valid MAVLink message for the longest, if that is :data:`IDLE_PEER_S` or more (an idle or
+garbage-only client, or, with a signing key, one that cannot sign), and never the
+:attr:`MavlinkStream.protected` peer; otherwise it is refused (closed, counted).
+
+Incoming bytes go through pymavlink's parser in robust mode: garbage, bad CRCs and unknown
+messages are dropped and counted (:attr:`MavlinkStream.drops`), never raised.  With a signing key
+(:mod:`bridge.signing`) everything sent is signed and only messages signed with the key, with a
+fresh timestamp, are taken; the others are dropped and counted by reason.
 """
 
 from __future__ import annotations
@@ -19,15 +27,20 @@ import socket
 import threading
 import time
 from collections import Counter
+from dataclasses import dataclass
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-__all__ = ["IDLE_PEER_S", "LinkError", "MavlinkStream", "parse_endpoint"]
+from bridge.signing import Signing
+
+__all__ = ["IDLE_PEER_S", "MAX_PEERS", "LinkError", "MavlinkStream", "parse_endpoint"]
 
 _RECONNECT_S = 0.5
-#: A listening end's peer silent (no valid message) this long gives way to a new connection.
+#: A listening end's peer silent (no valid message) this long may give way to a new connection.
 IDLE_PEER_S = 2.0
+#: Connections a listening end serves at once (a pilot, ground stations, a logger).
+MAX_PEERS = 4
 
 
 class LinkError(ValueError):
@@ -58,6 +71,36 @@ def parse_endpoint(endpoint: str, kinds: tuple[str, ...] = ("tcp", "tcpin")
     return parts[0], parts[1], port
 
 
+def new_parser() -> Any:
+    """A pymavlink parser in robust mode (garbage becomes BAD_DATA, never an exception)."""
+    parser = mavlink2.MAVLink(None)
+    parser.robust_parsing = True
+    return parser
+
+
+def pack(message: Any, packer: Any, signing: Signing | None = None, link_id: int = 0) -> bytes:
+    """``message`` as a frame from ``packer``'s system and component, with its next sequence
+    number (pymavlink's ``pack`` alone leaves the sequence at 0), signed when ``signing``."""
+    if signing is not None:
+        signing.prepare(packer, link_id)
+    data = bytes(message.pack(packer))
+    packer.seq = (packer.seq + 1) % 256
+    return data
+
+
+@dataclass(eq=False)
+class _Peer:
+    """One connection: its number (the :attr:`MavlinkStream.connects` it was), its socket, its
+    byte stream's parser, the packer of what we send it (its own sequence numbers), and when it
+    last sent a valid message (monotonic)."""
+
+    number: int
+    sock: socket.socket
+    parser: Any
+    packer: Any
+    last_valid: float
+
+
 class MavlinkStream:
     """One end of a MAVLink 2 link over TCP.
 
@@ -67,28 +110,44 @@ class MavlinkStream:
         ``tcpin:HOST:PORT`` to listen, ``tcp:HOST:PORT`` to connect.
     source_system, source_component : int
         Who this end is (used by :meth:`send`).
+    signing_key : bytes, optional
+        A 32-byte MAVLink 2 signing key (:func:`bridge.signing.read_key_file`): everything sent
+        is signed, and only messages signed with it are taken.
+    max_peers : int
+        Connections a listening end serves at once.
 
     Attributes
     ----------
     drops : Counter
-        Dropped input by reason: ``bad_data`` (garbage, bad CRC), ...  Callers add their own
-        reasons (``other_system``, ``nan``, ``bad_quaternion`` ...).
+        Dropped input by reason: ``bad_data`` (garbage, bad CRC), ``unsigned``,
+        ``bad_signature``, ``stale_timestamp`` (with a key), ``connection_refused``,
+        ``idle_peer_replaced``, ...  Callers add their own reasons (``other_system``, ``nan``,
+        ``bad_quaternion`` ...).
     connects : int
-        Peers connected so far (a reconnect counts again).
+        Connections taken so far (a reconnect counts again); a peer's number is the count it
+        made.
+    protected : int or None
+        A listening end's peer that a newcomer never replaces (the vehicle's pilot).
+    mav : pymavlink MAVLink
+        A packer with this end's ids, for callers that pack frames themselves.
     """
 
-    def __init__(self, endpoint: str, source_system: int, source_component: int) -> None:
+    def __init__(self, endpoint: str, source_system: int, source_component: int,
+                 signing_key: bytes | None = None, max_peers: int = MAX_PEERS) -> None:
         self.kind, self.host, self.port = parse_endpoint(endpoint)
         self.endpoint = endpoint
-        self.mav = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
-        self._parser = self._new_parser()
+        self.source_system, self.source_component = source_system, source_component
+        self.mav = self._new_packer()
+        self.signing = Signing(signing_key) if signing_key is not None else None
+        self.max_peers = max(1, max_peers)
         self.drops: Counter[str] = Counter()
         self.connects = 0
+        self.protected: int | None = None
         self._lock = threading.Lock()
-        self._peer: socket.socket | None = None
-        self._last_valid = 0.0  # when the peer last sent a valid message (monotonic)
+        self._peers: list[_Peer] = []
         self._listen: socket.socket | None = None
         self._next_attempt = 0.0
+        self._decoder = mavlink2.MAVLink(None)  # frames given to send_frame
         if self.kind == "tcpin":
             sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -97,147 +156,193 @@ class MavlinkStream:
             except OSError as exc:
                 sock.close()
                 raise LinkError(f"cannot listen on {endpoint}: {exc.strerror or exc}") from None
-            sock.listen(1)
+            sock.listen(self.max_peers)
             sock.setblocking(False)
             self._listen = sock
 
-    @staticmethod
-    def _new_parser() -> Any:
-        parser = mavlink2.MAVLink(None)
-        parser.robust_parsing = True
-        return parser
+    def _new_packer(self) -> Any:
+        return mavlink2.MAVLink(None, srcSystem=self.source_system,
+                                srcComponent=self.source_component)
 
     @property
     def connected(self) -> bool:
         """Whether a peer is attached now."""
-        return self._peer is not None
+        return bool(self._peers)
 
+    @property
+    def peers(self) -> tuple[int, ...]:
+        """The numbers of the peers attached now."""
+        return tuple(peer.number for peer in self._peers)
+
+    def is_attached(self, number: int) -> bool:
+        """Whether peer ``number`` is still attached (its connection open)."""
+        return any(peer.number == number for peer in self._peers)
+
+    # ------------------------------------------------------------------ connections
     def _attach(self) -> None:
+        """Take what is waiting: pending connections (listening), or a new connection to the
+        peer (connecting) once ``_RECONNECT_S`` has passed.  Under the lock."""
         now = time.monotonic()
-        if self._peer is not None or now < self._next_attempt:
-            return
-        try:
-            if self._listen is not None:
-                peer, _ = self._listen.accept()
-            else:
-                self._next_attempt = now + _RECONNECT_S
-                peer = socket.create_connection((self.host, self.port), timeout=0.5)
-        except (BlockingIOError, OSError):
-            return
-        self._take(peer)
-
-    def _take(self, peer: socket.socket) -> None:
-        peer.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        peer.setblocking(False)
-        self._peer = peer
-        self._parser = self._new_parser()  # a new peer starts a new byte stream
-        self._last_valid = time.monotonic()  # a newcomer has IDLE_PEER_S to say something
-        self.connects += 1
-
-    def _challenge(self) -> None:
-        """A connection waiting on the listening socket while a peer is attached: it replaces
-        a peer idle for IDLE_PEER_S, or is refused."""
-        if self._listen is None or self._peer is None:
-            return
-        try:
-            ready, _, _ = select.select([self._listen], [], [], 0.0)
-            if not ready:
+        if self._listen is None:
+            if self._peers or now < self._next_attempt:
                 return
-            newcomer, _ = self._listen.accept()
-        except (BlockingIOError, OSError, ValueError):
+            self._next_attempt = now + _RECONNECT_S
+            try:
+                sock = socket.create_connection((self.host, self.port), timeout=0.5)
+            except OSError:
+                return
+            self._take(sock, now)
             return
-        if time.monotonic() - self._last_valid < IDLE_PEER_S:
-            self.drops["connection_refused"] += 1
-            with contextlib.suppress(OSError):
-                newcomer.close()
-            return
-        self.drops["idle_peer_replaced"] += 1
+        while True:
+            try:
+                sock, _ = self._listen.accept()
+            except OSError:  # BlockingIOError: none waiting
+                return
+            self._admit(sock, now)
+
+    def _admit(self, sock: socket.socket, now: float) -> None:
+        """A newcomer on the listening socket: taken while there is room, else in place of the
+        longest-silent peer silent for IDLE_PEER_S (never :attr:`protected`), else refused."""
+        if len(self._peers) >= self.max_peers:
+            idle = [peer for peer in self._peers if peer.number != self.protected
+                    and now - peer.last_valid >= IDLE_PEER_S]
+            if not idle:
+                self.drops["connection_refused"] += 1
+                with contextlib.suppress(OSError):
+                    sock.close()
+                return
+            self.drops["idle_peer_replaced"] += 1
+            self._drop(min(idle, key=lambda peer: peer.last_valid))
+        self._take(sock, now)
+
+    def _take(self, sock: socket.socket, now: float) -> None:
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        sock.setblocking(False)
+        self.connects += 1
+        # A newcomer has IDLE_PEER_S to say something valid; a new peer, a new byte stream.
+        self._peers.append(_Peer(self.connects, sock, new_parser(), self._new_packer(), now))
+
+    def _drop(self, peer: _Peer) -> None:
+        """Close ``peer``'s connection (under the lock)."""
         with contextlib.suppress(OSError):
-            self._peer.close()
-        self._take(newcomer)
+            peer.sock.close()
+        if peer in self._peers:
+            self._peers.remove(peer)
+        if self._listen is None:
+            self._next_attempt = time.monotonic() + _RECONNECT_S
 
-    def _detach(self) -> None:
-        if self._peer is not None:
-            with contextlib.suppress(OSError):
-                self._peer.close()
-        self._peer = None
-        self._next_attempt = time.monotonic() + (0.0 if self._listen is not None else _RECONNECT_S)
-
-    def poll(self, timeout_s: float = 0.05) -> list[Any]:
-        """Messages received within ``timeout_s`` (empty when none or no peer)."""
+    # ------------------------------------------------------------------ input
+    def poll_from(self, timeout_s: float = 0.05) -> list[tuple[int, Any]]:
+        """``(peer number, message)`` of the messages received within ``timeout_s`` (empty
+        when none, or no peer)."""
         with self._lock:
             self._attach()
-            self._challenge()
-            peer = self._peer
-        if peer is None:
-            if self._listen is not None:
-                select.select([self._listen], [], [], timeout_s)
-            else:
-                time.sleep(timeout_s)
+            peers, listen = list(self._peers), self._listen
+        waiting = [peer.sock for peer in peers] + ([listen] if listen is not None else [])
+        if not waiting:
+            time.sleep(timeout_s)
             return []
         try:
-            ready, _, _ = select.select([peer], [], [], timeout_s)
-        except (OSError, ValueError):
+            ready, _, _ = select.select(waiting, [], [], timeout_s)
+        except (OSError, ValueError):  # a socket closed meanwhile: dropped at the next read
+            ready = [peer.sock for peer in peers if peer.sock.fileno() < 0]
+        out = []
+        for peer in peers:
+            if peer.sock in ready:
+                out += [(peer.number, message) for message in self._read(peer)]
+        if listen is not None and listen in ready:
             with self._lock:
-                self._detach()
-            return []
-        if not ready:
-            return []
+                self._attach()
+        return out
+
+    def poll(self, timeout_s: float = 0.05) -> list[Any]:
+        """Messages received within ``timeout_s`` (empty when none, or no peer)."""
+        return [message for _, message in self.poll_from(timeout_s)]
+
+    def _read(self, peer: _Peer) -> list[Any]:
         try:
-            data = peer.recv(65536)
+            data = peer.sock.recv(65536)
         except BlockingIOError:
             return []
         except OSError:
             data = b""
         if not data:  # the peer closed: wait for (or reconnect to) the next one
             with self._lock:
-                if self._peer is peer:
-                    self._detach()
+                self._drop(peer)
             return []
         try:
-            messages = self._parser.parse_buffer(data) or []
+            messages = peer.parser.parse_buffer(data) or []
         except Exception:  # pymavlink can still raise on pathological input
             self.drops["bad_data"] += 1
-            self._parser = self._new_parser()
+            peer.parser = new_parser()
             return []
         out = []
         for message in messages:
-            if message.get_type() == "BAD_DATA":
+            kind = message.get_type()
+            if kind == "BAD_DATA":
                 self.drops["bad_data"] += 1
-            else:
-                out.append(message)
-        if out:
-            self._last_valid = time.monotonic()
+                continue
+            if self.signing is not None:
+                refused = self.signing.check(message)
+                if refused:
+                    self.drops[refused] += 1
+                    continue
+            out.append(message)
+            if not kind.startswith("UNKNOWN"):  # an unchecked CRC does not make it valid
+                peer.last_valid = time.monotonic()
         return out
 
-    def write(self, data: bytes) -> bool:
-        """Send bytes to the peer; False when there is none (or it just went away)."""
-        with self._lock:
-            self._attach()
-            peer = self._peer
-            if peer is None:
-                return False
-            try:
-                peer.sendall(data)
-            except BlockingIOError:
-                self.drops["send_buffer_full"] += 1
-                return False
-            except OSError as exc:
-                if exc.errno not in (errno.EAGAIN,):
-                    self._detach()
-                return False
+    # ------------------------------------------------------------------ output
+    def _targets(self, to: int | None) -> list[_Peer]:
+        return [peer for peer in self._peers if to is None or peer.number == to]
+
+    def _write(self, peer: _Peer, data: bytes) -> bool:
+        """Send ``data`` to ``peer`` (under the lock); False when it could not take it."""
+        try:
+            peer.sock.sendall(data)
+        except BlockingIOError:  # a peer that does not read: it alone loses messages
+            self.drops["send_buffer_full"] += 1
+            return False
+        except OSError as exc:
+            if exc.errno != errno.EAGAIN:
+                self._drop(peer)
+            return False
         return True
 
-    def send(self, message: Any) -> bool:
-        """Pack ``message`` with this end's ids and send it."""
+    def write(self, data: bytes, to: int | None = None) -> bool:
+        """Send bytes as they are to every peer (or peer ``to``); False when none took them."""
         with self._lock:
-            data = message.pack(self.mav)
-        return self.write(data)
+            self._attach()
+            sent = [self._write(peer, data) for peer in self._targets(to)]
+        return any(sent)
+
+    def send(self, message: Any, to: int | None = None) -> bool:
+        """Pack ``message`` with this end's ids (signed, with a key) and send it to every peer
+        (or peer ``to``); False when none took it."""
+        with self._lock:
+            self._attach()
+            sent = [self._write(peer, pack(message, peer.packer, self.signing))
+                    for peer in self._targets(to)]
+        return any(sent)
+
+    def send_frame(self, frame: bytes, to: int | None = None) -> bool:
+        """Send a frame packed elsewhere (a controller's SET_ATTITUDE_TARGET): as it is, or,
+        with a key, packed again from this end and signed.  False when it is not a frame, or
+        no peer took it."""
+        if self.signing is None:
+            return self.write(frame, to)
+        try:
+            message = self._decoder.decode(bytearray(frame))
+        except Exception:  # pymavlink raises MAVError and struct errors on bad frames
+            self.drops["bad_frame_to_send"] += 1
+            return False
+        return self.send(message, to)
 
     def close(self) -> None:
-        """Close the peer connection and the listening socket."""
+        """Close every peer connection and the listening socket."""
         with self._lock:
-            self._detach()
+            for peer in list(self._peers):
+                self._drop(peer)
             if self._listen is not None:
                 with contextlib.suppress(OSError):
                     self._listen.close()

@@ -19,10 +19,21 @@ UAV ``i`` listens on its own TCP endpoint, laid out like ArduPilot SITL instance
 - accepts SET_ATTITUDE_TARGET in GUIDED (4) or GUIDED_NOGPS (20) while armed, with ArduPilot's
   rules: the quaternion must be unit length within 1e-3, "ignore throttle" is refused, every
   field must be finite.  No command for ``command_timeout_s`` (ArduPilot's GUID_TIMEOUT, 3 s)
-  and the vehicle levels itself at hover thrust (the world's failsafe).
+  and the vehicle levels itself and holds its altitude (the world's failsafe, flown by
+  :mod:`sil.simulation.autopilot` with a climb rate of 0, as ArduCopter).
 
 Refused or malformed input is dropped and counted per reason (:attr:`VehicleLink.drops`), never
-raised; the endpoint takes the next connection when its peer goes away.  A disarmed vehicle's
+raised.  The endpoint serves several clients at once, as ArduPilot answers every ground station
+on its links (:class:`bridge.mavlink_link.MavlinkStream`): telemetry goes to all of them, the
+answer to a request to whoever asked.  Without a signing key any client on the port may command
+the vehicle, as any ground station on an unsigned ArduPilot link may; one rule is ours: a
+vehicle in the air is force-disarmed only by its pilot (the client that armed it, or that flies
+it since that client went away) while the pilot's connection is open; another client's forced
+disarm is denied (``force_disarm_not_pilot``) and the pilot's connection is never given to a
+newcomer.  With a key (``signing_key``) only messages signed with it are taken (the others are
+counted: ``unsigned``, ``bad_signature``, ``stale_timestamp``), everything sent is signed, and
+any client holding the key may force-disarm, as on a signed ArduPilot.  The key is the
+operator's (a key file); SETUP_SIGNING is refused (``setup_signing``).  A disarmed vehicle's
 motors stop and the ground holds it.  A vehicle that crashed (the world's verdict:
 :meth:`VehicleLink.set_crashed`) says so as ArduCopter does (STATUSTEXT "Crash: Disarming"),
 is disarmed, reports MAV_STATE_CRITICAL and refuses to arm again.
@@ -102,6 +113,9 @@ class VehicleLink:
         Where the vehicle's local frame (its EKF origin, and home) is in the world's frame (ENU)
         [m]: its telemetry is relative to it, as a real vehicle's is to where it booted
         (default: the world's origin).
+    signing_key : bytes, optional
+        The MAVLink 2 signing key (32 bytes, :func:`bridge.signing.read_key_file`): only
+        messages signed with it are taken, and everything sent is signed.
     """
 
     def __init__(
@@ -114,15 +128,19 @@ class VehicleLink:
         home: Home | None = None,
         parameters: dict[str, float] | None = None,
         origin_m: np.ndarray | None = None,
+        signing_key: bytes | None = None,
     ) -> None:
         self.uav, self.period_s = uav, period_s
         self.origin_m = np.zeros(3) if origin_m is None else np.asarray(origin_m, dtype=float)
         east, north, up = (float(v) for v in self.origin_m)
         #: The local frame's origin on Earth (GPS_GLOBAL_ORIGIN, HOME_POSITION).
         self.home = (home or Home()).moved(north, east, up)
-        self.stream = MavlinkStream(endpoint, uav, 1)
+        self.stream = MavlinkStream(endpoint, uav, 1, signing_key=signing_key)
         self.drops = self.stream.drops
         self.armed, self.mode = False, STABILIZE
+        #: The client flying the vehicle (its connection's number): the one that armed it, or,
+        #: once that one is gone, the next whose SET_ATTITUDE_TARGET it flies.  None disarmed.
+        self.pilot: int | None = None
         #: Whether the world's land detector says the vehicle is landed (disarm allowed).
         self.landed = True
         #: Why the vehicle crashed ("" while it flies): it stays disarmed.
@@ -145,9 +163,9 @@ class VehicleLink:
     # ------------------------------------------------------------------ incoming
     def _serve(self) -> None:
         while not self._stop.is_set():
-            for message in self.stream.poll(0.05):
+            for peer, message in self.stream.poll_from(0.05):
                 try:
-                    self._handle(message)
+                    self._handle(peer, message)
                 except Exception:  # a message we cannot make sense of: dropped
                     self.drops["malformed"] += 1
 
@@ -158,23 +176,27 @@ class VehicleLink:
         self.drops["other_system"] += 1
         return False
 
-    def _handle(self, message: Any) -> None:
+    def _handle(self, peer: int, message: Any) -> None:
         kind = message.get_type()
-        if kind in ("HEARTBEAT", "UNKNOWN") or not self._for_me(message):
+        if kind == "HEARTBEAT" or kind.startswith("UNKNOWN") or not self._for_me(message):
             return
         if kind == "COMMAND_LONG":
-            self._command_long(message)
+            self._command_long(peer, message)
         elif kind == "SET_MODE":
             self.mode = int(message.custom_mode)
         elif kind == "SET_ATTITUDE_TARGET":
-            self._attitude_target(message)
+            self._attitude_target(peer, message)
         elif kind == "PARAM_REQUEST_READ":
-            self._param_read(message)
+            self._param_read(peer, message)
         elif kind == "PARAM_REQUEST_LIST":
-            for index in range(len(self.params)):
-                self._send_param(sorted(self.params)[index])
+            for name in sorted(self.params):
+                self._send_param(name, peer)
         elif kind == "PARAM_SET":
             self._param_set(message)
+        elif kind == "SETUP_SIGNING":
+            # The key is the operator's, from a file; a client on the port cannot set one (and
+            # lock the others out), nor remove it.  ArduPilot refuses it while armed.
+            self.drops["setup_signing"] += 1
 
     # ------------------------------------------------------------------ parameters
     def _param_name(self, raw: Any) -> str:
@@ -189,13 +211,15 @@ class VehicleLink:
             name = "others"
         self.unknown_params[name] += 1
 
-    def _send_param(self, name: str) -> None:
+    def _send_param(self, name: str, to: int | None = None) -> None:
+        """PARAM_VALUE of ``name`` to client ``to`` (its request), or to every client (a change:
+        ArduPilot tells every ground station)."""
         names = sorted(self.params)
         self.stream.send(mavlink2.MAVLink_param_value_message(
             name.encode(), float(self.params[name]), _INTEGER_PARAMS.get(name, _PARAM_REAL32),
-            len(names), names.index(name)))
+            len(names), names.index(name)), to)
 
-    def _param_read(self, m: Any) -> None:
+    def _param_read(self, peer: int, m: Any) -> None:
         names = sorted(self.params)
         name = self._param_name(m.param_id)
         if m.param_index >= 0:
@@ -206,7 +230,7 @@ class VehicleLink:
         if name not in self.params:
             self._unknown_param(name)  # ArduPilot stays silent too
             return
-        self._send_param(name)
+        self._send_param(name, peer)
 
     def _param_set(self, m: Any) -> None:
         name = self._param_name(m.param_id)
@@ -220,34 +244,25 @@ class VehicleLink:
         self.params[name] = float(round(value)) if name in _INTEGER_PARAMS else value
         self._send_param(name)
 
-    def _ack(self, command: int, result: int) -> None:
-        self.stream.send(mavlink2.MAVLink_command_ack_message(command, result))
-
-    def _command_long(self, m: Any) -> None:
+    def _command_long(self, peer: int, m: Any) -> None:
         accepted, denied = mavlink2.MAV_RESULT_ACCEPTED, mavlink2.MAV_RESULT_DENIED
+
+        def ack(result: int) -> None:
+            self.stream.send(mavlink2.MAVLink_command_ack_message(m.command, result), peer)
+
         if not all(math.isfinite(v) for v in (m.param1, m.param2, m.param3, m.param4, m.param5,
                                                m.param6, m.param7)):
-            self._ack(m.command, denied)
+            ack(denied)
             return
         if m.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
-            arm = m.param1 > 0.5
-            if arm and self.crashed:
-                self._ack(m.command, mavlink2.MAV_RESULT_FAILED)  # out of the flight for good
-                return
-            if not arm and self.armed and not self.landed and m.param2 != _FORCE_DISARM:
-                self._ack(m.command, mavlink2.MAV_RESULT_FAILED)  # ArduPilot: not landed
-                return
-            if arm != self.armed:
-                self.armed = arm
-                self._on_arm(self.uav, arm)
-            self._ack(m.command, accepted)
+            ack(self._arm_disarm(peer, m.param1 > 0.5, m.param2 == _FORCE_DISARM))
         elif m.command == mavlink2.MAV_CMD_DO_SET_MODE:
             self.mode = int(m.param2)
-            self._ack(m.command, accepted)
+            ack(accepted)
         elif m.command == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
             msgid, interval_us = int(m.param1), m.param2
             if msgid not in _STREAMS:
-                self._ack(m.command, denied)
+                ack(denied)
                 return
             if interval_us < 0:
                 self._every[msgid] = 0  # disabled
@@ -255,18 +270,51 @@ class VehicleLink:
                 self._every[msgid] = self._ticks(_STREAMS[msgid])
             else:
                 self._every[msgid] = self._ticks(interval_us / 1e6)
-            self._ack(m.command, accepted)
+            ack(accepted)
         elif m.command == mavlink2.MAV_CMD_REQUEST_MESSAGE:
             messages = {mavlink2.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
                         mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self._origin}
             make = messages.get(int(m.param1))
             if make is None:
-                self._ack(m.command, denied)
+                ack(denied)
                 return
-            self._ack(m.command, accepted)
-            self.stream.send(make())
+            ack(accepted)
+            self.stream.send(make(), peer)
         else:
-            self._ack(m.command, mavlink2.MAV_RESULT_UNSUPPORTED)
+            ack(mavlink2.MAV_RESULT_UNSUPPORTED)
+
+    def _arm_disarm(self, peer: int, arm: bool, forced: bool) -> int:
+        """MAV_CMD_COMPONENT_ARM_DISARM from client ``peer``: its MAV_RESULT.
+
+        ArduPilot's rules: a crashed vehicle does not arm again, a disarm in the air needs the
+        force (21196).  Ours, without a key: a forced disarm in the air comes from the pilot, or
+        from anyone once the pilot's connection is gone (any client may still switch to LAND).
+        What it answers is what the world does: an arm sent before the world's first tick is
+        kept by the world and flown from that tick on.
+        """
+        if arm and self.crashed:
+            return mavlink2.MAV_RESULT_FAILED  # out of the flight for good
+        if not arm and self.armed and not self.landed:
+            if not forced:
+                return mavlink2.MAV_RESULT_FAILED  # ArduPilot: not landed
+            pilot = self.pilot
+            if self.stream.signing is None and pilot is not None and pilot != peer \
+                    and self.stream.is_attached(pilot):
+                self.drops["force_disarm_not_pilot"] += 1
+                return mavlink2.MAV_RESULT_DENIED
+        if arm and not self.armed:
+            self._fly_by(peer)
+        elif not arm:
+            self._fly_by(None)
+        if arm != self.armed:
+            self.armed = arm
+            self._on_arm(self.uav, arm)
+        return mavlink2.MAV_RESULT_ACCEPTED
+
+    def _fly_by(self, peer: int | None) -> None:
+        """Client ``peer`` is the vehicle's pilot now (None: nobody's, disarmed)."""
+        self.pilot = peer
+        self.stream.protected = peer
 
     def _origin(self) -> Any:
         home = self.home
@@ -282,17 +330,19 @@ class VehicleLink:
     def set_disarmed(self) -> None:
         """The vehicle disarmed itself (landed in LAND mode)."""
         self.armed = False
+        self._fly_by(None)
 
     def set_crashed(self, reason: str) -> None:
         """The world took the vehicle out of the flight (``reason``): disarmed for good, and
         said to the peer as ArduCopter's crash check says it (from the world's thread)."""
         self.crashed, self.armed = reason, False
+        self._fly_by(None)
         if self.stream.connected:
             text = f"Crash: Disarming: {reason}"[:50].encode()
             self.stream.send(mavlink2.MAVLink_statustext_message(
                 mavlink2.MAV_SEVERITY_EMERGENCY, text))
 
-    def _attitude_target(self, m: Any) -> None:
+    def _attitude_target(self, peer: int, m: Any) -> None:
         values = [*m.q, m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate, m.thrust]
         if not all(math.isfinite(v) for v in values):
             self.drops["nan"] += 1
@@ -306,6 +356,9 @@ class VehicleLink:
         elif self.mode not in GUIDED_MODES:
             self.drops["not_guided"] += 1
         else:
+            pilot = self.pilot
+            if pilot is None or (pilot != peer and not self.stream.is_attached(pilot)):
+                self._fly_by(peer)  # its pilot went away: whoever flies it now is
             frame = bytes(m.get_msgbuf())
             self._last_frame = frame
             self._on_command(self.uav, frame)

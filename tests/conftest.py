@@ -78,12 +78,15 @@ _BEFORE = pytest.StashKey[set[str] | None]()
 MARKED: dict[str, tuple[str, ...]] = {
     "tests/sil/processes/": ("processes", "slow"),
     "tests/sil/mavlink/test_arducopter.py": ("sitl", "processes", "slow"),
+    "tests/sil/mavlink/test_arducopter_signing.py": ("sitl", "processes", "slow"),
     "tests/sil/mavlink/test_ardupilot_sitl.py": ("sitl", "processes", "slow"),
     "tests/sil/mavlink/test_fly_phases.py": ("processes", "slow"),
     "tests/sil/logs/test_disk_full.py": ("processes", "slow"),
     "tests/sil/logs/test_logs.py": ("processes", "slow"),  # sil info ... as commands, replays
+    "tests/sil/logs/test_incomplete_logs.py": ("processes", "slow"),
     "tests/sil/cli/test_first_flights.py": ("slow",),
     "tests/sil/cli/test_bad_input_properties.py": ("slow",),
+    "tests/sil/cli/test_run_end.py": ("processes", "slow"),
     "tests/test_readme.py": ("processes", "slow"),
     "tests/test_benchmarks.py": ("processes", "slow"),
 }

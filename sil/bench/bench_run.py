@@ -31,7 +31,6 @@ import argparse
 import os
 import socket
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -40,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 from sil.bench import transport_floor
+from sil.processes.launcher import python_module
 
 TARGET_REALTIME_FACTOR = 50.0
 TARGET_DISTRIBUTED_RATIO = 3.0
@@ -142,11 +142,11 @@ def distributed(n_uavs: int, case: int, duration_s: float | None, log_dir: Path)
 
     port = free_loopback_port()
     run_id = f"bench-{n_uavs}-{os.getpid()}-{port}"
-    command = [
-        sys.executable, "-m", "sil.cli", "run", "--uavs", str(n_uavs), "--case", str(case),
+    command = python_module(
+        "sil.cli", "run", "--uavs", str(n_uavs), "--case", str(case),
         "--listen", f"tcp/127.0.0.1:{port}", "--run-id", run_id,
         "--log", str(log_dir / f"{run_id}.mcap"), "--json",
-    ]
+    )
     if duration_s is not None:
         command += ["--duration", repr(duration_s)]
     clock_times: list[tuple[float, float]] = []
@@ -208,7 +208,7 @@ def lockstep_floor(n_uavs: int, case: int, duration_s: float | None) -> dict[str
     port = free_loopback_port()
     run_id = f"bench-floor-{n_uavs}-{os.getpid()}-{port}"
     endpoint = f"tcp/127.0.0.1:{port}"
-    cli = [sys.executable, "-m", "sil.cli"]
+    cli = python_module("sil.cli")
     world_args = ["world", "--listen", endpoint, "--run-id", run_id, "--uavs", str(n_uavs),
                   "--case", str(case), "--no-recorder"]
     if duration_s is not None:

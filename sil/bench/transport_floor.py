@@ -29,6 +29,8 @@ import sys
 import time
 from typing import Any
 
+from sil.processes.launcher import python_module
+
 __all__ = ["authentication_cost", "describe", "describe_authentication", "round_trip",
            "tick_cost_us"]
 
@@ -49,7 +51,7 @@ def _echo(port: int) -> int:
 
     session = open_session("client", connect=[f"tcp/127.0.0.1:{port}"])
     from sil.wire.authentication import tag, verify
-    from sil.wire.transport import pack_tick, unpack_tick
+    from sil.wire.transport import pack_header, unpack_header
 
     inbox: queue.SimpleQueue[tuple[bytes, bytes | None]] = queue.SimpleQueue()
     subscriber = session.declare_subscriber("floor/ping", lambda s: inbox.put(
@@ -60,15 +62,15 @@ def _echo(port: int) -> int:
         if attachment is None:
             publisher.put(message)
             continue
-        tick, tags = unpack_tick(attachment)  # as a controller takes the world's states
+        tick, sequence, tags = unpack_header(attachment)  # as a controller takes the states
         if not tags:  # before authentication: the tick, and the claim in clear
-            publisher.put(message, attachment=pack_tick(tick, _BENCH_KEY[:16]))
+            publisher.put(message, attachment=pack_header(tick, sequence, _BENCH_KEY[:16]))
             continue
-        if not verify(tags, _BENCH_KEY, "state", _RUN, 0, tick, message):
+        if not verify(tags, _BENCH_KEY, "state", _RUN, 0, tick, sequence, message):
             raise RuntimeError("the bench's state tag did not check")
-        answer = tag(_BENCH_KEY, "command", _RUN, 1, tick, message) + tag(
-            _BENCH_KEY, "report", _RUN, 1, tick, message)
-        publisher.put(message, attachment=pack_tick(tick, answer))
+        answer = tag(_BENCH_KEY, "command", _RUN, 1, tick, sequence, message) + tag(
+            _BENCH_KEY, "report", _RUN, 1, tick, sequence, message)
+        publisher.put(message, attachment=pack_header(tick, sequence, answer))
     subscriber.undeclare()
     session.close()
     return 0
@@ -97,10 +99,10 @@ def authentication_cost(count: int = 2000, blocks: int = 8) -> dict[str, Any]:
     from sil.wire.authentication import tag, verify
 
     figures = _round_trip(count, (False, True), blocks)
-    stamp = tag(_BENCH_KEY, "command", _RUN, 1, 7, _PAYLOAD)
+    stamp = tag(_BENCH_KEY, "command", _RUN, 1, 7, 8, _PAYLOAD)
     checks = 20000
-    check_s = timeit.timeit(lambda: verify(stamp, _BENCH_KEY, "command", _RUN, 1, 7, _PAYLOAD),
-                            number=checks) / checks
+    check_s = timeit.timeit(lambda: verify(stamp, _BENCH_KEY, "command", _RUN, 1, 7, 8,
+                                           _PAYLOAD), number=checks) / checks
     plain, signed = figures[False]["round_trip_us"], figures[True]["round_trip_us"]
     return {"plain_us": plain, "authenticated_us": signed, "added_us": signed - plain,
             "check_us": 1e6 * check_s, "count": count}
@@ -118,7 +120,7 @@ def _round_trip(count: int, variants: tuple[bool | None, ...], blocks: int = 1
     authentication; True: the tags): median round trip and CPU, ``count`` round trips in
     ``blocks`` blocks taken in turn."""
     from sil.wire.authentication import tag, verify
-    from sil.wire.transport import free_loopback_port, open_session, pack_tick, unpack_tick
+    from sil.wire.transport import free_loopback_port, open_session, pack_header, unpack_header
 
     port = free_loopback_port()
     session = open_session("peer", listen=[f"tcp/127.0.0.1:{port}"])
@@ -133,19 +135,18 @@ def _round_trip(count: int, variants: tuple[bool | None, ...], blocks: int = 1
             inbox.get(timeout=5.0)
             return
         if not authenticated:  # the protocol before authentication: tick, tick + claim
-            publisher.put(_PAYLOAD, attachment=pack_tick(tick))
+            publisher.put(_PAYLOAD, attachment=pack_header(tick, tick + 1))
             message, attachment = inbox.get(timeout=5.0)
-            unpack_tick(attachment)
+            unpack_header(attachment)
             return
-        state_tag = tag(_BENCH_KEY, "state", _RUN, 0, tick, _PAYLOAD)  # as the world does
-        publisher.put(_PAYLOAD, attachment=pack_tick(tick, state_tag))
+        state_tag = tag(_BENCH_KEY, "state", _RUN, 0, tick, tick + 1, _PAYLOAD)  # as the world
+        publisher.put(_PAYLOAD, attachment=pack_header(tick, tick + 1, state_tag))
         message, attachment = inbox.get(timeout=5.0)
-        got, tags = unpack_tick(attachment)
-        if not verify(tags[:16], _BENCH_KEY, "command", _RUN, 1, got, message):
+        got, sequence, tags = unpack_header(attachment)
+        if not verify(tags[:16], _BENCH_KEY, "command", _RUN, 1, got, sequence, message):
             raise RuntimeError("the bench's command tag did not check")
 
-    echo = subprocess.Popen([sys.executable, "-m", "sil.bench.transport_floor", "--echo",
-                             str(port)])
+    echo = subprocess.Popen(python_module("sil.bench.transport_floor", "--echo", str(port)))
     try:
         deadline = time.monotonic() + 30.0
         while not publisher.matching_status.matching:  # the echo side subscribes

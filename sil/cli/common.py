@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 __all__ = [
     "EXIT_USAGE",
     "UsageError",
+    "bounded",
     "check_config",
     "check_log_path",
     "default_log_path",
@@ -51,6 +52,27 @@ def positive_float(text: str) -> float:
     if not value > 0.0 or value == float("inf"):
         raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text}")
     return value
+
+
+def bounded(option: str) -> Callable[[str], float]:
+    """``argparse`` type of ``option``: a number within its run limit
+    (:data:`sil.wire.runspec.LIMITS`, the one table of them), e.g. ``bounded("--duration")``."""
+    from sil.wire.runspec import LIMITS
+
+    limit = LIMITS[option]
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        try:
+            return limit.check(value)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    parse.__name__ = f"bounded {option}"
+    return parse
 
 
 def uav_count(text: str) -> int:

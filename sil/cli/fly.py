@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from bridge.signing import signing_key_args
 from sil.cli.common import (
     UsageError,
     check_log_path,
@@ -27,7 +28,7 @@ from sil.cli.common import (
     run_id,
     uav_count,
 )
-from sil.cli.run import add_controller_arguments, add_scenario_arguments
+from sil.cli.run import add_controller_arguments, add_scenario_arguments, signing_key
 
 __all__ = ["add_fly_commands", "cmd_fly", "cmd_pilot", "cmd_sitl"]
 
@@ -61,8 +62,10 @@ def _altitude(text: str) -> float:
 
 def _add_pilot_options(parser: argparse.ArgumentParser) -> None:
     """The options ``sil fly`` hands to each pilot."""
+    from bridge.signing import add_signing_key_option
     from sil.mavlink.autopilot_settings import THRUST_MODES
 
+    add_signing_key_option(parser)
     parser.add_argument(
         "--thrust-mode", choices=THRUST_MODES, default="auto",
         help="how the SET_ATTITUDE_TARGET thrust field is meant: auto (from the vehicle's "
@@ -145,7 +148,7 @@ def _pilot_args(args: argparse.Namespace) -> list[str]:
         out += ["--hover-throttle", repr(args.hover_throttle)]
     for name, value in args.param:
         out += ["--param", f"{name}={value!r}"]
-    return out
+    return out + signing_key_args(args)
 
 
 def _pilot_options(args: argparse.Namespace) -> Any:
@@ -154,7 +157,7 @@ def _pilot_options(args: argparse.Namespace) -> Any:
     return PilotOptions(thrust_mode=args.thrust_mode, hover_throttle=args.hover_throttle,
                         parameters=tuple(args.param), altitude_offset_m=args.altitude_offset,
                         tracking_bound_m=args.tracking_bound, inner_loop=args.inner_loop,
-                        body_rates=args.body_rates)
+                        body_rates=args.body_rates, signing_key=signing_key(args))
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
@@ -174,6 +177,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     if args.hover_throttle is not None and args.thrust_mode == "climb-rate":
         raise UsageError("--hover-throttle applies to thrust semantics, not --thrust-mode "
                          "climb-rate")
+    signing_key(args)  # a bad key file fails before any pilot starts
     spec = _fly_spec(args)
     log_path = default_log_path(args.log, spec.run_id)
     check_log_path(log_path, args.force)

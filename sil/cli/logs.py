@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from sil.cli.common import UsageError, positive_float, run_id, working
+from sil.cli.common import UsageError, bounded, run_id, working
 from sil.logs.reader import LogContents, LogError, read_log
 from sil.logs.report import add_timeliness, comparison_labels, print_comparison, print_info
 
@@ -30,7 +30,7 @@ def add_log_commands(sub: Any) -> None:
                         help="re-run the controllers on the recorded states; every recorded "
                              "SET_ATTITUDE_TARGET must be reproduced bit for bit")
     pace = replay.add_mutually_exclusive_group()
-    pace.add_argument("--speed", type=positive_float, default=1.0,
+    pace.add_argument("--speed", type=bounded("--speed"), default=1.0,
                       help="simulated seconds per wall-clock second (default: %(default)s)")
     pace.add_argument("--fast", action="store_true",
                       help="publish as fast as possible (default: paced by --speed)")
@@ -44,7 +44,7 @@ def add_log_commands(sub: Any) -> None:
                        help="Zenoh endpoint to connect to instead (default: listen)")
     replay.add_argument("--run-id", type=run_id, default=None, metavar="ID",
                         help="publish under this run id (default: the log's)")
-    replay.add_argument("--wait", type=positive_float, default=10.0, metavar="S",
+    replay.add_argument("--wait", type=bounded("--wait"), default=10.0, metavar="S",
                         help="wall seconds to wait for a subscriber before playing "
                              "(default: %(default)g)")
     replay.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE",

@@ -12,6 +12,7 @@ from typing import NoReturn
 
 from sil.cli.common import (
     EXIT_USAGE,
+    bounded,
     positive_float,
     positive_int,
     run_id,
@@ -19,6 +20,7 @@ from sil.cli.common import (
 )
 from sil.experiment.scenario_files import available_cases
 from sil.mavlink.sitl import DEFAULT_REFERENCE
+from sil.processes.run_input import WORLD_STARTUP_TIMEOUT_S
 from sil.study.tuning_map import HORIZONS, INPUT_WEIGHTS
 
 __all__ = ["build_parser", "chosen_parser", "command_name"]
@@ -41,6 +43,10 @@ def _add_client_arguments(parser: argparse.ArgumentParser, run_required: bool) -
                         else "run id (default: the only run reachable)")
     parser.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE",
                         help="Zenoh JSON5 config: TLS, mTLS, user/password (default: none)")
+    parser.add_argument("--grant-file", type=Path, default=None, metavar="FILE",
+                        help="the grant its world wrote for this process (0600), read and "
+                             "deleted: how sil run starts its own (default: claim on the "
+                             "network)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -114,9 +120,10 @@ def build_parser() -> argparse.ArgumentParser:
                             "tcp/0.0.0.0:PORT to accept other machines)")
     world.add_argument("--run-id", type=run_id, default=None, metavar="ID",
                        help="run id: 1-64 letters, digits, '_' or '-' (default: generated)")
-    world.add_argument("--startup-timeout", type=positive_float, default=120.0, metavar="S",
-                       help="wall seconds to wait for every controller and the recorder "
-                            "(default: %(default)g)")
+    world.add_argument("--startup-timeout", type=bounded("--startup-timeout"),
+                       default=WORLD_STARTUP_TIMEOUT_S, metavar="S",
+                       help="wall seconds to wait for every controller and the recorder, at "
+                            "most 3600 (default: %(default)g)")
     world.add_argument("--no-recorder", action="store_true",
                        help="start without waiting for a recorder (default: wait for one)")
     world.add_argument("--mavlink", nargs="?", const="tcp:127.0.0.1:5760", default=None,
@@ -124,6 +131,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="make every UAV a MAVLink vehicle (ArduCopter-like) listening on "
                             "PORT + 10 (i - 1) (default tcp:127.0.0.1:5760, as SITL); paced to "
                             "the wall clock, runs until --duration or Ctrl-C")
+    from bridge.signing import add_signing_key_option
+
+    add_signing_key_option(world)  # with --mavlink: every vehicle link's
     world.add_argument("--autopilot-physics", choices=("ardupilot",), default=None,
                        help="no controllers, no hub: every UAV's plant FMU is the physics of an "
                             "ArduCopter SITL (sil sitl --model json), UAV i on UDP 9002 + 10 I; "
@@ -140,6 +150,10 @@ def build_parser() -> argparse.ArgumentParser:
                             "logs/<run id>.mcap)")
     world.add_argument("--force", action="store_true",
                        help="with --log: overwrite it if it exists (default: refuse)")
+    world.add_argument("--grants-dir", type=Path, default=None, metavar="DIR",
+                       help="write every process's grant into this private directory and "
+                            "open no claim: how sil run starts its world (default: claims "
+                            "open to the network)")
     world.add_argument("--wait-for", action="append", default=[], choices=("gcs",),
                        help="also wait for this process before the first tick (repeatable; "
                             "default: none)")
@@ -202,8 +216,8 @@ def build_parser() -> argparse.ArgumentParser:
                            "%(default)s, ArduPilot's CMAC at sea level facing east)")
     sitl.add_argument("--first-instance", type=int, default=0, metavar="I",
                       help="--instance of UAV 1; the others follow (default: %(default)s)")
-    sitl.add_argument("--duration", type=positive_float, default=None, metavar="S",
-                      help="wall seconds to run (default: until Ctrl-C)")
+    sitl.add_argument("--duration", type=bounded("sitl --duration"), default=None, metavar="S",
+                      help="wall seconds to run, at most 86400 (default: until Ctrl-C)")
 
     tmap = sub.add_parser(
         "tuning-map", help="IMPC and RMPC over a grid of TS tunings: RMS error and peak speed"
@@ -216,8 +230,9 @@ def build_parser() -> argparse.ArgumentParser:
     tmap.add_argument("--horizons", type=uav_count, nargs="+", default=list(HORIZONS),
                       metavar="NP", help="Np_T values (default: "
                       f"{' '.join(str(h) for h in HORIZONS)})")
-    tmap.add_argument("--duration", type=positive_float, default=None, metavar="S",
-                      help="simulated seconds per cell (default: the scenario's)")
+    tmap.add_argument("--duration", type=bounded("--duration"), default=None, metavar="S",
+                      help="simulated seconds per cell, at most 86400 (default: the "
+                           "scenario's)")
     tmap.add_argument("--constraint-horizon", type=uav_count, default=None, metavar="N",
                       help="TS steps over which the velocity bound is imposed (default: the "
                            "default tuning's 10, at most Np_T)")

@@ -16,6 +16,7 @@ from controller.qp_problem import SOLVER_NAMES
 from controller.registry import CONTROLLER_KINDS
 from sil.cli.common import (
     UsageError,
+    bounded,
     check_config,
     check_log_path,
     default_log_path,
@@ -26,6 +27,7 @@ from sil.cli.common import (
 )
 from sil.experiment.scenario import ScenarioError
 from sil.experiment.scenario_files import available_cases
+from sil.processes.run_input import check_capacity
 from sil.simulation.envelope import check_start
 from sil.wire.runspec import RunSpec
 
@@ -61,6 +63,10 @@ def build_spec(args: argparse.Namespace, run_id: str | None = None) -> RunSpec:
         raise UsageError(str(exc)) from None
     except ValueError as exc:
         raise UsageError(f"formation: {exc}") from None
+    period = spec.tuning_object().translational_period_s
+    if args.duration is not None and args.duration < period:
+        raise UsageError(f"--duration {args.duration:g} s is shorter than one tick "
+                         f"({period:g} s): nothing would fly")
     return spec
 
 
@@ -83,8 +89,9 @@ def add_controller_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--solver", choices=SOLVER_NAMES, default=SOLVER_NAMES[0],
                         help="QP solver: the exact dense active-set method in C, OSQP, or "
                         "Hildreth's procedure as in the paper (default: %(default)s)")
-    parser.add_argument("--duration", type=positive_float, default=None, metavar="S",
-                        help="simulated seconds to fly (default: the scenario's)")
+    parser.add_argument("--duration", type=bounded("--duration"), default=None, metavar="S",
+                        help="simulated seconds to fly, at most 86400 (default: the "
+                             "scenario's)")
 
 
 def add_run_arguments(parser: argparse.ArgumentParser) -> None:
@@ -102,17 +109,20 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default: the scenario's)")
     parser.add_argument("--topology", choices=("complete", "ring"), default=None,
                         help="communication graph of the consensus (default: the scenario's)")
-    parser.add_argument("--realtime", type=positive_float, nargs="?", const=1.0, default=None,
-                        metavar="FACTOR",
-                        help="pace to the wall clock, FACTOR times faster than real time "
-                             "(FACTOR defaults to 1; without --realtime the run is lockstep "
+    parser.add_argument("--realtime", type=bounded("--realtime"), nargs="?", const=1.0,
+                        default=None, metavar="FACTOR",
+                        help="pace to the wall clock, FACTOR (0.01-1000) times faster than real "
+                             "time (FACTOR defaults to 1; without --realtime the run is lockstep "
                              "and deterministic)")
-    parser.add_argument("--command-timeout", type=positive_float, default=3.0, metavar="S",
+    parser.add_argument("--command-timeout", type=bounded("--command-timeout"), default=3.0,
+                        metavar="S",
                         help="simulated seconds without a command before a vehicle enters "
-                             "failsafe (default: %(default)g, as ArduPilot's GUID_TIMEOUT)")
-    parser.add_argument("--tick-timeout", type=positive_float, default=10.0, metavar="S",
+                             "failsafe, at most 3600 (default: %(default)g, as ArduPilot's "
+                             "GUID_TIMEOUT)")
+    parser.add_argument("--tick-timeout", type=bounded("--tick-timeout"), default=10.0,
+                        metavar="S",
                         help="lockstep: wall seconds to wait for a controller's answer before "
-                             "declaring it hung (default: %(default)g)")
+                             "declaring it hung, at most 3600 (default: %(default)g)")
     parser.add_argument("--fail-fast", action="store_true",
                         help="stop the run when a controller dies or hangs, or a vehicle "
                              "crashes (default: a vehicle without its controller enters "
@@ -129,13 +139,16 @@ def add_gcs_arguments(parser: argparse.ArgumentParser, required: bool = False) -
                         help="stream every UAV as a MAVLink system to a ground station: "
                              "udpout:HOST:PORT, udpin:, tcp: or tcpin: (repeatable; "
                              + ("required)" if required else "default: none)"))
-    parser.add_argument("--gcs-rate", type=positive_float, default=10.0, metavar="HZ",
-                        help="attitude and position messages per second (default: %(default)g; "
-                             "HEARTBEAT and SYS_STATUS at 1 Hz)")
+    parser.add_argument("--gcs-rate", type=bounded("--gcs-rate"), default=10.0, metavar="HZ",
+                        help="attitude and position messages per second, 0.01-1000 (default: "
+                             "%(default)g; HEARTBEAT and SYS_STATUS at 1 Hz)")
     parser.add_argument("--home", type=earth_point, default="47.397742,8.545594,488",
                         metavar="LAT,LON,ALT",
                         help="the local origin on Earth for GLOBAL_POSITION_INT, in degrees "
                              "and metres (default: %(default)s, PX4 SITL's home)")
+    from bridge.signing import add_signing_key_option
+
+    add_signing_key_option(parser)  # the stream's, and sil run's vehicle links
 
 
 def gcs_options(args: argparse.Namespace) -> GcsOptions | None:
@@ -145,7 +158,8 @@ def gcs_options(args: argparse.Namespace) -> GcsOptions | None:
         return None
     from sil.processes.gcs_follower import GcsOptions
 
-    return GcsOptions(tuple(args.gcs), args.gcs_rate, args.home)
+    return GcsOptions(tuple(args.gcs), args.gcs_rate, args.home,
+                      getattr(args, "signing_key_file", None))
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -161,6 +175,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         args.realtime = args.realtime or 1.0  # flown from outside: on the wall clock
         args.duration = args.duration or math.inf  # until --duration or Ctrl-C
     spec = build_spec(args, args.run_id)
+    distributed = not args.inprocess and args.vehicle_links is None
+    # Before anything starts (its log's directory included): a formation this machine cannot
+    # start or hold is refused in one line (RunInputError).
+    check_capacity(spec.n_uavs, spec.n_uavs if distributed else 0,
+                   spec.duration_s or spec.scenario().duration_s)
     log_path = default_log_path(args.log, spec.run_id)
     check_log_path(log_path, args.force)
     if args.listen is not None and not args.listen.startswith(("tcp/", "tls/", "quic/")):
@@ -176,8 +195,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         listen=args.listen, zenoh_config=args.zenoh_config,
         scenario_args=(("--scenario", spec.scenario_source) if args.scenario
                        else ("--case", str(args.case))),
-        vehicle_links=args.vehicle_links,
+        vehicle_links=args.vehicle_links, signing_key_file=args.signing_key_file,
     )
+    if args.signing_key_file is not None:
+        signing_key(args)  # a bad key file fails before anything starts
     fly = run_inprocess if args.inprocess else run_distributed
     return fly(spec, log_path, metadata, options)
 
@@ -205,8 +226,18 @@ def cmd_world(args: argparse.Namespace) -> int:
         command_timeout_s=args.command_timeout, tick_timeout_s=args.tick_timeout,
         startup_timeout_s=args.startup_timeout, fail_fast=args.fail_fast,
         wait_for_recorder=not args.no_recorder, wait_for=tuple(args.wait_for),
-        mavlink=args.mavlink,
+        mavlink=args.mavlink, grants_dir=args.grants_dir, signing_key=signing_key(args),
     ))
+
+
+def signing_key(args: argparse.Namespace) -> bytes | None:
+    """The key of ``--signing-key-file`` (None without one); a bad file is a usage error."""
+    from bridge.signing import SigningError, signing_key_from_args
+
+    try:
+        return signing_key_from_args(args)
+    except SigningError as exc:
+        raise UsageError(f"--signing-key-file: {exc}") from None
 
 
 def _check_vehicle_base(base: str) -> None:
@@ -226,7 +257,8 @@ def cmd_controller(args: argparse.Namespace) -> int:
     from sil.wire.transport import TransportError
 
     check_config(args.zenoh_config)
-    node = ControllerNode(args.uav, [args.connect], args.run, args.zenoh_config)
+    node = ControllerNode(args.uav, [args.connect], args.run, args.zenoh_config,
+                          grant_file=args.grant_file)
     install_stop_handlers(node)
     try:
         return node.run()
@@ -245,7 +277,7 @@ def cmd_record(args: argparse.Namespace) -> int:
     check_log_path(args.log, args.force)
     command_line = args.command_line.split() if args.command_line else ["sil", *sys.argv[1:]]
     node = RecorderNode(args.log, [args.connect], args.run, run_metadata(command_line),
-                        args.zenoh_config)
+                        args.zenoh_config, grant_file=args.grant_file)
     install_stop_handlers(node)
     try:
         status = node.run()
@@ -264,4 +296,4 @@ def cmd_gcs(args: argparse.Namespace) -> int:
     check_config(args.zenoh_config)
     gcs = gcs_options(args)
     assert gcs is not None  # --gcs is required
-    return follow_run(args.connect, args.run, gcs, args.zenoh_config)
+    return follow_run(args.connect, args.run, gcs, args.zenoh_config, args.grant_file)

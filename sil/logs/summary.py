@@ -10,6 +10,7 @@ from controller.contract import TickDiagnostics
 from sil.logs.reader import LogContents, LogError, decode, read_log
 from sil.logs.recording import METADATA_NAME
 from sil.simulation.timeliness import RunTimeliness, run_timeliness
+from sil.wire.admission import INCOMPLETE, incompleteness
 from sil.wire.messages import RunEvent
 from sil.wire.protocol import decode_state
 from sil.wire.results import TARGET_FIELDS, FlightResult
@@ -58,6 +59,7 @@ def flight_from_contents(
     phase: dict[str, list[int]] = {"flying": [], "landing": []}
     stop_reason = ""
     completed = False
+    incomplete = ""  # the recorder's word that ticks or bundles never reached the log
     crashed: dict[int, str] = {}
     topics = [f"uav/{i}/{leaf}" for i in range(1, n + 1) for leaf in ("state", "diag", "inputs")]
     topics += [f"uav{i}/attitude_target/decoded" for i in range(1, n + 1)]
@@ -71,8 +73,10 @@ def flight_from_contents(
                 phase[event.kind].append(round(event.time_s / tuning.translational_period_s))
             if event.kind == "crashed" and event.uav:
                 crashed.setdefault(int(event.uav), event.text)
-            if event.kind in ("stopped", "disk_full"):
+            if event.kind in ("stopped", "disk_full", "contested"):
                 stop_reason = event.text
+            if event.kind == INCOMPLETE:
+                incomplete = event.text
             if event.kind == "end":
                 completed = event.text == "completed"
                 if not completed and not stop_reason:
@@ -129,6 +133,14 @@ def flight_from_contents(
         start = max(phase["flying"])
         end = min(phase["landing"], default=ticks[-1] + 1 if ticks else start)
         ticks = [t for t in ticks if start <= t < end]
+    if not flown_by_pilots and not incomplete:
+        # Checked here too, not only taken from the recorder: a log whose ticks have holes
+        # (a tick without every UAV's state and report) is not the whole run.
+        holes = sorted(set(range(ticks[0], ticks[-1] + 1)) - set(ticks)) if ticks else []
+        incomplete = incompleteness(holes)
+    if incomplete:
+        completed = False
+        stop_reason = stop_reason or incomplete
     empty = TickDiagnostics("no command", False, 0, 0, 0.0)
     result = FlightResult(
         scenario, tuning, spec.controller,

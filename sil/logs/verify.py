@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from bridge.attitude_target import frame_header, payload_values
 from sil.logs.reader import LogContents, LogError
 from sil.simulation.controller_core import ControllerCore
+from sil.wire.admission import incompleteness
 from sil.wire.messages import MavlinkFrame
 from sil.wire.protocol import decode_state
 from sil.wire.runspec import RunSpec
@@ -65,6 +66,9 @@ class VerifyReport:
         cut short).
     ticks : int
         Ticks with a complete set of states.
+    missing_ticks : list of int
+        Ticks of the run between its first and its last whose states are not all in the log
+        (the controllers cannot be re-run past the first: what follows is unchecked).
     """
 
     checked: int = 0
@@ -72,11 +76,13 @@ class VerifyReport:
     differences: list[Difference] = field(default_factory=list)
     unrecorded: int = 0
     ticks: int = 0
+    missing_ticks: list[int] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
-        """Every command checked is identical, and there was at least one."""
-        return self.checked > 0 and not self.differences
+        """Every command checked is identical, there was at least one, and no tick of the run
+        is missing from the log."""
+        return self.checked > 0 and not self.differences and not self.missing_ticks
 
 
 def verify_log(
@@ -127,6 +133,8 @@ def verify_log(
     ]
     report = VerifyReport()
     complete = sorted(t for t, count in filled.items() if count == n)
+    if complete:
+        report.missing_ticks = sorted(set(range(0, complete[-1] + 1)) - set(complete))
     for position, tick in enumerate(complete):
         if tick != position:
             break  # a gap: the controllers' internal state cannot be rebuilt beyond it
@@ -206,6 +214,9 @@ def describe(report: VerifyReport, path: Path) -> list[str]:
         f"ticks: {report.identical} identical, {len(report.differences)} different"
         + (f", {report.unrecorded} reproduced without a recorded one" if report.unrecorded else "")
     ]
+    if report.missing_ticks:
+        lines.append(f"the log is {incompleteness(report.missing_ticks)}: the commands after "
+                     f"tick {report.missing_ticks[0]} could not be checked")
     if report.differences:
         lines.append(f"first difference: {report.differences[0]}")
     elif report.checked == 0:

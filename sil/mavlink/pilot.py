@@ -51,7 +51,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -125,6 +125,9 @@ class PilotOptions:
     body_rates : {"auto", "send", "zero"}
         The target's body rates: as the settings decide (``auto``: zero into an input shaper),
         or forced.
+    signing_key : bytes, optional
+        The vehicle's MAVLink 2 signing key (``--signing-key-file``): every message to it is
+        signed, and only its signed messages are heard.
     """
 
     thrust_mode: str = "auto"
@@ -135,6 +138,7 @@ class PilotOptions:
     connect_timeout_s: float = 120.0
     inner_loop: str = "auto"
     body_rates: str = "auto"
+    signing_key: bytes | None = field(default=None, repr=False)
 
 
 def _following(scenario: Scenario, own_path: Trajectory, offset: np.ndarray) -> Scenario:
@@ -175,7 +179,8 @@ class Pilot:
         self.neighbours = Neighbours(uav, session, self.keys, self._offsets)
         self.events: list[str] = []
         self.outcomes: dict[str, str] = {}
-        self.vehicle = VehicleClient(uav, endpoint, lambda kind, text: self._event(kind, text))
+        self.vehicle = VehicleClient(uav, endpoint, lambda kind, text: self._event(kind, text),
+                                     options.signing_key)
         self.stream = self.vehicle.stream
         self.semantics: CommandSemantics | None = None
         self.frame: ScenarioFrame | None = None
@@ -388,11 +393,12 @@ class Pilot:
                 level = AttitudeTarget.level(0.0, self.scenario.nominal.max_thrust_n,
                                              float(state[8]))
                 frame = core.link.attitude_target(tick, tick * self.period_s, level)
-                self.stream.write(bytes(MavlinkFrame.FromString(frame).frame))
+                self.stream.send_frame(bytes(MavlinkFrame.FromString(frame).frame))
             else:
                 states = self.neighbours.states(core.sources, state, in_formation)
                 publications = core.on_tick(k, states)
-                self.stream.write(bytes(MavlinkFrame.FromString(publications[-1].payload).frame))
+                self.stream.send_frame(
+                    bytes(MavlinkFrame.FromString(publications[-1].payload).frame))
                 parts += [(pub.topic, tick, _retick(pub.topic, pub.payload, tick))
                           for pub in publications]
             self.neighbours.publish(parts)

@@ -6,7 +6,10 @@ needs (ATTITUDE, LOCAL_POSITION_NED, HEARTBEAT, EXTENDED_SYS_STATE, GPS_GLOBAL_O
 commands until they are acknowledged, and reads and sets parameters over the parameter
 protocol.  Nothing it receives is trusted: messages from another system, non-finite values and
 malformed frames are dropped and counted (:attr:`drops`); a silent vehicle is reported as a lost
-link after ``LINK_LOST_S`` and the endpoint reconnects when it comes back.
+link after ``LINK_LOST_S`` and the endpoint reconnects when it comes back.  With a signing key
+(:mod:`bridge.signing`) everything it sends is signed, and the vehicle is heard only in messages
+signed with the key (an unsigned or wrongly signed one, telemetry included, is dropped and
+counted: a vehicle that cannot sign is not flown).
 """
 
 from __future__ import annotations
@@ -49,11 +52,15 @@ class VehicleClient:
         ``tcp:HOST:PORT`` of the vehicle.
     on_event : callable
         ``on_event(kind, text)`` for ``link_lost`` and ``link_back``.
+    signing_key : bytes, optional
+        The vehicle's MAVLink 2 signing key (32 bytes).
     """
 
-    def __init__(self, uav: int, endpoint: str, on_event: Callable[[str, str], None]) -> None:
+    def __init__(self, uav: int, endpoint: str, on_event: Callable[[str, str], None],
+                 signing_key: bytes | None = None) -> None:
         self.uav = uav
-        self.stream = MavlinkStream(endpoint, uav, mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER)
+        self.stream = MavlinkStream(endpoint, uav, mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER,
+                                    signing_key=signing_key)
         self.drops = self.stream.drops
         self.system = 0
         self.autopilot = mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA

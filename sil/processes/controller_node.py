@@ -27,11 +27,19 @@ from pathlib import Path
 import zenoh
 
 from sil.simulation.controller_core import ControllerCore
-from sil.wire.authentication import ControllerGrant, GrantError, parse_reply, tag, verify
+from sil.wire.admission import Receiver
+from sil.wire.authentication import (
+    ControllerGrant,
+    GrantError,
+    no_answer,
+    parse_reply,
+    tag,
+    take_grant,
+)
 from sil.wire.messages import RunEvent, StateBatch
-from sil.wire.protocol import bundle_payload, decode_state_batch, split_bundle
+from sil.wire.protocol import bundle_payload, decode_state_batch
 from sil.wire.runspec import RunSpec
-from sil.wire.transport import Keys, TransportError, open_session, pack_tick, unpack_tick
+from sil.wire.transport import Keys, TransportError, open_session, pack_header, unpack_header
 
 __all__ = ["ControllerError", "ControllerNode", "discover_run"]
 
@@ -68,6 +76,9 @@ class ControllerNode:
         Zenoh configuration (TLS, authentication) for the session.
     say : callable
         One-line status output (default: stderr).
+    grant_file : Path, optional
+        The grant written for this controller by its world (``sil run``'s own controllers:
+        :func:`sil.wire.authentication.take_grant`), instead of a claim on the network.
     """
 
     def __init__(
@@ -77,9 +88,10 @@ class ControllerNode:
         run_id: str | None = None,
         zenoh_config: Path | None = None,
         say: Callable[[str], None] | None = None,
+        grant_file: Path | None = None,
     ) -> None:
         self.uav, self.connect, self.run_id = uav, connect, run_id
-        self.zenoh_config = zenoh_config
+        self.zenoh_config, self.grant_file = zenoh_config, grant_file
         self._say = say or (lambda text: print(text, file=sys.stderr, flush=True))
         self._inbox: queue.SimpleQueue[tuple[str, object]] = queue.SimpleQueue()
         self._stop = threading.Event()
@@ -101,41 +113,46 @@ class ControllerNode:
             session.close()
 
     def _claim(self, session: zenoh.Session, keys: Keys) -> tuple[ControllerGrant, RunSpec]:
+        if self.grant_file is not None:
+            try:
+                return self._granted(take_grant(self.grant_file))
+            except GrantError as exc:
+                raise ControllerError(f"UAV {self.uav}: {exc}") from None
         for reply in session.get(keys.claim(self.uav), timeout=10.0):
             if reply.ok is None:
                 raise ControllerError(f"claim of UAV {self.uav} failed: {reply.err.payload}")
             answer = parse_reply(bytes(reply.ok.payload))
             if not answer.get("granted"):
                 raise ControllerError(f"claim of UAV {self.uav} refused: {answer.get('reason')}")
-            try:
-                return ControllerGrant.from_reply(answer), RunSpec.from_json(answer["spec"])
-            except (GrantError, KeyError, TypeError, ValueError) as exc:
-                raise ControllerError(f"claim of UAV {self.uav}: a malformed grant "
-                                      f"({exc})") from None
-        raise ControllerError(f"no answer to the claim of UAV {self.uav}: is the world there?")
+            return self._granted(answer)
+        raise ControllerError(f"no answer to the claim of UAV {self.uav}: "
+                              f"{no_answer(session, keys)}")
+
+    def _granted(self, answer: dict) -> tuple[ControllerGrant, RunSpec]:
+        try:
+            return ControllerGrant.from_reply(answer), RunSpec.from_json(answer["spec"])
+        except (GrantError, KeyError, TypeError, ValueError) as exc:
+            raise ControllerError(f"claim of UAV {self.uav}: a malformed grant "
+                                  f"({exc})") from None
 
     def _run(self, session: zenoh.Session) -> int:
         run_id = self.run_id or discover_run(session)
         keys = Keys(run_id)
         grant, spec = self._claim(session, keys)
         self.started = True
-        forged = [0]  # world bundles dropped: their state tag did not check under W
+        receiver = Receiver(run_id, spec.n_uavs, grant.world_key, nested=False)
         core = ControllerCore(
             self.uav, spec.n_uavs, spec.scenario(), spec.tuning_object(),
             spec.controller, spec.solver,  # type: ignore[arg-type]
         )
 
         def on_world(bundle: zenoh.Sample) -> None:
-            payload = bytes(bundle.payload)
-            tick, tags = unpack_tick(bytes(bundle.attachment) if bundle.attachment else None)
-            if not verify(tags, grant.world_key, "state", run_id, 0, tick, payload):
-                forged[0] += 1
+            tick, sequence, tags = unpack_header(bytes(bundle.attachment) if bundle.attachment
+                                                 else None)
+            found = receiver.admit("world", tick, sequence, tags, bytes(bundle.payload))
+            if isinstance(found, str):  # counted by the receiver
                 return
-            try:
-                parts = split_bundle(payload, nested=False)
-            except Exception:  # not a bundle (protobuf raises DecodeError): ignored
-                return
-            for topic, _, payload in parts:
+            for topic, _, payload in found.parts:
                 if topic in ("states", "event"):
                     self._inbox.put((topic, payload))
 
@@ -149,7 +166,10 @@ class ControllerNode:
                 keys.alive("world"), on_world_alive, history=True
             ),
         ]
-        publisher = session.declare_publisher(keys.controller(self.uav))
+        # Back-pressure, not loss (as the world's): the recorder logs every bundle.
+        publisher = session.declare_publisher(
+            keys.controller(self.uav), congestion_control=zenoh.CongestionControl.BLOCK)
+        sequence = 0
         token = session.liveliness().declare_token(keys.alive(f"controller/{self.uav}"))
         next_tick = 0
         period = core.period_s
@@ -196,18 +216,21 @@ class ControllerNode:
                 # never arrived is skipped, not waited for.
                 publications = core.on_state_batch(tick, states, crashed)
                 payload = bundle_payload((pub.topic, tick, pub.payload) for pub in publications)
-                tags = (tag(grant.command_key, "command", run_id, self.uav, tick, payload)
-                        + tag(grant.report_key, "report", run_id, self.uav, tick, payload))
-                publisher.put(payload, attachment=pack_tick(tick, tags))
+                sequence += 1
+                tags = (tag(grant.command_key, "command", run_id, self.uav, tick, sequence,
+                            payload)
+                        + tag(grant.report_key, "report", run_id, self.uav, tick, sequence,
+                              payload))
+                publisher.put(payload, attachment=pack_header(tick, sequence, tags))
                 answered_at, settled = time.monotonic(), False
                 next_tick = tick + 1
         finally:
             if core.states_skipped:
                 self._say(f"sil controller {self.uav}: fell behind the world and skipped "
                           f"{core.states_skipped} older states to answer the newest")
-            if forged[0]:
-                self._say(f"sil controller {self.uav}: dropped {forged[0]} world messages "
-                          "failing authentication")
+            if receiver.dropped:
+                self._say(f"sil controller {self.uav}: dropped world bundles: "
+                          f"{receiver.dropped_text()}")
             token.undeclare()
             for handle in handles:
                 handle.undeclare()

@@ -14,11 +14,12 @@ import numpy as np
 import zenoh
 
 from bridge.gcs import GcsTelemetry
-from sil.wire.authentication import ObserverGrant, authentic
+from sil.wire.admission import Receiver
+from sil.wire.authentication import ObserverGrant
 from sil.wire.messages import MavlinkFrame
-from sil.wire.protocol import decode_state, decode_state_batch, split_bundle
+from sil.wire.protocol import decode_state, decode_state_batch
 from sil.wire.topics import parse_uav_topic
-from sil.wire.transport import Keys
+from sil.wire.transport import Keys, unpack_header
 
 __all__ = ["GcsBridge"]
 
@@ -72,20 +73,21 @@ class GcsBridge:
             del self._pending[old]  # a UAV's state that never came (filtered out, lost)
 
     def subscribe(self, session: zenoh.Session, keys: Keys, grant: ObserverGrant) -> None:
-        """Follow the run ``keys`` on ``session`` (the world's and the controllers' bundles,
-        those whose tags check under ``grant``'s keys; the rest is counted in
+        """Follow the run ``keys`` on ``session`` (the world's and the controllers' bundles
+        that :mod:`sil.wire.admission` admits under ``grant``'s keys; the rest is counted in
         :attr:`rejected`)."""
 
+        receiver = Receiver(keys.run_id, self.n_uavs, grant.world_key, grant.report_key)
+
         def on_bundle(sample: zenoh.Sample) -> None:
-            found = authentic(keys, grant, self.n_uavs, sample)
-            if found is None:
+            tick, sequence, tags = unpack_header(bytes(sample.attachment) if sample.attachment
+                                                 else None)
+            found = receiver.admit(keys.relative(str(sample.key_expr)), tick, sequence, tags,
+                                   bytes(sample.payload))
+            if isinstance(found, str):  # not admitted (sil.wire.admission)
                 self.rejected += 1
                 return
-            try:
-                parts = split_bundle(found[2])
-            except Exception:  # not a bundle (protobuf raises DecodeError): ignored
-                return
-            self.feed(parts)
+            self.feed(found.parts)
 
         self._subscribers = [
             session.declare_subscriber(keys.world, on_bundle),

@@ -1,8 +1,9 @@
 """``sil run``: the world, one controller process per UAV and the recorder, started together.
 
-Every child runs ``python -m sil.cli <world|controller|record>`` in a session of its own and is
-told to terminate if this process dies (``PR_SET_PDEATHSIG``).  Ctrl-C or SIGTERM here stops the
-world first (which ends the run and lets the recorder finalise the log), then whatever is left.
+Every child runs ``python -P -u -m sil.cli <world|controller|record>`` (:func:`python_module`:
+the working directory stays off its path) in a session of its own and is told to terminate if
+this process dies (``PR_SET_PDEATHSIG``).  Ctrl-C or SIGTERM here stops the world first (which
+ends the run and lets the recorder finalise the log), then whatever is left.
 """
 
 from __future__ import annotations
@@ -18,13 +19,41 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-__all__ = ["ChildProcess", "LaunchError", "Launcher"]
+__all__ = ["ChildProcess", "LaunchError", "Launcher", "python_module"]
 
 _PR_SET_PDEATHSIG = 1
 
 
 class LaunchError(RuntimeError):
     """A process of the run could not start (its own one-line message is included)."""
+
+
+def python_module(module: str, *args: str) -> list[str]:
+    """The command line that runs ``python -m MODULE ARGS`` as a child of ours.
+
+    Every Python process we start is started through this one function, isolated from the
+    directory it is started in: ``-P`` keeps the working directory off the child's
+    ``sys.path`` (plain ``-m`` puts it first, so a ``secrets.py`` or ``numpy.py`` lying where
+    ``sil run`` is typed would run inside the world, the recorder and every controller; issue
+    22, 6).  ``-u``: its output is unbuffered (lines reach the supervisor as they are written).
+
+    ``-I`` is not used: it also drops ``PYTHONPATH`` and the user's site-packages, where the
+    package may be installed or deliberately taken from (a benchmark of another checkout, a
+    ``pip install --user``); those are the user's choice, the working directory is an accident.
+
+    Parameters
+    ----------
+    module : str
+        The module to run, e.g. ``sil.cli``.
+    *args : str
+        Its arguments.
+
+    Returns
+    -------
+    list of str
+        The command line, for :class:`subprocess.Popen`.
+    """
+    return [sys.executable, "-P", "-u", "-m", module, *args]
 
 
 def _die_with_parent() -> None:  # pragma: no cover - runs in the child
@@ -79,19 +108,18 @@ class Launcher:
     def start(
         self, name: str, args: Sequence[str], capture_stdout: bool = False, relay: bool = True
     ) -> ChildProcess:
-        """Start ``python -m sil.cli ARGS`` as child ``name``.
+        """Start ``python -m sil.cli ARGS`` as child ``name`` (isolated: :func:`python_module`).
 
         With ``relay=False`` its stderr is held back until :meth:`relay` (so that a child that
         fails to start is reported once, by the caller).
         """
         env = dict(os.environ)
-        env["PYTHONUNBUFFERED"] = "1"
         # The matrices are tiny: BLAS worker threads only spin and steal the 2 cores the run's
         # processes share (measured: 13.6x -> 15.5x real time for Case 2 with 3 UAVs).
         env.setdefault("OPENBLAS_NUM_THREADS", "1")
         env.setdefault("OMP_NUM_THREADS", "1")
         process = subprocess.Popen(
-            [sys.executable, "-m", "sil.cli", *args],
+            python_module("sil.cli", *args),
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE if capture_stdout else subprocess.DEVNULL,
             stderr=subprocess.PIPE,

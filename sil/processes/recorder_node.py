@@ -4,7 +4,11 @@ Like ``ros2 bag record``, it is just another subscriber.  Bundles (:mod:`sil.wir
 recorded as the topics they carry.  It claims the recorder's role from the world (once per run),
 which hands it the world key and the report secret (:mod:`sil.wire.authentication`): it writes
 the world's bundles whose state tag checks and each controller's whose report tag checks, and
-nothing else; what fails is counted and logged as an ``unauthenticated`` event, one per burst.
+nothing else, and of those only what :mod:`sil.wire.admission` admits (what the sender may say,
+not seen before); what is dropped is counted and logged as an event of its reason
+(``unauthenticated``, ``replayed``, ``unauthorized``), one per burst, and the totals at the end.
+What never arrived (ticks without a clock, gaps in a sender's sequence numbers) is the
+``incomplete`` event at the end: the log then says it is incomplete (:mod:`sil.logs.summary`).
 It finalises the file when the run ends, on SIGINT or SIGTERM, and leaves a file readable up to
 its last chunk if it is killed.
 """
@@ -23,19 +27,28 @@ import zenoh
 from sil.logs.recording import DiskFullError, FlightRecorder, RecordingError
 from sil.logs.tick_log import TickOrderedLog
 from sil.processes.exit_status import EXIT_LOG_FAILED
+from sil.wire.admission import (
+    INCOMPLETE,
+    WHY_DROPPED,
+    Receiver,
+    TickCoverage,
+    incompleteness,
+    sender_label,
+    sender_of,
+)
 from sil.wire.authentication import (
+    GrantError,
     ObserverGrant,
     RejectionCounter,
-    authentic,
     claim_observer_role,
+    take_grant,
 )
 from sil.wire.messages import RunEvent
-from sil.wire.protocol import event_payload, split_bundle, split_state_batch
+from sil.wire.protocol import event_payload, split_state_batch
 from sil.wire.runspec import RunSpec
-from sil.wire.transport import Keys, TransportError, open_session
+from sil.wire.transport import Keys, TransportError, open_session, unpack_header
 
 __all__ = ["RecorderNode", "open_run_log"]
-
 
 
 def open_run_log(
@@ -87,6 +100,10 @@ class RecorderNode:
         Extra metadata records (command line, versions, git revision).
     zenoh_config : Path, optional
     say : callable
+    grant_file : Path, optional
+        The grant written for the recorder by its world (``sil run``'s own recorder:
+        :func:`sil.wire.authentication.take_grant`, with the run's configuration), instead of
+        the ``info`` query and a claim on the network.
     """
 
     def __init__(
@@ -97,8 +114,10 @@ class RecorderNode:
         metadata: Mapping[str, Mapping[str, str]],
         zenoh_config: Path | None = None,
         say: Callable[[str], None] | None = None,
+        grant_file: Path | None = None,
     ) -> None:
         self.path, self.connect, self.keys = path, connect, Keys(run_id)
+        self.grant_file = grant_file
         self.metadata, self.zenoh_config = metadata, zenoh_config
         self._say = say or (lambda text: print(text, file=sys.stderr, flush=True))
         self._inbox: queue.SimpleQueue[tuple[str, int, bytes] | None] = queue.SimpleQueue()
@@ -122,12 +141,21 @@ class RecorderNode:
                 break
         raise TransportError(f"run {self.keys.run_id} not found at {self.connect}")
 
+    def _grant(self, session: zenoh.Session) -> tuple[RunSpec, ObserverGrant]:
+        if self.grant_file is None:
+            spec = self._spec(session)
+            return spec, claim_observer_role(session, self.keys, "recorder")
+        try:
+            answer = take_grant(self.grant_file)
+            return RunSpec.from_json(answer["spec"]), ObserverGrant.from_reply(answer)
+        except (GrantError, KeyError, TypeError, ValueError) as exc:
+            raise TransportError(f"the recorder's grant: {exc}") from None
+
     def run(self) -> int:
         """Record until the run's end event (0), or a signal (130)."""
         session = open_session("client", connect=self.connect, config_file=self.zenoh_config)
         try:
-            spec = self._spec(session)
-            grant = claim_observer_role(session, self.keys, "recorder")
+            spec, grant = self._grant(session)
             self.started = True
             try:
                 log = open_run_log(self.path, spec, self.metadata)
@@ -146,18 +174,22 @@ class RecorderNode:
                 grant: ObserverGrant) -> int:
         keys = self.keys
         period = spec.tuning_object().translational_period_s
-        rejections = RejectionCounter()
+        receiver = Receiver(keys.run_id, spec.n_uavs, grant.world_key, grant.report_key)
+        bursts, bursts_lock = RejectionCounter(), threading.Lock()
+        coverage = TickCoverage()
 
         def on_sample(sample: zenoh.Sample) -> None:
-            found = authentic(keys, grant, spec.n_uavs, sample)
-            if found is None:
-                self._inbox.put(("unauthenticated", -1, str(sample.key_expr).encode()))
+            key = keys.relative(str(sample.key_expr))
+            tick, sequence, tags = unpack_header(bytes(sample.attachment) if sample.attachment
+                                                 else None)
+            found = receiver.admit(key, tick, sequence, tags, bytes(sample.payload))
+            if isinstance(found, str):  # counted by the receiver; an event once per burst
+                source = f"{sender_label(sender_of(key, spec.n_uavs))} {found}"
+                with bursts_lock:
+                    if bursts.note(source, time.monotonic()):
+                        self._inbox.put(("dropped", -1, f"{key[:80]}: {found}".encode()))
                 return
-            try:
-                parts = split_bundle(found[2])
-            except Exception:  # authentic but not a bundle (protobuf raises DecodeError)
-                return
-            for part in parts:
+            for part in found.parts:
                 self._inbox.put(part)
 
         world_seen = threading.Event()
@@ -168,7 +200,9 @@ class RecorderNode:
             else:
                 world_seen.set()
 
-        subscriber = session.declare_subscriber(keys.everything, on_sample)
+        # Only the run's two kinds of bundle: traffic on any other key never reaches us.
+        subscribers = [session.declare_subscriber(keys.world, on_sample),
+                       session.declare_subscriber(keys.all_controllers, on_sample)]
         world = session.liveliness().declare_subscriber(keys.alive("world"), on_world, history=True)
         token = session.liveliness().declare_token(keys.alive("recorder"))
         if not world_seen.wait(2.0):
@@ -193,18 +227,14 @@ class RecorderNode:
                         "the world's liveliness ended before the run's end event: the log "
                         "ends here"))
                     return 3
-                if topic == "unauthenticated":
-                    # Logged at the last authentic tick: a forged message's own tick is not.
-                    source = keys.relative(payload.decode(errors="replace"))[:80]
-                    if rejections.note(source, time.monotonic()):
-                        text = f"{source}: a message failing authentication, not recorded " \
-                               "(burst begins)"
-                        log.add(last_tick, "event",
-                                event_payload(last_tick * period, "unauthenticated", text))
+                if topic == "dropped":
+                    # Logged at the last admitted tick: a dropped message's own tick is not.
+                    key, reason = payload.decode(errors="replace").rsplit(": ", 1)
+                    text = f"{key}: a message {WHY_DROPPED[reason]}, not recorded (burst begins)"
+                    log.add(last_tick, "event", event_payload(last_tick * period, reason, text))
                     continue
-                if tick < 0:
-                    continue  # not a run message (no tick attachment)
                 if topic == "clock":
+                    coverage.saw(tick)
                     # Tick k is written once the clock of k + 2 is here, not k + 1: a controller's
                     # bundle, forwarded by the world, may arrive after the world's own next
                     # clock (two sources, no order between them), but not after the one after,
@@ -216,16 +246,20 @@ class RecorderNode:
                     self._drain_stragglers(log)
                     return 0
         finally:
-            subscriber.undeclare()
+            for subscriber in subscribers:
+                subscriber.undeclare()
             world.undeclare()
-            if rejections.totals:
-                counts = rejections.summary()
-                self._say(f"sil record: not recorded, failing authentication: {counts}")
+            if receiver.dropped:
+                counts = receiver.dropped_text()
+                self._say(f"sil record: not recorded: {counts}")
                 log.add(last_tick, "event", event_payload(
-                    last_tick * period, "unauthenticated", f"not recorded: {counts}"))
+                    last_tick * period, "dropped", f"not recorded: {counts}"))
+            gaps = incompleteness(coverage.missing(), receiver.missing_text())
+            if gaps:
+                self._say(f"sil record: the log is {gaps}")
+                log.add(last_tick, "event", event_payload(last_tick * period, INCOMPLETE, gaps))
             log.close()
             token.undeclare()
-
 
     @staticmethod
     def _add(log: TickOrderedLog, tick: int, topic: str, payload: bytes) -> None:

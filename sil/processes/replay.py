@@ -24,15 +24,15 @@ from dataclasses import dataclass
 import zenoh
 
 from sil.logs.reader import LogContents, LogError
+from sil.wire.admission import CONTROLLER_LEAVES
 from sil.wire.authentication import TAG_SIZE, ObserverRoles, new_key, report_key, tag
 from sil.wire.protocol import bundle_payload
 from sil.wire.runspec import RunSpec
 from sil.wire.topics import parse_uav_topic
-from sil.wire.transport import Keys, pack_tick
+from sil.wire.transport import Keys, pack_header
 
 __all__ = ["ReplayStats", "Replayer", "raw_topics"]
 
-_CONTROLLER_LEAVES = ("attitude_target", "diag", "timing", "heartbeat")
 
 
 def raw_topics(log: LogContents, patterns: Sequence[str] = ()) -> list[str]:
@@ -101,6 +101,7 @@ class Replayer:
         self.topics = raw_topics(log, topics)
         self.period_ns = round(spec.tuning_object().translational_period_s * 1e9)
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._sequences: dict[str, int] = {}  # per sender key: its last sequence number
         # As the world does: the run's configuration for whoever asks (a recorder) and the
         # world's liveliness token, from now until close().
         self._queryable = session.declare_queryable(
@@ -118,15 +119,18 @@ class Replayer:
                  else {"granted": False, "reason": "a replay has no vehicle to fly"})
         query.reply(str(query.key_expr), json.dumps(reply).encode())
 
-    def _tags(self, key: str, tick: int, payload: bytes) -> bytes:
-        """The world's state tag, or a controller's (no command tag: nothing flies a replay)
-        zeros and report tag."""
+    def _header(self, key: str, tick: int, payload: bytes) -> bytes:
+        """The attachment of a bundle on ``key``: its tick, the next sequence number of its
+        sender, and the world's state tag or a controller's report tag (after zeros: nothing
+        flies a replay)."""
         run = self.keys.run_id
+        sequence = self._sequences[key] = self._sequences.get(key, 0) + 1
         if key == self.keys.world:
-            return tag(self._world_key, "state", run, 0, tick, payload)
+            return pack_header(tick, sequence, tag(self._world_key, "state", run, 0, tick,
+                                                   sequence, payload))
         uav = int(key.split("/")[-2])
-        return bytes(TAG_SIZE) + tag(report_key(self._report_secret, uav), "report", run, uav,
-                                     tick, payload)
+        return pack_header(tick, sequence, bytes(TAG_SIZE) + tag(
+            report_key(self._report_secret, uav), "report", run, uav, tick, sequence, payload))
 
     def close(self) -> None:
         """Withdraw the queryables and the liveliness token."""
@@ -138,7 +142,8 @@ class Replayer:
     def _publisher(self, key: str) -> zenoh.Publisher:
         publisher = self._publishers.get(key)
         if publisher is None:
-            publisher = self._publishers[key] = self.session.declare_publisher(key)
+            publisher = self._publishers[key] = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK)
         return publisher
 
     def wait_for_subscriber(self, timeout_s: float, stop: threading.Event) -> bool:
@@ -180,8 +185,7 @@ class Replayer:
             tick = round(time_ns / self.period_ns)
             for key, parts in bundles:
                 payload = bundle_payload(parts)
-                self._publisher(key).put(payload,
-                                         attachment=pack_tick(tick, self._tags(key, tick, payload)))
+                self._publisher(key).put(payload, attachment=self._header(key, tick, payload))
                 if tap is not None:
                     tap(parts)
                 stats.bundles += 1
@@ -201,7 +205,7 @@ class Replayer:
                 current, groups = message.log_time_ns, {}
             topic = message.topic.lstrip("/")
             uav, leaf = parse_uav_topic(topic) or (0, "")
-            key = self.keys.controller(uav) if leaf in _CONTROLLER_LEAVES else self.keys.world
+            key = self.keys.controller(uav) if leaf in CONTROLLER_LEAVES else self.keys.world
             tick = round(message.log_time_ns / self.period_ns)
             groups.setdefault(key, []).append((topic, tick, message.data))
         if groups:

@@ -53,6 +53,9 @@ class RunOptions:
         Distributed: ``--case K`` or ``--scenario PATH``, as the user gave it, for the world.
     vehicle_links : str, optional
         Distributed: no controllers, every UAV a MAVLink vehicle on this base endpoint.
+    signing_key_file : Path, optional
+        ``--signing-key-file``: the MAVLink 2 signing key of the vehicle links (its path is
+        handed to the world, never the key).
     """
 
     as_json: bool = False
@@ -64,6 +67,7 @@ class RunOptions:
     zenoh_config: Path | None = None
     scenario_args: tuple[str, ...] = ()
     vehicle_links: str | None = None
+    signing_key_file: Path | None = None
 
 
 def _say(text: str) -> None:
@@ -161,7 +165,7 @@ def run_distributed(spec: RunSpec, log_path: Path, metadata: dict[str, Any],
         command_timeout_s=options.command_timeout_s, tick_timeout_s=options.tick_timeout_s,
         fail_fast=options.fail_fast, zenoh_config=options.zenoh_config,
         gcs_args=[] if options.gcs is None else options.gcs.child_args(),
-        vehicle_links=options.vehicle_links,
+        vehicle_links=options.vehicle_links, signing_key_file=options.signing_key_file,
     )
     try:
         status, interrupted, died = run.fly()

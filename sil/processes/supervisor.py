@@ -9,7 +9,9 @@ shows the world's clock as a progress bar, and on Ctrl-C or SIGTERM asks the wor
 from __future__ import annotations
 
 import math
+import shutil
 import signal
+import tempfile
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -59,6 +61,8 @@ class DistributedRun:
         ``--gcs ...`` options of a ground-station stream (empty: none).
     vehicle_links : str, optional
         ``--vehicle-links``: no controllers, every UAV a MAVLink vehicle on this base endpoint.
+    signing_key_file : Path, optional
+        The MAVLink 2 signing key file of the vehicle links (passed to the world).
     """
 
     spec: RunSpec
@@ -72,6 +76,7 @@ class DistributedRun:
     zenoh_config: Path | None = None
     gcs_args: list[str] = field(default_factory=list)
     vehicle_links: str | None = None
+    signing_key_file: Path | None = None
 
     def _world_args(self) -> list[str]:
         spec = self.spec
@@ -92,6 +97,8 @@ class DistributedRun:
             *(["--topology", spec.topology] if spec.topology else []),
             *(["--wait-for", "gcs"] if self.gcs_args else []),
             *(["--mavlink", self.vehicle_links] if self.vehicle_links else []),
+            *(["--signing-key-file", str(self.signing_key_file)]
+              if self.vehicle_links and self.signing_key_file else []),
             *self._config_args(),
         ]
 
@@ -133,9 +140,14 @@ class DistributedRun:
             if stop_requested.is_set():
                 raise KeyboardInterrupt
 
+        grants: Path | None = None
         previous = request_stop_on(stop_requested)
         try:
-            world = launcher.start("world", self._world_args(), capture_stdout=True, relay=False)
+            # The run's own processes get their grants privately (files 0600 in this 0700
+            # directory, written by the world, read and deleted by each): no claim is open.
+            grants = Path(tempfile.mkdtemp(prefix="sil-grants-"))
+            world = launcher.start("world", [*self._world_args(), "--grants-dir", str(grants)],
+                                   capture_stdout=True, relay=False)
             checkpoint()
             try:
                 launcher.wait_for_line(world, "ready", timeout_s=60.0)
@@ -145,16 +157,20 @@ class DistributedRun:
             recorder = launcher.start("recorder", [
                 "record", "--connect", connect, "--run", spec.run_id, "--log", str(self.log_path),
                 "--command-line", self.command_line, "--quiet", *config,
+                "--grant-file", str(grants / "recorder.json"),
                 # sil run has checked the path (an existing log only with its --force).
                 "--force",
             ])
-            if self.gcs_args:
+            if self.gcs_args and world.alive:
                 launcher.start("gcs", ["gcs", "--connect", connect, "--run", spec.run_id,
-                                       *self.gcs_args, *config])
+                                       *self.gcs_args, *config,
+                                       "--grant-file", str(grants / "gcs.json")])
             for uav in range(1, 0 if self.vehicle_links else spec.n_uavs + 1):
+                if not world.alive:  # it gave up or died: never a process after the run ended
+                    break
                 launcher.start(f"controller {uav}", [
                     "controller", "--uav", str(uav), "--connect", connect, "--run", spec.run_id,
-                    *config,
+                    *config, "--grant-file", str(grants / f"controller-{uav}.json"),
                 ])
                 checkpoint()
             progress = _progress(connect, spec, self.zenoh_config, stop_progress)
@@ -199,6 +215,8 @@ class DistributedRun:
                 progress.join(timeout=10.0)
             launcher.stop_all(grace_s=10.0)
             restore_handlers(previous)
+            if grants is not None:
+                shutil.rmtree(grants, ignore_errors=True)  # what a process did not take
         return status, interrupted, died
 
 

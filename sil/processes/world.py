@@ -28,6 +28,13 @@ import zenoh
 
 from sil.simulation.timeliness import CommandMailbox, Note, OverrunCounter
 from sil.simulation.world_core import WorldCore
+from sil.wire.admission import (
+    UNAUTHENTICATED,
+    WHY_DROPPED,
+    Receiver,
+    sender_label,
+    sender_of,
+)
 from sil.wire.authentication import (
     ControllerGrant,
     ObserverRoles,
@@ -35,14 +42,17 @@ from sil.wire.authentication import (
     new_key,
     report_key,
     tag,
-    verify,
+    write_grant,
 )
-from sil.wire.protocol import NESTED_BUNDLE, bundle_payload, event_payload, split_bundle
+from sil.wire.protocol import NESTED_BUNDLE, bundle_payload, event_payload
 from sil.wire.runspec import RunSpec
 from sil.wire.topics import Publication
-from sil.wire.transport import Keys, open_session, pack_tick, unpack_tick
+from sil.wire.transport import Keys, open_session, pack_header, unpack_header
 
-__all__ = ["WorldOptions", "WorldServer"]
+__all__ = ["CONTESTED", "WorldOptions", "WorldServer"]
+
+#: The run event of a run during which a UAV's claim was refused while claims were open.
+CONTESTED = "contested"
 
 
 @dataclass(frozen=True)
@@ -62,6 +72,12 @@ class WorldOptions:
     #: ``tcp:HOST:PORT``: every UAV is a MAVLink vehicle on PORT + 10 (i - 1) instead of a
     #: Zenoh controller's (:mod:`bridge.vehicle_links`); the run is paced to the wall clock.
     mavlink: str | None = None
+    #: A private directory (``sil run``'s): the grants of every UAV's controller, the recorder
+    #: and the observers waited for are written there (``controller-<i>.json``,
+    #: ``recorder.json``, ``<role>.json``, each 0600), and no claim is open on the network.
+    grants_dir: Path | None = None
+    #: With ``mavlink``: the MAVLink 2 signing key of every vehicle link (:mod:`bridge.signing`).
+    signing_key: bytes | None = field(default=None, repr=False)
 
 
 @dataclass
@@ -95,10 +111,13 @@ class WorldServer:
         self._say = say or (lambda text: print(text, file=sys.stderr, flush=True))
         self._inbox: queue.SimpleQueue[tuple[str, object]] = queue.SimpleQueue()
         self._claims = _Claims()
+        self._private = False  # every grant went privately to the run's own processes
+        self._contested: list[str] = []  # refused claims of a UAV while claims are open
         # W and R (sil.wire.authentication): made here, sent only in grants' private replies.
         self._world_key, self._report_secret = new_key(), new_key()
         self._observers = ObserverRoles(self._world_key, self._report_secret, options.wait_for)
         self._rejections = RejectionCounter()
+        self._receiver = Receiver(spec.run_id, spec.n_uavs, None, self._command_key, "command")
         self._stop = threading.Event()
         #: A stop signal always asks the world to stop: from its first moment it serves a run
         #: whose end every process waits for (:mod:`sil.processes.stop_signals`).
@@ -113,10 +132,14 @@ class WorldServer:
             spec.solver, options.fmu_path, options.command_timeout_s,  # type: ignore[arg-type]
             spec.duration_s,
         )
-        self._mailbox = CommandMailbox(spec.n_uavs, self.core.period_s)
+        self._mailbox = CommandMailbox(spec.n_uavs, self.core.period_s, options.command_timeout_s)
         self._overruns = OverrunCounter(self.core.period_s)
 
     # ------------------------------------------------------------------ zenoh callbacks
+    def _command_key(self, uav: int) -> bytes | None:
+        with self._claims.lock:
+            return self._claims.granted.get(uav)
+
     def _on_claim(self, query: zenoh.Query) -> None:
         """``claim/<i>``: UAV i's controller (K_i, P_i, W); ``claim/recorder`` and
         ``claim/observer/<role>`` (a role the world waits for): W and R.  Each once."""
@@ -134,8 +157,13 @@ class WorldServer:
         with self._claims.lock:
             if not 1 <= uav <= self.spec.n_uavs:
                 reply = {"granted": False, "reason": f"no UAV {uav} in this run"}
+            elif uav in self._claims.granted and (self._private or self.options.mavlink):
+                held = ("a MAVLink vehicle of this run" if self.options.mavlink else
+                        "flown by the run's own controller: this run opens no claim")
+                reply = {"granted": False, "reason": f"UAV {uav} is {held}"}
             elif uav in self._claims.granted:
                 reply = {"granted": False, "reason": f"UAV {uav} already has a controller"}
+                self._contested.append(f"UAV {uav}")
             else:
                 claim = new_key()
                 self._claims.granted[uav] = claim
@@ -157,27 +185,22 @@ class WorldServer:
         query.reply(f"{self.keys.root}/info", self.spec.to_json().encode())
 
     def _on_command(self, sample: zenoh.Sample) -> None:
-        """A controller's bundle: flown only when its command tag checks under K_i."""
-        try:
-            uav = int(str(sample.key_expr).split("/")[-2])
-        except ValueError:  # not uav/<i>/tick
+        """A controller's bundle: flown only when admitted (its command tag checks under K_i,
+        it is new, and it holds only what UAV i's controller may say:
+        :mod:`sil.wire.admission`)."""
+        key = self.keys.relative(str(sample.key_expr))
+        tick, sequence, tags = unpack_header(bytes(sample.attachment) if sample.attachment
+                                             else None)
+        found = self._receiver.admit(key, tick, sequence, tags, bytes(sample.payload))
+        if isinstance(found, str):
+            uav = sender_of(key, self.spec.n_uavs)
+            what = "commands" if found == UNAUTHENTICATED else "bundles"
+            self._inbox.put(("dropped", (found, f"{sender_label(uav)} {what}")))
             return
-        payload = bytes(sample.payload)
-        tick, tags = unpack_tick(bytes(sample.attachment) if sample.attachment else None)
-        with self._claims.lock:
-            key = self._claims.granted.get(uav)
-        if tick < 0 or not verify(tags[:16], key, "command", self.keys.run_id, uav, tick,
-                                  payload):
-            self._inbox.put(("forged", f"UAV {uav} commands"))
-            return
-        try:
-            parts = split_bundle(payload)
-        except Exception:  # authentic but not a bundle (protobuf raises DecodeError): ignored
-            return
-        target = f"uav/{uav}/attitude_target"
-        for topic, _, part in parts:
+        target = f"uav/{found.sender}/attitude_target"
+        for topic, _, part in found.parts:
             if topic == target:
-                self._inbox.put(("command", (uav, tick, part)))
+                self._inbox.put(("command", (found.sender, found.tick, part)))
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         role = self.keys.relative(str(sample.key_expr)).removeprefix("alive/")
@@ -211,6 +234,8 @@ class WorldServer:
         """Run to the end; returns the exit status (0 completed, 1 stopped or a vehicle crashed,
         130 interrupted)."""
         keys, spec = self.keys, self.spec
+        if self.options.grants_dir is not None:
+            self._write_grants(self.options.grants_dir)
         session = open_session("peer", listen=list(self.options.listen),
                                config_file=self.options.zenoh_config)
         try:
@@ -221,6 +246,22 @@ class WorldServer:
                 link.close()
             self.core.close()
             session.close()
+
+    def _write_grants(self, directory: Path) -> None:
+        """Every UAV and role of the run taken, their grants written privately into
+        ``directory`` (:func:`sil.wire.authentication.write_grant`): nobody can claim one."""
+        spec = self.spec.to_json()
+        uavs = [] if self.options.mavlink else range(1, self.spec.n_uavs + 1)
+        for uav in uavs:
+            with self._claims.lock:
+                claim = self._claims.granted[uav] = new_key()
+            grant = ControllerGrant(claim, report_key(self._report_secret, uav), self._world_key)
+            write_grant(directory / f"controller-{uav}.json",
+                        {"granted": True, **grant.to_reply(), "spec": spec})
+        for role in ("recorder", *(f"observer/{name}" for name in self.options.wait_for)):
+            write_grant(directory / f"{role.removeprefix('observer/')}.json",
+                        {**self._observers.take(role), "spec": spec})
+        self._private = True
 
     def _open_vehicle_links(self) -> None:
         """``--mavlink``: each UAV listens as a MAVLink vehicle, its claim held by its link."""
@@ -255,6 +296,7 @@ class WorldServer:
             self._links.append(VehicleLink(
                 uav, vehicle_endpoint(self.options.mavlink, uav), core.period_s,
                 on_arm, on_command, parameters=parameters, origin_m=origins[uav - 1],
+                signing_key=self.options.signing_key,
             ))
 
     def _sync_vehicles(self) -> None:
@@ -274,8 +316,12 @@ class WorldServer:
                 f"{keys.root}/alive/**", self._on_alive, history=True
             ),
         ]
-        publisher = session.declare_publisher(keys.world)
+        # Back-pressure, not loss: a receiver that cannot keep up (the recorder beside a
+        # flood) slows the world down; Zenoh's default for a put is to drop.
+        publisher = session.declare_publisher(
+            keys.world, congestion_control=zenoh.CongestionControl.BLOCK)
         self._carried: list[tuple[int, Publication]] = []
+        sequence = [0]
 
         def publish(tick: int, publications: list[Publication]) -> None:
             # One Zenoh message: what the last step left to send (nested: a controller skips it
@@ -287,8 +333,10 @@ class WorldServer:
                 self._carried = []
             if parts:
                 payload = bundle_payload(parts)
-                state_tag = tag(self._world_key, "state", keys.run_id, 0, tick, payload)
-                publisher.put(payload, attachment=pack_tick(tick, state_tag))
+                sequence[0] += 1
+                state_tag = tag(self._world_key, "state", keys.run_id, 0, tick, sequence[0],
+                                payload)
+                publisher.put(payload, attachment=pack_header(tick, sequence[0], state_tag))
 
         token = session.liveliness().declare_token(keys.alive("world"))
         if ready is not None:
@@ -299,6 +347,15 @@ class WorldServer:
                 status = 130 if self._stop.is_set() else 2
                 return status
             status = self._loop(publish)
+            if status == 0 and self._contested:
+                # Claims are open (sil world): two processes wanted one UAV, and which one is
+                # the run's own is not known to the world.  The run is not clean.
+                text = (f"a claim of {', '.join(sorted(set(self._contested)))} was refused: "
+                        "another process held it, and whether that one was the run's own is "
+                        "not known (close the claims: the ACL of docs/security.md)")
+                self._say(f"sil world: {text}")
+                publish(self.core.tick, [self.core.event(CONTESTED, text)])
+                status = 1
             return 1 if status == 0 and any(self.core.crashed_flags()) else status
         finally:
             self._finish(publish, status)
@@ -322,7 +379,7 @@ class WorldServer:
                 publish(0, early)
                 return True
             for kind, item in self._drain(timeout=0.05):
-                if kind in ("refused", "forged"):
+                if kind in ("refused", "dropped", "arm"):
                     self._handle(kind, item, 0, {}, hold)
         if not self._stop.is_set():
             with self._claims.lock:
@@ -440,10 +497,12 @@ class WorldServer:
         core = self.core
         if kind == "command":
             uav, tick, payload = item  # type: ignore[misc]
+            if self._links:
+                tick = k  # a MAVLink vehicle's command counts at the tick the world takes it
             if self.spec.realtime_factor is not None:
                 self._mailbox.deliver(uav, tick, payload, k)  # a late one: flown at the next step
             elif tick == k:
-                commands[uav] = payload
+                commands.setdefault(uav, payload)  # flown at most once
         elif kind == "lost":
             uav, reason = item  # type: ignore[misc]
             if core.finished:
@@ -470,12 +529,12 @@ class WorldServer:
             self._say("sil world: the recorder is gone (its liveliness ended): the run goes on "
                       "unrecorded")
             publish(k, [core.event("recorder_lost", "the run goes on unrecorded")])
-        elif kind == "forged":
-            source = str(item)
-            if self._rejections.note(source, time.monotonic()):  # one event per burst
-                self._say(f"sil world: dropped {source} failing authentication")
-                publish(k, [core.event("unauthenticated", f"{source} failing authentication "
-                                                          "dropped (burst begins)")])
+        elif kind == "dropped":
+            reason, source = item  # type: ignore[misc]
+            if self._rejections.note(f"{source} {reason}", time.monotonic()):  # one per burst
+                why = WHY_DROPPED[reason]
+                self._say(f"sil world: dropped {source} {why}")
+                publish(k, [core.event(reason, f"{source} {why} dropped (burst begins)")])
 
     def _finish(self, publish: Callable[[int, list[Publication]], None], status: int) -> None:
         for link in self._links:
@@ -496,14 +555,15 @@ class WorldServer:
                 counts = self._mailbox.totals(uav)
                 if counts.late or counts.held or counts.skipped or counts.failsafe:
                     self._say(f"sil world: UAV {uav} commands not on time: {counts.text()}")
-        if self._rejections.totals:
-            counts = self._rejections.summary()
-            self._say(f"sil world: dropped, failing authentication: {counts}")
-            publish(self.core.tick, [self.core.event("unauthenticated", f"dropped: {counts}")])
+        if self._receiver.dropped:
+            counts = self._receiver.dropped_text()
+            self._say(f"sil world: dropped controller bundles: {counts}")
+            publish(self.core.tick, [self.core.event("dropped", f"dropped: {counts}")])
         text = {0: "completed", 1: "stopped", 130: "interrupted"}.get(status, "failed")
         publish(self.core.tick, [self.core.event("end", text)])
         if self._recorder_alive.is_set():
             self._recorder_done.wait(timeout=30.0)
+
 
 
 def _note_event(time_s: float, note: Note) -> Publication:

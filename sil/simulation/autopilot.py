@@ -11,6 +11,11 @@ the same rules on our vehicles as on a real ArduCopter SITL (ArduCopter's
   climb rate: clamped to [0, 1], 0.5 holds the altitude, above it ``(t - 0.5) 2 WPNAV_SPEED_UP``,
   below it ``(0.5 - t) 2 WPNAV_SPEED_DN`` downwards, tracked by a vertical speed loop of gain
   ``PSC_VELZ_P`` (and an integral, relaxed while landed).
+- **No command** (none since arming, or none for ``GUID_TIMEOUT``, the world's command
+  timeout): level at the last commanded heading, climb rate 0, whatever ``GUID_OPTIONS`` says,
+  as ArduCopter's guided angle control (``mode_guided.cpp``: ``angle_control_start`` and the
+  timeout of ``angle_control_run``, which also leaves thrust mode for the climb-rate
+  controller).  The vehicle holds its altitude in the air and stays on the ground on it.
 - **LAND mode** (9): level, descending at ``LAND_SPEED``; once the land detector has declared
   the landing, the vehicle disarms itself.
 - **The land detector**: landed after a second on the ground (within 5 cm of it, nearly still)
@@ -85,20 +90,27 @@ class ArduCopterRules:
     landed: bool = True
     _low_on_ground_s: float = 0.0
     _climb_integral: float = 0.0  # the vertical speed loop's integral [m/s^2]
+    _yaw_rad: float | None = None  # the last command's heading (ENU)
 
     @property
     def weight_n(self) -> float:
         return self.mass_kg * self.g
 
-    def flown_target(self, command: AttitudeTarget, state: np.ndarray, mode: int,
+    def flown_target(self, command: AttitudeTarget | None, state: np.ndarray, mode: int,
                      params: dict[str, float], dt_s: float) -> AttitudeTarget:
         """The target the attitude loop flies for ``command`` (the decoded SET_ATTITUDE_TARGET,
-        its thrust the field times ``max_thrust_n``) in ``mode``, over the next ``dt_s``."""
-        if mode == LAND:
-            level = AttitudeTarget.level(0.0, self.max_thrust_n, command.yaw_rad)
+        its thrust the field times ``max_thrust_n``; ``None``: no command to fly, none since
+        arming or past the command timeout) in ``mode``, over the next ``dt_s``."""
+        if command is not None:
+            self._yaw_rad = command.yaw_rad
+        if mode == LAND or command is None:
+            # Level at the heading last commanded (or the vehicle's own, never commanded):
+            # descending at LAND_SPEED, or holding the altitude (a climb rate of 0).
+            yaw = float(state[8]) if self._yaw_rad is None else self._yaw_rad
+            level = AttitudeTarget.level(0.0, self.max_thrust_n, yaw)
+            climb = -params.get("LAND_SPEED", 50.0) / 100.0 if mode == LAND else 0.0
             return replace(level, thrust_n=self._climb_thrust(
-                -params.get("LAND_SPEED", 50.0) / 100.0, state, level, dt_s,
-                params.get("PSC_VELZ_P", 5.0)))
+                climb, state, level, dt_s, params.get("PSC_VELZ_P", 5.0)))
         field = command.thrust_n / self.max_thrust_n
         if int(params.get("GUID_OPTIONS", 0.0)) & _THRUST_IS_THRUST:
             self._climb_integral = 0.0

@@ -16,8 +16,11 @@ held
     failsafe target, not its previous one: such steps are counted as ``failsafe``, not held.
 
 A command is *skipped* when it is never flown: a newer one for the same UAV came before the next
-step (a newer late one, or the one for tick ``k``), or it was older than the command the vehicle
-had already flown (it came out of order).  So every command that arrives after its tick's
+step (a newer late one, or the one for tick ``k``), it was not newer than the command the vehicle
+had already flown (it came out of order, or again), or it was older than the world's command
+timeout (its states are too old to fly it).  A command is flown at most once.  A bundle the
+receiver has seen before never reaches the mailbox (:mod:`sil.wire.admission`), so a replay
+is not counted here.  So every command that arrives after its tick's
 deadline is counted once, as late (flown) or as skipped (superseded); late counts steps, and the
 steps of a vehicle that is not on time are late, held or failsafe.
 
@@ -35,6 +38,7 @@ command, so none of this applies to them and their logs carry none of it.
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
@@ -204,24 +208,30 @@ class CommandMailbox:
         Formation size (UAVs are 1-based).
     period_s : float
         The control period (one tick) [s of simulated time].
+    max_age_s : float
+        A command computed from states older than this is never flown (the world's
+        ``--command-timeout``: past it the vehicle is in failsafe anyway).
     """
 
-    def __init__(self, n_uavs: int, period_s: float) -> None:
+    def __init__(self, n_uavs: int, period_s: float, max_age_s: float = math.inf) -> None:
         quiet = max(1, round(QUIET_S / period_s))
         self._uavs = [_Uav(CommandCounts(), _Burst(quiet)) for _ in range(n_uavs)]
+        self._max_age = math.inf if math.isinf(max_age_s) else round(max_age_s / period_s)
 
     def deliver(self, uav: int, tick: int, payload: bytes, current: int) -> None:
         """A command of UAV ``uav`` for ``tick`` arrived while the world is at tick ``current``.
 
-        A command for a future tick is ignored (the world's rules reject it).  Of two commands
-        for the same tick the later one is kept (a MAVLink vehicle stamps commands with their
-        arrival tick, and its pilot's newest one counts).
+        A command for a future tick is ignored (the world's rules reject it).  A command is
+        flown at most once and never when it is older than the one flown before or than
+        ``max_age_s`` (it is then skipped).  Of two commands for the same tick the later one
+        is kept (a MAVLink vehicle stamps commands with their arrival tick, and its pilot's
+        newest one counts).
         """
         slot = self._uavs[uav - 1]
         if tick > current:
             return
-        if tick < slot.last_flown:  # out of order: older than what it already flew
-            skipped = True
+        if tick <= slot.last_flown or current - tick > self._max_age:
+            skipped = True  # flown already, older than what it flew, or too old to fly
         elif tick == current:
             skipped = slot.fresh is not None or slot.late is not None  # superseded by this one
             slot.fresh, slot.late = payload, None

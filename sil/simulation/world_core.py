@@ -336,7 +336,10 @@ class WorldCore:
         """What vehicle ``index`` flies this period: its target, through its rules if any."""
         if slot.rules is None or slot.grounded:
             return slot.target
-        return slot.rules.flown_target(slot.target, self._fleet.states[index], slot.mode,
+        # The world's own target (no command since arming, or past the command timeout) is no
+        # command: the rules hold the altitude, as ArduCopter's guided mode does.
+        command = None if slot.target is self._failsafe_target else slot.target
+        return slot.rules.flown_target(command, self._fleet.states[index], slot.mode,
                                        slot.params, self.period_s)
 
     def _detect_landing(self, index: int, slot: _VehicleSlot, result: WorldStep) -> None:

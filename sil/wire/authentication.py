@@ -19,11 +19,19 @@ world key ``W``        the world; every controller, the recorder and each expect
 report secret ``R``    the world; the recorder and expected observers (to check ``P_i``)
 =====================  ===================================================================
 
-A tag is ``HMAC-SHA256(key, kind || run || uav || tick || payload)`` truncated to 16 bytes
-(128 bits, RFC 2104's guidance keeps at least half the hash): the run id, the UAV and the tick
-are bound in, so a tag is not valid for another run, vehicle or tick.  It travels in the
-Zenoh attachment after the tick (:func:`sil.wire.transport.pack_tick`).  A message whose tag
+A tag is ``HMAC-SHA256(key, kind || run || uav || tick || sequence || payload)`` truncated to
+16 bytes (128 bits, RFC 2104's guidance keeps at least half the hash): the run id, the UAV, the
+tick and the sender's sequence number are bound in, so a tag is not valid for another run,
+vehicle, tick or place in its sender's stream.  It travels in the Zenoh attachment after the
+tick and the sequence (:func:`sil.wire.transport.pack_header`).  That a bundle is authentic
+is the first of a receiver's checks; what its sender may say in it, whether it is new, and
+what is missing are :mod:`sil.wire.admission`'s.  A message whose tag
 does not check is dropped and counted; one event per burst (:class:`RejectionCounter`).
+
+``sil run`` opens no claim at all: its world writes each of its own processes' grant (the
+reply a claim would get) into a file of its own, ``0600`` in a ``0700`` directory made by
+``sil run`` (:func:`write_grant`), which the process reads and deletes as it starts
+(:func:`take_grant`); every UAV and role is then taken before anyone on the network could ask.
 
 A symmetric key lets its holders forge what it checks: the recorder and observers could forge
 states (not commands).  That they cannot *publish* is the ACL's job, not this module's.
@@ -34,15 +42,16 @@ from __future__ import annotations
 import hmac
 import json
 import os
+import stat
 import struct
 import threading
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import zenoh
 
-from sil.wire.topics import parse_uav_topic
-from sil.wire.transport import Keys, unpack_tick
+from sil.wire.transport import Keys
 
 __all__ = [
     "KEY_SIZE",
@@ -54,13 +63,19 @@ __all__ = [
     "new_key",
     "report_key",
     "tag",
+    "take_grant",
     "verify",
+    "write_grant",
 ]
+
+#: A grant file is a few hundred bytes; anything larger is not one.
+_GRANT_FILE_MAX = 1 << 20
 
 KEY_SIZE = 32
 TAG_SIZE = 16
 _KINDS = {"command": b"C", "report": b"R", "state": b"S"}
-_HEADER = struct.Struct("<HQ")  # uav, tick
+_HEADER = struct.Struct("<HQQ")  # uav, tick, sequence
+_REPORT = struct.Struct("<HQ")
 
 
 class GrantError(ValueError):
@@ -74,11 +89,13 @@ def new_key() -> bytes:
 
 def report_key(report_secret: bytes, uav: int) -> bytes:
     """``P_i = HMAC-SHA256(R, "report" || i)``: UAV ``uav``'s report key."""
-    return hmac.digest(report_secret, b"report" + _HEADER.pack(uav, 0), "sha256")
+    return hmac.digest(report_secret, b"report" + _REPORT.pack(uav, 0), "sha256")
 
 
-def tag(key: bytes, kind: str, run_id: str, uav: int, tick: int, payload: bytes) -> bytes:
-    """The 16-byte tag of ``payload``, published by ``uav`` (0: the world) at ``tick``.
+def tag(key: bytes, kind: str, run_id: str, uav: int, tick: int, sequence: int,
+        payload: bytes) -> bytes:
+    """The 16-byte tag of ``payload``, the ``sequence``-th bundle of ``uav`` (0: the world),
+    published at ``tick``.
 
     Parameters
     ----------
@@ -86,17 +103,18 @@ def tag(key: bytes, kind: str, run_id: str, uav: int, tick: int, payload: bytes)
         ``K_i`` (kind "command"), ``P_i`` ("report") or ``W`` ("state").
     kind : {"command", "report", "state"}
     """
-    message = _KINDS[kind] + run_id.encode() + b"\0" + _HEADER.pack(uav, tick) + payload
+    message = (_KINDS[kind] + run_id.encode() + b"\0" + _HEADER.pack(uav, tick, sequence)
+               + payload)
     return hmac.digest(key, message, "sha256")[:TAG_SIZE]
 
 
 def verify(received: bytes, key: bytes | None, kind: str, run_id: str, uav: int, tick: int,
-           payload: bytes) -> bool:
+           sequence: int, payload: bytes) -> bool:
     """Whether ``received`` is the tag of ``payload`` under ``key`` (False without a key);
     compared in constant time."""
     if key is None or len(received) != TAG_SIZE:
         return False
-    return hmac.compare_digest(received, tag(key, kind, run_id, uav, tick, payload))
+    return hmac.compare_digest(received, tag(key, kind, run_id, uav, tick, sequence, payload))
 
 
 def _key(answer: dict, name: str) -> bytes:
@@ -167,6 +185,13 @@ class ObserverRoles:
         self._taken: set[str] = set()
         self._lock = threading.Lock()
 
+    def take(self, role: str) -> dict[str, object]:
+        """Take ``role`` for one of the run's own processes (its grant goes to it privately:
+        :func:`write_grant`); the reply a claim would get."""
+        with self._lock:
+            self._taken.add(role)
+        return {"granted": True, **self._grant.to_reply()}
+
     def grant(self, role: str) -> dict[str, object]:
         """The reply to a claim of ``role`` (``recorder`` or ``observer/<name>``)."""
         name = role.removeprefix("observer/")
@@ -215,6 +240,48 @@ class RejectionCounter:
 
 
 
+def write_grant(path: Path, grant: Mapping[str, object]) -> None:
+    """Write ``grant`` (a claim's reply) to ``path``, a new file readable by this user only.
+
+    Raises
+    ------
+    GrantError
+        ``path`` exists (a symlink included) or cannot be written.
+    """
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
+    except OSError as exc:
+        raise GrantError(f"cannot write the grant {path}: {exc.strerror}") from None
+    with os.fdopen(fd, "w") as handle:
+        json.dump(grant, handle)
+
+
+def take_grant(path: Path) -> dict:
+    """The grant in ``path`` (written by :func:`write_grant`), which is then deleted.
+
+    Raises
+    ------
+    GrantError
+        ``path`` is missing, a symlink, not a regular file of this user, readable by others,
+        too large, or not a grant.
+    """
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+    except OSError as exc:
+        raise GrantError(f"cannot read the grant {path}: {exc.strerror}") from None
+    with os.fdopen(fd, "rb") as handle:
+        info = os.fstat(handle.fileno())
+        if (not stat.S_ISREG(info.st_mode) or info.st_uid != os.getuid()
+                or info.st_mode & 0o077):
+            raise GrantError(f"the grant {path} is not a file of this user's alone (0600)")
+        data = handle.read(_GRANT_FILE_MAX + 1)
+    path.unlink(missing_ok=True)
+    answer = parse_reply(data) if len(data) <= _GRANT_FILE_MAX else {}
+    if not answer.get("granted"):
+        raise GrantError(f"{path} holds no grant")
+    return answer
+
+
 def claim_observer_role(session: zenoh.Session, keys: Keys, role: str) -> ObserverGrant:
     """The world key and report secret of run ``keys`` for ``role`` (``recorder`` or
     ``observer/<name>``), claimed from the world (or a replayer).
@@ -235,24 +302,17 @@ def claim_observer_role(session: zenoh.Session, keys: Keys, role: str) -> Observ
             return ObserverGrant.from_reply(answer)
         except GrantError as exc:
             raise RuntimeError(f"the claim of the {role} role: {exc}") from None
-    raise RuntimeError(f"no answer to the claim of the {role} role: is the world there?")
+    raise RuntimeError(f"no answer to the claim of the {role} role: {no_answer(session, keys)}")
 
 
-def authentic(keys: Keys, grant: ObserverGrant, n_uavs: int, sample: zenoh.Sample
-              ) -> tuple[str, int, bytes] | None:
-    """``(key, tick, payload)`` of a world or controller bundle whose tag checks; None for
-    anything else (another key, no tag, a bad tag)."""
-    key = keys.relative(str(sample.key_expr))
-    tick, tags = unpack_tick(bytes(sample.attachment) if sample.attachment else None)
-    payload = bytes(sample.payload)
-    if key == "world":
-        ok = verify(tags[:16], grant.world_key, "state", keys.run_id, 0, tick, payload)
-    else:
-        uav, leaf = parse_uav_topic(key) or (0, "")
-        uav = uav if leaf == "tick" else 0
-        ok = (1 <= uav <= n_uavs and verify(tags[16:], grant.report_key(uav), "report",
-                                            keys.run_id, uav, tick, payload))
-    return (key, tick, payload) if ok else None
+def no_answer(session: zenoh.Session, keys: Keys) -> str:
+    """Why a claim got no answer: the world does not answer this session at all (not there,
+    not reachable), or it does and the Zenoh ACL denies this session the claim."""
+    for reply in session.get(f"{keys.root}/info", timeout=3.0):
+        if reply.ok is not None:
+            return ("the world is there but the claim was not delivered: the Zenoh ACL denies "
+                    "this session's claim (check its --zenoh-config: docs/security.md)")
+    return f"the world of run {keys.run_id} does not answer: is it there?"
 
 
-__all__ += ["ObserverRoles", "authentic", "claim_observer_role", "parse_reply"]
+__all__ += ["ObserverRoles", "claim_observer_role", "no_answer", "parse_reply"]

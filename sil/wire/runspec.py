@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import math
 import secrets
 import tomllib
 from dataclasses import asdict, dataclass, replace
@@ -17,8 +18,65 @@ from sil.experiment.scenario_files import SCENARIO_DIR, load_case, load_scenario
 MAX_UAVS = 255
 #: A scenario file larger than this is not one (a log or a peer that says so is refused).
 MAX_SCENARIO_BYTES = 1 << 20
+#: The longest flight, in simulated seconds: a day, some 50 times a quadrotor's endurance on a
+#: battery (a soak test still fits).  A UAV's log grows about 15 kB per simulated second
+#: (measured: 27.7 MB for 3 UAVs and 600 s of Case 1), 1.3 GB a day; the summary holds about
+#: 40 kB per UAV-second in memory, which :func:`sil.processes.run_input.check_capacity` weighs
+#: against the memory available for the formation size.
+MAX_DURATION_S = 86400.0
+#: The longest wait any option asks for: an hour (the defaults are 3 to 120 s); beyond it the
+#: run is a hang by another name.
+MAX_WAIT_S = 3600.0
 
-__all__ = ["RunSpec"]
+__all__ = ["LIMITS", "MAX_DURATION_S", "MAX_UAVS", "MAX_WAIT_S", "Limit", "RunSpec"]
+
+
+@dataclass(frozen=True)
+class Limit:
+    """The range of one number a run is given (``low`` 0: any positive number up to ``high``).
+
+    Attributes
+    ----------
+    low, high : float
+        The smallest and the largest accepted (0: positive, the bound itself refused).
+    why : str
+        What the range means, for the one-line error.
+    """
+
+    low: float
+    high: float
+    why: str
+
+    def check(self, value: float) -> float:
+        """``value``, if it is finite and in range.
+
+        Raises
+        ------
+        ValueError
+            Out of range (or NaN, infinite): the message says the range and why.
+        """
+        inside = value > 0.0 if self.low == 0.0 else value >= self.low
+        if not (math.isfinite(value) and inside and value <= self.high):
+            low = "0 <" if self.low == 0.0 else f"{self.low:g} <="
+            raise ValueError(f"must be {low} value <= {self.high:g} ({self.why}), got {value:g}")
+        return value
+
+
+#: Every number of a run's command line that sizes a loop, an allocation or a wait, by option
+#: name (a command's own where it differs): ``sil run``, ``sil world``, ``sil replay`` and
+#: ``sil sitl`` take their bounds here
+#: (:func:`sil.cli.common.bounded`), and :class:`RunSpec` checks its own against the same.
+LIMITS: dict[str, Limit] = {
+    "--duration": Limit(0.0, MAX_DURATION_S, "24 h of simulated flight"),
+    "--realtime": Limit(0.01, 1000.0, "times faster than real time"),
+    "--speed": Limit(0.01, 1000.0, "times faster than real time"),
+    "--command-timeout": Limit(0.0, MAX_WAIT_S, "simulated seconds, at most an hour"),
+    "--tick-timeout": Limit(0.0, MAX_WAIT_S, "wall seconds, at most an hour"),
+    "--startup-timeout": Limit(0.0, MAX_WAIT_S, "wall seconds, at most an hour"),
+    "--wait": Limit(0.0, MAX_WAIT_S, "wall seconds, at most an hour"),
+    "--gcs-rate": Limit(0.01, 1000.0, "messages per second"),
+    "sitl --duration": Limit(0.0, MAX_DURATION_S, "wall seconds, at most a day"),
+}
 
 
 @dataclass(frozen=True)
@@ -41,9 +99,10 @@ class RunSpec:
     solver : str
         ``active-set``, ``osqp`` or ``hildreth`` (``interfaces.types.SOLVER_NAMES``).
     duration_s : float or None
-        Override of the scenario's duration.
+        Override of the scenario's duration: up to :data:`MAX_DURATION_S`, or ``inf`` (until
+        stopped: MAVLink vehicles flown from outside).
     realtime_factor : float or None
-        ``None`` for lockstep.
+        ``None`` for lockstep, else in ``LIMITS["--realtime"]``.
     formation_shape, formation_size_m, topology : optional
         Overrides of the scenario's formation (``--formation``, ``--formation-size``,
         ``--topology``).
@@ -78,6 +137,14 @@ class RunSpec:
             if value is not None and not (isinstance(value, int | float)
                                           and not isinstance(value, bool) and value > 0):
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
+        # inf: until stopped (MAVLink vehicles flown from outside, on the wall clock)
+        for name, option in (("duration_s", "--duration"), ("realtime_factor", "--realtime")):
+            value = getattr(self, name)
+            if value is not None and not (name == "duration_s" and value == math.inf):
+                try:
+                    LIMITS[option].check(value)
+                except ValueError as exc:
+                    raise ValueError(f"{name} {exc}") from None
 
     @classmethod
     def create(

@@ -25,13 +25,13 @@ __all__ = [
     "TransportError",
     "free_loopback_port",
     "open_session",
-    "pack_tick",
-    "unpack_tick",
+    "pack_header",
+    "unpack_header",
 ]
 
 RUN_ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
-_TICK = struct.Struct("<Q")
-_ATTACHMENT_SIZES = (_TICK.size, _TICK.size + 16, _TICK.size + 32)
+_HEADER = struct.Struct("<QQ")  # tick, sequence
+_ATTACHMENT_SIZES = (_HEADER.size, _HEADER.size + 16, _HEADER.size + 32)
 
 
 class TransportError(RuntimeError):
@@ -116,19 +116,22 @@ def _open_interruptibly(config: zenoh.Config) -> zenoh.Session:
     return outcome[0]
 
 
-def pack_tick(tick: int, tags: bytes = b"") -> bytes:
-    """Attachment carrying the tick number and the message's authentication tags
-    (:mod:`sil.wire.authentication`: the world's state tag; a controller's command and report
-    tags)."""
-    return _TICK.pack(tick) + tags
+def pack_header(tick: int, sequence: int, tags: bytes = b"") -> bytes:
+    """Attachment of a run's bundle: its tick, its sender's sequence number and its
+    authentication tags (:mod:`sil.wire.authentication`: the world's state tag; a controller's
+    command and report tags).  The sequence counts a sender's bundles from 1
+    (:mod:`sil.wire.admission`: replays and gaps)."""
+    return _HEADER.pack(tick, sequence) + tags
 
 
-def unpack_tick(attachment: bytes | None) -> tuple[int, bytes]:
-    """``(tick, tags)`` from an attachment; ``(-1, b"")`` when there is none or it is
-    malformed (tags are 0, 1 or 2 tags of 16 bytes)."""
+def unpack_header(attachment: bytes | None) -> tuple[int, int, bytes]:
+    """``(tick, sequence, tags)`` from an attachment; ``(-1, 0, b"")`` when there is none or
+    it is malformed (tags are 0, 1 or 2 tags of 16 bytes).  Checked by length first: a flood
+    of garbage costs one comparison per message."""
     if attachment is None or len(attachment) not in _ATTACHMENT_SIZES:
-        return -1, b""
-    return int(_TICK.unpack_from(attachment)[0]), bytes(attachment[_TICK.size:])
+        return -1, 0, b""
+    tick, sequence = _HEADER.unpack_from(attachment)
+    return int(tick), int(sequence), bytes(attachment[_HEADER.size:])
 
 
 @dataclass(frozen=True)

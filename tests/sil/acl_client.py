@@ -34,7 +34,7 @@ import zenoh
 
 from sil.wire.messages import RunEvent
 from sil.wire.protocol import split_bundle
-from sil.wire.transport import Keys, open_session, pack_tick
+from sil.wire.transport import Keys, open_session, pack_header
 
 PREFIX = b"acl-attack:"
 PERIOD_S = 0.05
@@ -115,7 +115,7 @@ def main() -> int:
     tick = 0
     while not (gone.is_set() or ended.is_set()) and time.monotonic() < deadline:
         for key in targets:
-            session.put(key, payload, attachment=pack_tick(tick, bytes(32)))
+            session.put(key, payload, attachment=pack_header(tick, tick + 1, bytes(32)))
             sent[keys.relative(key)] += 1
         tick += 1
         gone.wait(PERIOD_S)

@@ -188,9 +188,11 @@ def test_verify_on_a_machine_with_other_kernels(logs: dict[str, Path]) -> None:
 
 def rewrite_log(source: Path, target: Path, alter: dict[tuple[str, int], bytes] | None = None,
                 drop: set[tuple[str, int]] | None = None,
-                metadata: dict[str, dict[str, str]] | None = None) -> None:
+                metadata: dict[str, dict[str, str]] | None = None,
+                add: list[tuple[str, int, bytes]] | None = None) -> None:
     """Copy an MCAP log, replacing the ``(topic, log time)`` payloads of ``alter``, minus
-    the messages of ``drop``, with the records of ``metadata`` updated."""
+    the messages of ``drop``, plus the ``(topic, log time, payload)`` messages of ``add`` (on
+    existing channels), with the records of ``metadata`` updated."""
     alter, drop, metadata = alter or {}, drop or set(), metadata or {}
     with open(source, "rb") as src, open(target, "wb") as dst:
         reader = make_reader(src)
@@ -216,6 +218,10 @@ def rewrite_log(source: Path, target: Path, alter: dict[tuple[str, int], bytes] 
             data = alter.get((channel.topic, message.log_time), message.data)
             writer.add_message(channel_ids[channel.id], message.log_time, data,
                                message.publish_time, message.sequence)
+        by_topic = {channel.topic: channel_ids[channel.id]
+                    for channel in summary.channels.values()}
+        for topic, log_time, data in add or []:
+            writer.add_message(by_topic[topic], log_time, data, log_time, 0)
         writer.finish()
 
 

@@ -48,8 +48,9 @@ def docs_copy(where: Path, acl: bool = True) -> Path:
     return where
 
 
-def assert_every_tick_commanded(log: Path, n_uavs: int = 2) -> None:
-    """Every UAV commanded at every tick of a complete 3 s run."""
+def assert_every_tick_commanded(log: Path, n_uavs: int = 2, contested: bool = False) -> None:
+    """Every UAV commanded at every tick of a complete 3 s run (``contested``: a claim was
+    refused, so the run ended stopped, not completed)."""
     contents = read_log(log)
     assert not contents.truncated and contents.n_uavs == n_uavs
     clock = [decode(m).tick for m in contents.messages(["clock"])]
@@ -58,7 +59,7 @@ def assert_every_tick_commanded(log: Path, n_uavs: int = 2) -> None:
         targets = [decode(m).tick for m in contents.messages([f"uav/{uav}/attitude_target"])]
         assert sorted(set(targets)) == clock, f"UAV {uav}"
     result, events = flight_from_log(log)
-    assert result.completed, events
+    assert result.completed is not contested, events
 
 
 def unauthenticated(log: Path) -> list[str]:
@@ -227,10 +228,15 @@ def attacked(request: pytest.FixtureRequest,
 
 
 def test_the_attacked_run_completes(attacked: AttackedRun) -> None:
-    for name in ("world", "recorder", "controller 1", "watcher", "as controller-1",
+    for name in ("recorder", "controller 1", "watcher", "as controller-1",
                  "as recorder", "as controller-2"):
         assert attacked.status[name] == 0, f"{name}: {attacked.stderr[name]}"
-    assert_every_tick_commanded(attacked.log)
+    # Without the ACL the impostor took UAV 2 and its own controller was refused: the world
+    # cannot know which was the run's own, so the run fails, loudly (issue 22, 3).
+    assert attacked.status["world"] == (0 if attacked.acl else 1), attacked.stderr["world"]
+    contested = [e.text for e in events_of(attacked.log) if e.kind == "contested"]
+    assert bool(contested) is not attacked.acl, contested
+    assert_every_tick_commanded(attacked.log, contested=not attacked.acl)
     # The watcher was listening: it received the run's own bundles on every key attacked.
     genuine = attacked.reports["watcher"]["genuine"]
     assert min(genuine.get(key, 0) for key in ("world", "uav/1/tick", "uav/2/tick")) >= 59
@@ -251,6 +257,8 @@ def test_a_controller_cannot_fly_another_uav(attacked: AttackedRun) -> None:
         assert reached == 0 and not forged
         assert attacked.status["impostor"] == 2, impostor
         assert "no answer to the claim of UAV 2" in impostor  # the world never saw the query
+        # ... and it is told why: the world is there (it answers info), the ACL denied the claim
+        assert "the Zenoh ACL denies this session's claim" in impostor, impostor
         assert attacked.status["controller 2"] == 0, rightful  # and UAV 2's own one flew it
     else:
         assert reached > 0 and forged
@@ -273,7 +281,7 @@ def test_a_controller_cannot_publish_world_bundles(attacked: AttackedRun) -> Non
     # and the controllers (which drop them: their state tag fails).
     assert attacked.sent("as controller-2", "world") > 0
     assert (attacked.reached("controller-2", "world") == 0) is attacked.acl
-    dropped = "world messages failing authentication" in attacked.stderr["controller 1"]
+    dropped = "dropped world bundles: world unauthenticated" in attacked.stderr["controller 1"]
     assert dropped is not attacked.acl
 
 

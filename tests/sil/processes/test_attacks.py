@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from sil_processes import Processes, wait_until
+from sil_processes import Proc, Processes, wait_until
 from test_distributed import (
     events_of,
     payloads_by_topic,
@@ -49,13 +49,33 @@ def flown(log_path: Path) -> dict[str, list[tuple[int, bytes]]]:
             if topic == "/clock" or topic.endswith(("/state", "/attitude_target", "/inputs"))}
 
 
-def test_forged_commands_and_states_are_dropped_in_lockstep(procs: Processes, run_id: str,
-                                                            tmp_path: Path) -> None:
+def start_case2_world(procs: Processes, run_id: str) -> tuple[str, Proc]:
+    """``sil world`` of a 4 s Case 2 with 3 UAVs on a free port, once it is ready."""
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
-    attacked, clean = tmp_path / "attacked.mcap", tmp_path / "clean.mcap"
     world = procs.start("world", "world", "--listen", endpoint, "--run-id", run_id, "--case",
                         "2", "--uavs", "3", "--duration", "4")
     wait_for_ready(world)
+    return endpoint, world
+
+
+def assert_flown_as_in_process(procs: Processes, run_id: str, attacked: Path,
+                               clean: Path) -> None:
+    """``attacked`` (the log of :func:`start_case2_world`'s run) flew and logged what an
+    unattacked in-process run logs into ``clean``, bit for bit."""
+    reference = procs.run("in-process", "run", "--inprocess", "--uavs", "3", "--case", "2",
+                          "--duration", "4", "--run-id", run_id, "--log", str(clean),
+                          timeout_s=120)
+    assert reference.popen.returncode == 0, reference.stderr()
+    a, b = flown(attacked), flown(clean)
+    assert set(a) == set(b) and len(a["/clock"]) == 80, sorted(set(a) ^ set(b))
+    for topic in sorted(a):
+        assert a[topic] == b[topic], f"{topic}: the attack changed what was flown or logged"
+
+
+def test_forged_commands_and_states_are_dropped_in_lockstep(procs: Processes, run_id: str,
+                                                            tmp_path: Path) -> None:
+    attacked, clean = tmp_path / "attacked.mcap", tmp_path / "clean.mcap"
+    endpoint, world = start_case2_world(procs, run_id)
     attacker = start_attacker(procs, endpoint, run_id)  # listening before the first tick
     recorder = procs.start("recorder", "record", "--connect", endpoint, "--run", run_id,
                            "--log", str(attacked))
@@ -66,19 +86,13 @@ def test_forged_commands_and_states_are_dropped_in_lockstep(procs: Processes, ru
         assert proc.wait(30) == 0, (proc.name, proc.stderr())
     sent = attack_report(attacker)
     assert sent["commands"] >= 8 * 40 and sent["states"] >= 2 * 40, sent
-    reference = procs.run("in-process", "run", "--inprocess", "--uavs", "3", "--case", "2",
-                          "--duration", "4", "--run-id", run_id, "--log", str(clean),
-                          timeout_s=120)
-    assert reference.popen.returncode == 0, reference.stderr()
-    a, b = flown(attacked), flown(clean)
-    assert set(a) == set(b) and len(a["/clock"]) == 80
-    for topic in sorted(a):
-        assert a[topic] == b[topic], f"{topic}: the attack changed what was flown or logged"
+    assert_flown_as_in_process(procs, run_id, attacked, clean)
     texts = [e.text for e in events_of(attacked) if e.kind == "unauthenticated"]
     assert any(t.startswith("UAV 1 commands failing authentication dropped") for t in texts)
     assert any(t.startswith("world: a message failing authentication") for t in texts), texts
-    assert any(t.startswith("dropped: UAV 1 commands ") for t in texts), texts  # the world's total
-    assert any(t.startswith("not recorded: ") for t in texts), texts  # the recorder's
+    totals = [e.text for e in events_of(attacked) if e.kind == "dropped"]
+    assert any(t.startswith("dropped: UAV 1 unauthenticated ") for t in totals), totals  # world's
+    assert any(t.startswith("not recorded: ") for t in totals), totals  # the recorder's
     # One event per burst, not per message: a steady attack is one burst.
     assert len(texts) <= 6, texts
     assert "failing authentication" in world.stderr()

@@ -491,11 +491,16 @@ def test_second_claim_during_startup_is_refused_and_logged(procs: Processes, run
     assert "refused" in line and "UAV 1" in line, line
     third = procs.start("controller 3", "controller", "--uav", "3", "--connect", endpoint,
                         "--run", run_id)
-    assert world.wait(60) == 0, world.stderr()
+    # The world cannot know which of the two was the run's own: the run flies to its end,
+    # then says so and fails (issue 22, 3: a refused legitimate controller fails loudly).
+    assert world.wait(60) == 1, world.stderr()
+    assert "a claim of UAV 1 was refused" in world.stderr()
     for proc in (recorder, third, *first.values()):
         assert proc.wait(30) == 0, (proc.name, proc.stderr())
     kinds = [(e.kind, e.uav) for e in events_of(log_path)]
     assert ("claim_refused", 1) in kinds, f"refusal not logged; events {kinds}"
+    assert ("contested", 0) in kinds and ("end", 0) in kinds, kinds
+    assert [e.text for e in events_of(log_path) if e.kind == "end"] == ["stopped"]
 
 
 # ------------------------------------------------------------------------------ 6. world killed

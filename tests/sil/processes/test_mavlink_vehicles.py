@@ -1,12 +1,15 @@
 """Our vehicles as MAVLink endpoints (``sil world --mavlink``) and the controllers flying them
 (``sil fly``), over real TCP sockets and real processes; garbage, forged and malformed input;
-reconnecting links."""
+reconnecting links; several clients on one vehicle; the command timeout; an arm before the
+first tick."""
 
 from __future__ import annotations
 
 import json
 import math
 import os
+import select
+import signal
 import socket
 import time
 from pathlib import Path
@@ -16,7 +19,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 from sil_processes import Processes, wait_until
 
-from bridge.mavlink_link import MavlinkStream
+from bridge.mavlink_link import IDLE_PEER_S, MAX_PEERS, MavlinkStream
 from sil.logs.info import summarize_log
 from sil.wire.results import PHASES
 from sil.wire.transport import free_loopback_port
@@ -46,10 +49,14 @@ def free_port_block(span: int = 30) -> int:
     raise RuntimeError("no free port block")
 
 
-def start_world(procs: Processes, base: int, uavs: int, *extra: str) -> object:
+def start_world(procs: Processes, base: int, uavs: int, *extra: str, listen: str | None = None,
+                recorder: bool = False) -> object:
+    """``sil world --mavlink`` on ``base``, once it says it is ready (with ``recorder``, it waits
+    for one before its first tick)."""
+    listen = listen or f"tcp/127.0.0.1:{free_loopback_port()}"
     world = procs.start("world", "world", "--mavlink", f"tcp:127.0.0.1:{base}", "--listen",
-                        f"tcp/127.0.0.1:{free_loopback_port()}", "--case", "1", "--uavs",
-                        str(uavs), "--no-recorder", *extra)
+                        listen, "--case", "1", "--uavs", str(uavs),
+                        *(() if recorder else ("--no-recorder",)), *extra)
     assert wait_until(lambda: "ready " in world.stdout() or world.popen.poll() is not None, 60)
     assert "ready " in world.stdout(), world.stderr()
     return world
@@ -166,39 +173,214 @@ def test_vehicle_endpoint_takes_a_new_connection_and_the_client_reconnects(
         second.close()
 
 
-def test_an_idle_client_never_holds_a_vehicle_hostage(procs: Processes) -> None:
-    """Issue 15, 5: a TCP client that connects and says nothing (or only garbage) gives way to
-    the next connection after IDLE_PEER_S; a talking client is not taken over by a newcomer."""
-    base = free_port_block()
-    world = start_world(procs, base, 1, "--realtime", "2", "--duration", "30")
-    idle = socket.create_connection(("127.0.0.1", base))
-    idle.sendall(b"\x00garbage, never a MAVLink frame\xff" * 4)
-    try:
-        pilot = MavlinkStream(f"tcp:127.0.0.1:{base}", 255, 190)
-        heartbeat = mavlink2.MAVLink_heartbeat_message(18, 8, 0, 0, 0, 3)
-        try:
-            def heard() -> bool:
-                pilot.send(heartbeat)
-                return any(m.get_type() == "HEARTBEAT" for m in collect(pilot, 0.2))
+def _heartbeat(component: int = 190) -> object:
+    kind = mavlink2.MAV_TYPE_GCS if component == 190 else mavlink2.MAV_TYPE_ONBOARD_CONTROLLER
+    return mavlink2.MAVLink_heartbeat_message(kind, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
 
-            assert wait_until(heard, 10.0), "the vehicle stayed with the idle client"
-            # The newcomer now talks: a second one is refused, the first keeps the vehicle.
-            intruder = socket.create_connection(("127.0.0.1", base))
-            intruder.settimeout(5.0)
-            for _ in range(10):
-                pilot.send(heartbeat)
-                collect(pilot, 0.1)
-            assert intruder.recv(100) == b""  # closed by the vehicle
-            intruder.close()
-            assert any(m.get_type() == "HEARTBEAT" for m in collect(pilot, 1.0))
+
+def _beats(stream: MavlinkStream, seconds: float = 0.2) -> bool:
+    """Say HEARTBEAT, listen for ``seconds``: whether the vehicle's HEARTBEAT came."""
+    stream.send(_heartbeat())
+    return any(m.get_type() == "HEARTBEAT" for m in collect(stream, seconds))
+
+
+def test_an_idle_client_never_holds_a_vehicle_hostage(procs: Processes) -> None:
+    """Issue 15, 5: TCP clients that connect and say nothing (or only garbage), as many as the
+    vehicle serves, give way to the next connections after IDLE_PEER_S; a talking client is
+    never replaced: with every place taken by one, a newcomer is refused."""
+    base = free_port_block()
+    world = start_world(procs, base, 1, "--realtime", "2", "--duration", "60")
+    idle = [socket.create_connection(("127.0.0.1", base)) for _ in range(MAX_PEERS)]
+    for sock in idle:
+        sock.sendall(b"\x00garbage, never a MAVLink frame\xff" * 4)
+    clients = [MavlinkStream(f"tcp:127.0.0.1:{base}", 255, 190) for _ in range(MAX_PEERS)]
+    try:
+        for client in clients:  # each takes an idle client's place
+            assert wait_until(lambda c=client: _beats(c), 15.0), "the idle clients kept it"
+        intruder = socket.create_connection(("127.0.0.1", base))
+        try:
+            deadline = time.monotonic() + 15.0
+            while time.monotonic() < deadline:
+                for client in clients:  # all keep talking
+                    client.send(_heartbeat())
+                    client.poll(0.0)
+                if select.select([intruder], [], [], 0.1)[0]:
+                    break
+            assert intruder.recv(100) == b""  # closed by the vehicle: no telemetry for it
         finally:
-            pilot.close()
+            intruder.close()
+        assert all(_beats(client, 1.0) for client in clients)
     finally:
-        idle.close()
+        for client in clients:
+            client.close()
+        for sock in idle:
+            sock.close()
     world.signal(2)  # type: ignore[attr-defined]
     assert world.wait(30) == 130  # type: ignore[attr-defined]
-    # Refused: the pilot's attempts in the idle client's first 2 s, then the intruder.
-    assert "idle_peer_replaced 1" in world.stderr() and "connection_refused" in world.stderr()
+    # Refused: clients that came before an idle one was idle for 2 s, then the intruder.
+    err = world.stderr()  # type: ignore[attr-defined]
+    assert f"idle_peer_replaced {MAX_PEERS}" in err and "connection_refused" in err, err
+
+
+def test_a_client_that_came_first_does_not_lock_the_pilot_out(procs: Processes) -> None:
+    """Issue 22, 7: a ground station connects first and keeps sending HEARTBEATs; the pilot
+    connects next and is served at once (telemetry, its commands answered), as ArduPilot
+    answers every ground station on its links; the first one is still served."""
+    base = free_port_block()
+    world = start_world(procs, base, 1, "--realtime", "2", "--duration", "60")
+    first = MavlinkStream(f"tcp:127.0.0.1:{base}", 255, 190)
+    pilot = MavlinkStream(f"tcp:127.0.0.1:{base}", 1, 191)
+    try:
+        assert wait_until(lambda: _beats(first), 15.0)
+
+        def pilot_served() -> bool:
+            first.send(_heartbeat())
+            first.poll(0.0)
+            pilot.send(_heartbeat(191))
+            return any(m.get_type() == "HEARTBEAT" for m in collect(pilot, 0.2))
+
+        assert wait_until(pilot_served, 15.0), "the first client locked the pilot out"
+        assert command(pilot, mavlink2.MAV_CMD_DO_SET_MODE, 1, 20) == 0
+        assert command(pilot, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1) == 0
+        beats = [m for m in collect(first, 1.5) if m.get_type() == "HEARTBEAT"]
+        assert beats and beats[-1].base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+    finally:
+        first.close()
+        pilot.close()
+    world.signal(2)  # type: ignore[attr-defined]
+    assert world.wait(30) == 130  # type: ignore[attr-defined]
+    assert "connection_refused" not in world.stderr()  # type: ignore[attr-defined]
+
+
+def _climbed_above(streams: dict[int, MavlinkStream], height_m: float) -> bool:
+    """Send every UAV a climb (0.8 as a climb rate) for 0.2 s: whether all are above
+    ``height_m``."""
+    heard = _fly(streams, {uav: 0.8 for uav in streams}, 0.2)
+    heights = [_latest_up_m(heard[uav]) for uav in streams]
+    return all(h is not None and h > height_m for h in heights)
+
+
+def _latest_up_m(messages: list) -> float | None:
+    local = [m for m in messages if m.get_type() == "LOCAL_POSITION_NED"]
+    return -local[-1].z if local else None
+
+
+def test_a_newcomer_cannot_force_disarm_a_vehicle_its_pilot_flies(procs: Processes) -> None:
+    """Issue 22, 7: UAV 1's pilot arms it, climbs, and goes silent past IDLE_PEER_S, its
+    connection open; a newcomer's forced disarm (21196) in the air is denied, the vehicle flies
+    on, the pilot is still served, and the pilot's own forced disarm is accepted.  UAV 2's pilot
+    closes its connection: then anyone's forced disarm is accepted (the emergency stop of a
+    vehicle nobody flies)."""
+    base = free_port_block()
+    world = start_world(procs, base, 2, "--realtime", "2", "--duration", "90")
+    pilots = {uav: MavlinkStream(f"tcp:127.0.0.1:{base + 10 * (uav - 1)}", uav, 191)
+              for uav in (1, 2)}
+    newcomers: list[MavlinkStream] = []
+    force = (mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196)
+    try:
+        for uav, stream in pilots.items():
+            _guided_and_armed(stream, uav)
+        assert wait_until(lambda: _climbed_above(pilots, 2.0), 30.0)
+        _fly(pilots, {1: 0.5, 2: 0.5}, 0.5)  # hold
+        pilots.pop(2).close()
+        collect(pilots[1], IDLE_PEER_S + 0.5)  # UAV 1's pilot listens, silent
+        newcomers.append(MavlinkStream(f"tcp:127.0.0.1:{base}", 255, 190))
+        assert command(newcomers[0], *force) == mavlink2.MAV_RESULT_DENIED
+        heard = collect(newcomers[0], 1.5)
+        beats = [m for m in heard if m.get_type() == "HEARTBEAT"]
+        assert beats and beats[-1].base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+        assert (_latest_up_m(heard) or 0.0) > 1.5  # still in the air
+        assert any(m.get_type() == "HEARTBEAT" for m in collect(pilots[1], 1.5))
+        assert command(pilots[1], *force) == mavlink2.MAV_RESULT_ACCEPTED
+        newcomers.append(MavlinkStream(f"tcp:127.0.0.1:{base + 10}", 255, 190))
+        assert command(newcomers[1], *force, system=2) == mavlink2.MAV_RESULT_ACCEPTED
+    finally:
+        for stream in [*pilots.values(), *newcomers]:
+            stream.close()
+    world.signal(2)  # type: ignore[attr-defined]
+    assert world.wait(30) == 130  # type: ignore[attr-defined]
+    err = world.stderr()  # type: ignore[attr-defined]
+    dropped = next(line for line in err.splitlines() if "UAV 1 MAVLink link dropped" in line)
+    assert "force_disarm_not_pilot 1" in dropped and "idle_peer_replaced" not in err, err
+
+
+def test_past_the_command_timeout_a_vehicle_holds_its_altitude(procs: Processes) -> None:
+    """Issue 22, 7: ArduCopter's guided timeout levels the vehicle and holds its altitude (a
+    climb rate of 0).  The vehicle reads the thrust field as a climb rate (GUID_OPTIONS 0, the
+    default): it climbs, holds, then its commands stop; past GUID_TIMEOUT (its heartbeat says
+    MAV_STATE_CRITICAL) it stays within 5 cm of its altitude for 5 s of its own clock (the
+    hover thrust read as a climb rate made it climb at 0.34 m/s)."""
+    base = free_port_block()
+    world = start_world(procs, base, 1, "--realtime", "2", "--duration", "120")
+    stream = MavlinkStream(f"tcp:127.0.0.1:{base}", 1, 191)
+    streams = {1: stream}
+    try:
+        _guided_and_armed(stream, 1)
+        assert wait_until(lambda: _climbed_above(streams, 2.0), 30.0)
+
+        def still() -> bool:
+            local = [m for m in _fly(streams, {1: 0.5}, 0.2)[1]
+                     if m.get_type() == "LOCAL_POSITION_NED"]
+            return bool(local) and abs(local[-1].vz) < 0.05
+
+        assert wait_until(still, 30.0)
+        # Silent from here on: the vehicle's failsafe comes after GUID_TIMEOUT.
+        assert wait_until(lambda: any(
+            m.get_type() == "HEARTBEAT" and m.system_status == mavlink2.MAV_STATE_CRITICAL
+            for m in collect(stream, 0.2)), 30.0), "no failsafe"
+        local: list = []
+
+        def five_seconds_flown() -> bool:
+            local.extend(m for m in collect(stream, 0.2) if m.get_type() == "LOCAL_POSITION_NED")
+            return bool(local) and local[-1].time_boot_ms - local[0].time_boot_ms >= 5000
+
+        assert wait_until(five_seconds_flown, 60.0)
+        heights = np.array([-m.z for m in local])
+        assert heights.min() > 1.5, heights.min()
+        assert heights.max() - heights.min() < 0.05, \
+            f"from {heights[0]:.2f} m to {heights[-1]:.2f} m in 5 s after the timeout"
+        beats = [m for m in collect(stream, 1.5) if m.get_type() == "HEARTBEAT"]
+        assert beats and beats[-1].base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+    finally:
+        stream.close()
+    world.signal(2)  # type: ignore[attr-defined]
+    assert world.wait(30) == 130  # type: ignore[attr-defined]
+
+
+def test_an_arm_before_the_first_tick_arms_the_vehicle_at_it(procs: Processes, run_id: str,
+                                                             tmp_path: Path) -> None:
+    """Issue 22, 7: the world waits for its recorder before its first tick; an arm sent then is
+    answered (the link serves from the start) and must agree with what the world does: armed
+    from the first tick on (the heartbeat says so, and it flies), or refused (a NACK, and
+    disarmed), never acknowledged while the vehicle stays on the ground."""
+    base = free_port_block()
+    listen = f"tcp/127.0.0.1:{free_loopback_port()}"
+    world = start_world(procs, base, 1, "--realtime", "2", "--duration", "60", "--run-id",
+                        run_id, listen=listen, recorder=True)
+    stream = MavlinkStream(f"tcp:127.0.0.1:{base}", 1, 191)
+    log = tmp_path / "early.mcap"
+    try:
+        assert command(stream, mavlink2.MAV_CMD_DO_SET_MODE, 1, 20) == 0
+        result = command(stream, mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert not [m for m in collect(stream, 0.5) if m.get_type() == "HEARTBEAT"], \
+            "the world ticked before its recorder came: no arm before the first tick"
+        recorder = procs.start("record", "record", "--connect", listen, "--run", run_id,
+                               "--log", str(log), "--quiet")
+        assert wait_until(lambda: any(m.get_type() == "HEARTBEAT"
+                                      for m in collect(stream, 0.3)), 30.0)
+        beat = [m for m in collect(stream, 1.5) if m.get_type() == "HEARTBEAT"][-1]
+        armed = bool(beat.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+        assert armed == (result == mavlink2.MAV_RESULT_ACCEPTED), (result, beat.base_mode)
+        if armed:
+            assert wait_until(lambda: _climbed_above({1: stream}, 1.0), 30.0), \
+                "acknowledged and said armed, but it never left the ground"
+    finally:
+        stream.close()
+    world.signal(2)  # type: ignore[attr-defined]
+    assert world.wait(30) == 130  # type: ignore[attr-defined]
+    assert recorder.wait(30) == 0, recorder.stderr()  # type: ignore[attr-defined]
+    kinds = [(e.kind, e.uav) for e in summarize_log(log, scenario_only=False).events]
+    assert kinds.count(("armed", 1)) == (1 if armed else 0), kinds
 
 
 @pytest.mark.parametrize("n_uavs", [3])
@@ -514,3 +696,42 @@ def test_a_vehicle_lands_on_the_ground_gently_or_hits_it(procs: Processes,
     assert 1.0 < float(touchdown.split()[1]) < 2.0, touchdown
     hit = next(e.text for e in events if e.kind == "crashed")
     assert 5.0 < float(hit.split()[4]) < 20.0, hit  # a fall of 4-7 m (the wall clock's)
+
+
+def test_sil_world_signs_its_vehicles_with_the_key_file_it_is_given(procs: Processes,
+                                                                     tmp_path: Path) -> None:
+    """``sil world --mavlink --signing-key-file``: a pilot with the key is answered, one
+    without is not (and counted); a key file others may read is refused in one line."""
+    from bridge.signing import read_key_file
+    from sil.mavlink.vehicle_client import VehicleClient, VehicleError
+
+    key_file = tmp_path / "signing.key"
+    key_file.write_text("a passphrase for the fleet\n")
+    key_file.chmod(0o644)
+    refused = procs.run("world", "world", "--mavlink", "tcp:127.0.0.1:5760", "--case", "1",
+                        "--uavs", "1", "--signing-key-file", str(key_file), timeout_s=60)
+    assert refused.popen.returncode == 2, refused.stderr()
+    lines = [line for line in refused.stderr().splitlines() if line.strip()]
+    assert len(lines) == 1 and "--signing-key-file" in lines[0] and "chmod 600" in lines[0]
+    key_file.chmod(0o600)
+    base = free_port_block()
+    world = start_world(procs, base, 1, "--realtime", "1", "--duration", "30",
+                        "--signing-key-file", str(key_file))
+    endpoint = f"tcp:127.0.0.1:{base}"
+    origin = (mavlink2.MAV_CMD_REQUEST_MESSAGE, mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+    pilot = VehicleClient(1, endpoint, lambda *_: None, read_key_file(key_file))
+    try:
+        pilot.system = 1
+        assert pilot.command(*origin) == mavlink2.MAV_RESULT_ACCEPTED
+    finally:
+        pilot.close()
+    stranger = VehicleClient(1, endpoint, lambda *_: None)
+    try:
+        stranger.system = 1
+        with pytest.raises(VehicleError):
+            stranger.command(*origin, timeout_s=1.5)
+    finally:
+        stranger.close()
+    world.popen.send_signal(signal.SIGINT)
+    assert world.wait(30) in (0, 130), world.stderr()
+    assert "unsigned" in world.stderr(), world.stderr()  # the link's drops, said at the end

@@ -50,3 +50,32 @@ def test_a_vehicle_in_the_air_is_not_landed() -> None:
     for _ in range(40):
         assert rules.end_period(flying, 0.0, PERIOD_S, ardupilot.LAND, True) == Landing()
     assert not rules.landed
+
+
+@pytest.mark.parametrize("guid_options", [0.0, 8.0])
+def test_no_command_holds_the_altitude_in_either_thrust_semantics(guid_options: float) -> None:
+    """Issue 22, 7: with no command to fly (none since arming, or past GUID_TIMEOUT) the vehicle
+    flies level at its last heading with a climb rate of 0, as ArduCopter's guided angle
+    control, whether the thrust field was a climb rate or a thrust (GUID_OPTIONS 8)."""
+    from interfaces.types import AttitudeTarget
+    from sil.simulation.autopilot import ardupilot_parameters
+
+    weight = MASS_KG * G
+    params = dict(ardupilot_parameters(weight / MAX_THRUST_N), GUID_OPTIONS=guid_options)
+    in_air = np.zeros(12)
+    in_air[2] = 5.0
+    rules = ArduCopterRules(MASS_KG, G, MAX_THRUST_N, landed=False)
+    held = rules.flown_target(None, in_air, ardupilot.GUIDED_NOGPS, params, PERIOD_S)
+    assert held.thrust_n == pytest.approx(weight, rel=1e-6)  # still: it stays still
+    commanded = AttitudeTarget(0.1, -0.1, 1.2, 0.0, 0.0, 0.0, 0.7 * MAX_THRUST_N, MAX_THRUST_N)
+    rules.flown_target(commanded, in_air, ardupilot.GUIDED_NOGPS, params, PERIOD_S)
+    held = rules.flown_target(None, in_air, ardupilot.GUIDED_NOGPS, params, PERIOD_S)
+    assert (held.roll_rad, held.pitch_rad, held.yaw_rad) == (0.0, 0.0, 1.2)  # its heading
+    climbing = in_air.copy()
+    climbing[5] = 1.0  # going up at 1 m/s: it brakes
+    assert rules.flown_target(None, climbing, ardupilot.GUIDED_NOGPS, params,
+                              PERIOD_S).thrust_n < weight
+    # On the ground, never commanded since arming: the motors stay at idle (no take-off).
+    grounded = ArduCopterRules(MASS_KG, G, MAX_THRUST_N)
+    assert grounded.flown_target(None, np.zeros(12), ardupilot.GUIDED_NOGPS, params,
+                                 PERIOD_S).thrust_n == 0.0
