@@ -115,8 +115,12 @@ def default_log_path(given: Path | None, run: str) -> Path:
 def check_log_path(path: Path, force: bool = False) -> None:
     """Fail early, with the reason, when the log ``path`` cannot be written, or exists and
     ``force`` (``--force``) was not given; creates nothing but its directory."""
+    if path.is_symlink():  # dangling or not: a log path is never followed
+        raise UsageError(f"cannot write the log {path}: it is a symbolic link")
     if path.is_dir():
         raise UsageError(f"cannot write the log {path}: it is a directory")
+    if path.exists() and not path.is_file():
+        raise UsageError(f"cannot write the log {path}: not a regular file")
     if path.exists() and not force:
         raise UsageError(f"the log {path} exists: give another --log, or --force to "
                          "overwrite it")

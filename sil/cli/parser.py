@@ -31,7 +31,10 @@ class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+        # What the user typed may hold characters that end a line (\x1e, \x85...): escaped,
+        # so that the error stays one line.
+        one_line = "".join(c if c.isprintable() else repr(c)[1:-1] for c in message)
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {one_line}\n")
 
 
 def _add_client_arguments(parser: argparse.ArgumentParser, run_required: bool) -> None:

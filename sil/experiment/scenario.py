@@ -4,11 +4,27 @@ A scenario is read from a mapping (the command line loads it from TOML).  Unknow
 keys and out-of-range values raise :class:`ScenarioError` naming the key, for example
 ``limits.velocity_max_m_s: must be > 0, got -1``.  See ``sil/experiment/scenarios/case1.toml`` for
 the layout.
+
+A scenario is untrusted input, so everything in it is bounded (``docs/scenarios.md`` has the
+table).  Its file is at most :data:`MAX_FILE_BYTES` (1 MiB, checked before it is read: the
+packaged cases are 2 KB).  It lists at most :data:`MAX_SEGMENTS` (10 000) segments per
+trajectory axis, :data:`MAX_IMPULSES` (1 000) impulses and :data:`MAX_START_POINTS` (255, one
+per UAV) start points, counted before any is checked.  Every number is finite and within a
+physical bound of its quantity, far beyond any quadrotor's: times (segment starts, impulses) at
+most :data:`MAX_TIME_S` (86 400 s, as ``duration_s``); positions and reference values
+:data:`MAX_DISTANCE_M` (100 km); speeds (slopes, ``velocity_max_m_s``) :data:`MAX_SPEED_M_S`
+(1 000 m/s); accelerations (disturbances, impulses; m/s² and rad/s²) :data:`MAX_ACCELERATION`
+(1 000); angles and angular rates :data:`MAX_ANGLE_RAD` (1 000 rad, rad/s); forces and
+torques (``thrust_max_n``, the input bounds) and consensus gains :data:`MAX_FORCE_N`
+(10 000 N, N m, N/m); the plant's mass :data:`MAX_MASS_KG` (1 000 kg), arm
+:data:`MAX_ARM_M` (100 m) and inertias :data:`MAX_INERTIA` (1 000 kg m²).  A slope of 1e308 m/s
+would otherwise fly: a reference at infinity, and NaN in every state after it.
 """
 
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from typing import Any
@@ -20,11 +36,77 @@ from controller.consensus import FormationGraph, adjacency, formation_offsets
 from controller.params import QuadrotorParams
 from controller.trajectory import PiecewiseLinear, Trajectory
 
-__all__ = ["Impulse", "Scenario", "ScenarioError", "ScenarioLimits"]
+__all__ = [
+    "MAX_ACCELERATION",
+    "MAX_ANGLE_RAD",
+    "MAX_ARM_M",
+    "MAX_DISTANCE_M",
+    "MAX_FILE_BYTES",
+    "MAX_FORCE_N",
+    "MAX_IMPULSES",
+    "MAX_INERTIA",
+    "MAX_MASS_KG",
+    "MAX_SEGMENTS",
+    "MAX_SPEED_M_S",
+    "MAX_START_POINTS",
+    "MAX_TIME_S",
+    "Impulse",
+    "Scenario",
+    "ScenarioError",
+    "ScenarioLimits",
+]
+
+#: A scenario file larger than this is not one (checked before it is read; the same bound as
+#: ``sil.wire.runspec.MAX_SCENARIO_BYTES``, which a log's or a peer's scenario meets).
+MAX_FILE_BYTES = 1 << 20
+#: The most segments of one trajectory axis.
+MAX_SEGMENTS = 10_000
+#: The most ``[[disturbance.impulse]]`` tables.
+MAX_IMPULSES = 1_000
+#: The most start points (rows of ``initial.positions_m``): one per UAV, system ids 1..255.
+MAX_START_POINTS = 255
+#: The latest time [s]: segment starts, impulse starts and ends (and ``duration_s``).
+MAX_TIME_S = 86_400.0
+#: The largest |position| and |reference value| [m].
+MAX_DISTANCE_M = 100_000.0
+#: The largest |speed| [m/s]: trajectory slopes, ``velocity_max_m_s``.
+MAX_SPEED_M_S = 1_000.0
+#: The largest |acceleration| [m/s², rad/s²]: the constant disturbance, the impulses.
+MAX_ACCELERATION = 1_000.0
+#: The largest angle bound [rad] and angular-rate bound [rad/s].
+MAX_ANGLE_RAD = 1_000.0
+#: The largest force [N], torque [N m] and consensus gain [N/m].
+MAX_FORCE_N = 10_000.0
+#: The plant's largest mass [kg], arm length [m] and moment of inertia [kg m²].
+MAX_MASS_KG = 1_000.0
+MAX_ARM_M = 100.0
+MAX_INERTIA = 1_000.0
+
+#: The upper bound of each key of ``[limits]`` (the tilts: pi/2, checked after).
+_LIMIT_BOUNDS = {
+    "velocity_max_m_s": MAX_SPEED_M_S, "command_tilt_max_rad": math.inf,
+    "tilt_max_rad": math.inf, "yaw_max_rad": MAX_ANGLE_RAD,
+    "roll_pitch_rate_max_rad_s": MAX_ANGLE_RAD, "yaw_rate_max_rad_s": MAX_ANGLE_RAD,
+    "thrust_max_n": MAX_FORCE_N, "roll_pitch_input_max": MAX_FORCE_N,
+    "yaw_input_max": MAX_FORCE_N,
+}
+#: The upper bound of each key of ``[plant]``.
+_PLANT_BOUNDS = {
+    "mass_kg": MAX_MASS_KG, "arm_length_m": MAX_ARM_M, "ixx": MAX_INERTIA, "iyy": MAX_INERTIA,
+    "izz": MAX_INERTIA, "jr": MAX_INERTIA,
+}
+
+
+#: What ``str.splitlines`` ends a line at (a path or a TOML key may hold any of them).
+_LINE_BREAKS = {ord(c): repr(c)[1:-1] for c in "\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"}
 
 
 class ScenarioError(ValueError):
-    """A scenario that cannot be used; the message names the offending key."""
+    """A scenario that cannot be used; the message names the offending key, in one line (what
+    would end a line in it, a path's ``\\n`` or ``\\x1e``, is escaped)."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(str(message).translate(_LINE_BREAKS))
 
 
 @dataclass(frozen=True)
@@ -198,20 +280,22 @@ class Scenario:
         sc.only("name", "description", "duration_s")
         name = sc.string("name")
         description = sc.string("description", default="")
-        duration = sc.number("duration_s", low=0.0, high=86400.0, low_open=True)
+        duration = sc.number("duration_s", low=0.0, high=MAX_TIME_S, low_open=True)
 
         fm = top.table("formation")
         fm.only("shape", "size_m", "topology", "consensus_gain_n_per_m")
         shape = fm.choice("shape", ("triangle", "ring", "line", "grid"))
         size = fm.number("size_m", low=0.0, high=1e4, low_open=True)
         topology = fm.choice("topology", ("complete", "ring"))
-        gains = fm.vector("consensus_gain_n_per_m", 3, low=0.0, low_open=True)
+        gains = fm.vector("consensus_gain_n_per_m", 3, low=0.0, low_open=True,
+                          high=MAX_FORCE_N)
 
         tr = top.table("trajectory")
         tr.only("x", "y", "z")
         axes = []
         for axis in ("x", "y", "z"):
             rows = tr.get(axis)
+            _check_segments(f"trajectory.{axis}", rows)
             try:
                 axes.append(PiecewiseLinear.from_rows(rows))
             except (TypeError, ValueError) as exc:
@@ -220,7 +304,8 @@ class Scenario:
 
         ini = top.table("initial")
         ini.only("positions_m")
-        positions = ini.matrix("positions_m", 3)
+        positions = ini.matrix("positions_m", 3, MAX_START_POINTS, "(one per UAV)",
+                               MAX_DISTANCE_M)
 
         lm = top.table("limits")
         fields = (
@@ -229,7 +314,7 @@ class Scenario:
             "roll_pitch_input_max", "yaw_input_max",
         )
         lm.only(*fields)
-        values = {f: lm.number(f, low=0.0, low_open=True) for f in fields}
+        values = {f: lm.number(f, low=0.0, low_open=True, high=_LIMIT_BOUNDS[f]) for f in fields}
         for f in ("command_tilt_max_rad", "tilt_max_rad"):
             if values[f] > math.pi / 2 + 1e-12:
                 raise ScenarioError(f"limits.{f}: must be <= pi/2, got {values[f]}")
@@ -242,14 +327,24 @@ class Scenario:
         impulses: list[Impulse] = []
         if db is not None:
             db.only("constant", "impulse")
-            disturbance = db.vector("constant", 6, default=np.zeros(6))
-            for k, raw in enumerate(db.get("impulse", default=[])):
+            disturbance = db.vector("constant", 6, default=np.zeros(6), low=-MAX_ACCELERATION,
+                                    high=MAX_ACCELERATION)
+            listed = db.get("impulse", default=[])
+            if not isinstance(listed, list):
+                raise ScenarioError("disturbance.impulse: must be an array of tables "
+                                    "([[disturbance.impulse]])")
+            if len(listed) > MAX_IMPULSES:
+                raise ScenarioError(f"disturbance.impulse: at most {MAX_IMPULSES} impulses, "
+                                    f"got {len(listed)}")
+            for k, raw in enumerate(listed):
                 imp = _Table(raw, f"disturbance.impulse[{k}]")
                 imp.only("start_s", "end_s", "acceleration_m_s2", "uavs")
-                start = imp.number("start_s", low=0.0)
-                end = imp.number("end_s", low=start, low_open=True, allow_inf=True)
-                impulses.append(Impulse(start, end, imp.vector("acceleration_m_s2", 3),
-                                        imp.uav_list("uavs")))
+                start = imp.number("start_s", low=0.0, high=MAX_TIME_S)
+                end = imp.number("end_s", low=start, low_open=True, high=MAX_TIME_S,
+                                 allow_inf=True)
+                acceleration = imp.vector("acceleration_m_s2", 3, low=-MAX_ACCELERATION,
+                                          high=MAX_ACCELERATION)
+                impulses.append(Impulse(start, end, acceleration, imp.uav_list("uavs")))
 
         try:
             nominal = QuadrotorParams(max_thrust_n=limits.thrust_max_n)
@@ -261,7 +356,7 @@ class Scenario:
             names = ("mass_kg", "arm_length_m", "ixx", "iyy", "izz", "jr")
             plant_table.only(*names)
             overrides = {
-                n: plant_table.number(n, low=0.0, low_open=n != "jr")
+                n: plant_table.number(n, low=0.0, low_open=n != "jr", high=_PLANT_BOUNDS[n])
                 for n in names
                 if n in plant_table.data
             }
@@ -284,7 +379,10 @@ class _Table:
         self.data, self.prefix = data, prefix
 
     def key(self, name: str) -> str:
-        return f"{self.prefix}.{name}" if self.prefix else name
+        """``prefix.name`` (a name other than letters, digits, ``_`` and ``-`` quoted: a TOML
+        key may hold a newline, and a refusal stays one line)."""
+        shown = name if _PLAIN_KEY.fullmatch(name) else _shown(name)
+        return f"{self.prefix}.{shown}" if self.prefix else shown
 
     def only(self, *allowed: str) -> None:
         for name in self.data:
@@ -310,14 +408,14 @@ class _Table:
     def string(self, name: str, default: Any = _MISSING) -> str:
         value = self.get(name, default)
         if not isinstance(value, str):
-            raise ScenarioError(f"{self.key(name)}: must be a string, got {value!r}")
+            raise ScenarioError(f"{self.key(name)}: must be a string, got {_shown(value)}")
         return value
 
     def choice(self, name: str, options: tuple[str, ...]) -> str:
         value = self.string(name)
         if value not in options:
             raise ScenarioError(
-                f"{self.key(name)}: must be one of {', '.join(options)}, got {value!r}"
+                f"{self.key(name)}: must be one of {', '.join(options)}, got {_shown(value)}"
             )
         return value
 
@@ -334,17 +432,17 @@ class _Table:
 
     def vector(
         self, name: str, length: int, default: Any = _MISSING, low: float = -math.inf,
-        low_open: bool = False,
+        low_open: bool = False, high: float = math.inf,
     ) -> np.ndarray:
         value = self.get(name, default)
         if isinstance(value, np.ndarray):
             return value
         if not isinstance(value, list) or len(value) != length:
             raise ScenarioError(
-                f"{self.key(name)}: must be a list of {length} numbers, got {value!r}"
+                f"{self.key(name)}: must be a list of {length} numbers, got {_shown(value)}"
             )
         return np.array(
-            [_check_number(f"{self.key(name)}[{i}]", v, low, math.inf, low_open, False)
+            [_check_number(f"{self.key(name)}[{i}]", v, low, high, low_open, False)
              for i, v in enumerate(value)]
         )
 
@@ -355,19 +453,54 @@ class _Table:
             isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 255 for v in value
         ):
             raise ScenarioError(f"{self.key(name)}: must be a list of UAV ids 1..255, "
-                                f"got {value!r}")
+                                f"got {_shown(value)}")
         return tuple(value)
 
-    def matrix(self, name: str, columns: int) -> np.ndarray:
+    def matrix(self, name: str, columns: int, max_rows: int, why: str,
+               magnitude: float) -> np.ndarray:
+        """A list of 1..``max_rows`` rows of ``columns`` numbers, each within +-``magnitude``
+        (``why``: what bounds the rows, said when there are too many)."""
         value = self.get(name)
         if not isinstance(value, list) or not value:
             raise ScenarioError(f"{self.key(name)}: must be a non-empty list of rows")
+        if len(value) > max_rows:
+            raise ScenarioError(f"{self.key(name)}: at most {max_rows} rows {why}, got "
+                                f"{len(value)}")
         rows = []
         for i, row in enumerate(value):
             if not isinstance(row, list) or len(row) != columns:
                 raise ScenarioError(f"{self.key(name)}[{i}]: must be a list of {columns} numbers")
-            rows.append([_check_number(f"{self.key(name)}[{i}]", v) for v in row])
+            rows.append([_check_number(f"{self.key(name)}[{i}]", v, -magnitude, magnitude)
+                         for v in row])
         return np.array(rows)
+
+
+_PLAIN_KEY = re.compile(r"[A-Za-z0-9_-]{1,64}")
+
+
+def _shown(value: Any) -> str:
+    """``repr(value)``, cut to a line's worth (a refusal stays one short line)."""
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _check_segments(key: str, rows: Any) -> None:
+    """At most :data:`MAX_SEGMENTS` segments, and the numbers of each ``[start_s, value,
+    slope]`` finite and within their bounds (:data:`MAX_TIME_S`, :data:`MAX_DISTANCE_M`,
+    :data:`MAX_SPEED_M_S`); the order of the starts is checked by
+    :meth:`controller.trajectory.PiecewiseLinear.from_rows`."""
+    if not isinstance(rows, list):
+        return
+    if len(rows) > MAX_SEGMENTS:
+        raise ScenarioError(f"{key}: at most {MAX_SEGMENTS} segments, got {len(rows)}")
+    for i, row in enumerate(rows):
+        if not isinstance(row, list) or len(row) != 3:
+            raise ScenarioError(f"{key}[{i}]: a segment is [start_s, value, slope], got "
+                                f"{_shown(row)}")
+        start, value, slope = row
+        _check_number(f"{key}[{i}] start_s", start, -MAX_TIME_S, MAX_TIME_S)
+        _check_number(f"{key}[{i}] value", value, -MAX_DISTANCE_M, MAX_DISTANCE_M)
+        _check_number(f"{key}[{i}] slope", slope, -MAX_SPEED_M_S, MAX_SPEED_M_S)
 
 
 def _check_number(
@@ -378,10 +511,17 @@ def _check_number(
     low_open: bool = False,
     allow_inf: bool = False,
 ) -> float:
+    """``value`` as a float: a number (not a boolean), finite (``allow_inf``: or +inf, which
+    ``high`` does not bound), at least ``low`` (above it when ``low_open``), at most ``high``."""
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ScenarioError(f"{key}: must be a number, got {value!r}")
-    value = float(value)
-    if math.isnan(value) or (math.isinf(value) and not allow_inf):
+        raise ScenarioError(f"{key}: must be a number, got {_shown(value)}")
+    try:
+        value = float(value)
+    except OverflowError:  # an integer beyond any float
+        raise ScenarioError(f"{key}: must be a finite number, got {_shown(value)}") from None
+    if allow_inf and value == math.inf:
+        return value
+    if math.isnan(value) or math.isinf(value):
         raise ScenarioError(f"{key}: must be a finite number, got {value}")
     if value < low or (low_open and value == low) or value > high:
         bound = f"> {low}" if low_open else f">= {low}"

@@ -1,7 +1,16 @@
-"""Figures (matplotlib, Agg backend, PNG files)."""
+"""Figures (matplotlib, Agg backend, PNG files).
+
+A figure is written only in a format matplotlib writes (its file's suffix: ``.png``, ``.pdf``,
+``.svg`` ...; checked before anything is drawn), never through a symbolic link and never into
+what is not a regular file (a FIFO would block): each is an :class:`OSError` whose one-line
+``strerror`` says why.
+"""
 
 from __future__ import annotations
 
+import errno
+import os
+import stat
 from pathlib import Path
 from typing import Any
 
@@ -23,8 +32,63 @@ __all__ = [
 ]
 
 
+_FIGURE_FLAGS = os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
+
+
+def _figure_format(path: Path) -> str:
+    """The format of the figure file ``path`` (its suffix; ``png`` without one).
+
+    Raises
+    ------
+    OSError
+        matplotlib does not write that format.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fmt = path.suffix[1:].lower() or "png"
+    supported = FigureCanvasAgg.get_supported_filetypes()
+    if fmt not in supported:
+        names = ", ".join(f".{name}" for name in sorted(supported))
+        raise OSError(errno.EINVAL, f"a figure is written as one of {names}, not .{fmt}")
+    return fmt
+
+
+def _write_figure(fig: Any, path: Path, dpi: int) -> None:
+    """Write ``fig`` to ``path`` in the format its suffix names, creating its directory.
+
+    Raises
+    ------
+    OSError
+        The format is not one matplotlib writes, ``path`` is a symbolic link or not a regular
+        file, or it cannot be written.
+    """
+    fmt = _figure_format(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if os.path.lexists(path):
+        mode = os.lstat(path).st_mode
+        if stat.S_ISLNK(mode):
+            raise OSError(errno.ELOOP, "it is a symbolic link (a figure is never written "
+                                       "through one)")
+        if not stat.S_ISREG(mode):
+            raise OSError(errno.EINVAL, "not a regular file")
+    fd = os.open(path, _FIGURE_FLAGS, 0o666)  # a FIFO put there since: ENXIO, not a wait
+    with os.fdopen(fd, "wb") as stream:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise OSError(errno.EINVAL, "not a regular file")
+        os.set_blocking(fd, True)
+        fig.savefig(stream, dpi=dpi, format=fmt)
+
+
 def plot_poles(report: dict[str, Any], path: Path) -> Path:
-    """Figure 10: closed-loop poles of TS and RS, RMPC and IMPC, with the unit and beta circles."""
+    """Figure 10: closed-loop poles of TS and RS, RMPC and IMPC, with the unit and beta circles.
+
+    Raises
+    ------
+    OSError
+        ``path`` cannot be written as a figure (:func:`_write_figure`; its format is checked
+        before anything is drawn).
+    """
+    _figure_format(path)
     fig, axes = plt.subplots(1, 2, figsize=(10, 5))
     circle = np.linspace(0.0, 2.0 * np.pi, 400)
     for ax, sub, title in zip(axes, ("ts", "rs"), ("TS", "RS"), strict=True):
@@ -46,9 +110,10 @@ def plot_poles(report: dict[str, Any], path: Path) -> Path:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="lower left", fontsize=8)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    try:
+        _write_figure(fig, path, 120)
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -63,10 +128,12 @@ _MAX_PAIRS = 12
 
 
 def _save(fig: Any, path: Path) -> Path:
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    """Lay ``fig`` out, write it to ``path`` (:func:`_write_figure`) and close it."""
+    try:
+        fig.tight_layout()
+        _write_figure(fig, path, 110)
+    finally:
+        plt.close(fig)
     return path
 
 

@@ -16,6 +16,16 @@ dropped (and counted, :meth:`FlightRecorder.dropped`; :mod:`sil.logs.repeated_ti
 Chunks are flushed to the operating system as soon as they are complete, so a recorder that is
 killed leaves a file readable up to its last complete chunk (:func:`sil.logs.reader.read_log`);
 a disk that fills ends the log complete (:mod:`sil.logs.disk_reserve`).
+
+Where a log is written: a new file is created (``O_CREAT | O_EXCL | O_NOFOLLOW``); a symbolic
+link at the path, dangling or not, is refused (a log is never written through one: it could
+create or overwrite a file anywhere), and so is anything else that is not a regular file (a
+FIFO would block, a device is not a log).  An existing regular file (``--force``) is replaced:
+the new log is written beside it (``.<name>.<random>.partial``) and renamed over it once it has
+started, so a log that cannot start leaves the old one whole.  A log that cannot start deletes
+only what it created.  Chunks are at most :data:`MAX_CHUNK_SIZE` (4 MiB) uncompressed, a quarter
+of what the reader takes (:data:`sil.logs.reader.MAX_CHUNK_BYTES`): room for the message that
+ends a chunk.
 """
 
 from __future__ import annotations
@@ -24,6 +34,8 @@ import contextlib
 import errno
 import json
 import os
+import secrets
+import stat
 import threading
 from collections.abc import Mapping, Sequence
 from importlib.metadata import PackageNotFoundError
@@ -45,17 +57,21 @@ from sil.wire.topics import parse_uav_topic
 
 __all__ = [
     "LOG_FORMAT",
+    "MAX_CHUNK_SIZE",
     "METADATA_NAME",
     "DiskFullError",
     "FlightRecorder",
     "RecordingError",
     "attachment_media_type",
+    "one_line",
 ]
 
 #: Name of the metadata record that marks a file as a formation-sil flight log.
 METADATA_NAME = "formation-sil"
 #: Value of its ``format`` key (bumped when the channel layout changes incompatibly).
 LOG_FORMAT = "formation-sil-flight-log/1"
+#: The largest ``chunk_size`` of a recorder (the reader takes chunks of up to 16 MiB).
+MAX_CHUNK_SIZE = 4 << 20
 
 _COMPRESSION = {
     "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE,
@@ -86,8 +102,21 @@ _MEDIA_TYPES = {
 }
 
 
+#: What ``str.splitlines`` ends a line at (a path may hold any of them).
+_LINE_BREAKS = {ord(c): repr(c)[1:-1] for c in "\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"}
+
+
+def one_line(text: str) -> str:
+    """``text`` with every character that ends a line escaped (``\\n``, ``\\x1e`` ...): an error
+    message that quotes a path stays one line whatever the path holds."""
+    return str(text).translate(_LINE_BREAKS)
+
+
 class RecordingError(OSError):
     """The flight log cannot be written (its one-line message says why)."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(one_line(message))
 
 
 class DiskFullError(RecordingError):
@@ -97,6 +126,81 @@ class DiskFullError(RecordingError):
 def attachment_media_type(name: str) -> str:
     """The media type of an attachment, from its file name's suffix."""
     return _MEDIA_TYPES.get(Path(name).suffix.lower(), "application/octet-stream")
+
+
+_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"),
+          (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISSOCK, "a socket"))
+_CREATE = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
+
+
+class _LogFile:
+    """The file a log is written to: created by this process, at its path or, when a regular
+    file is there to be replaced, beside it (:attr:`partial`, renamed over it by
+    :meth:`commit`).
+
+    Raises
+    ------
+    RecordingError
+        A symbolic link or something other than a regular file is at ``path``, or the file
+        cannot be created.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        #: The file written beside an existing log, until :meth:`commit` (None: at ``path``).
+        self.partial: Path | None = None
+        try:
+            try:
+                fd = os.open(path, _CREATE, 0o666)
+            except FileExistsError:
+                self._check_replaceable()
+                fd = self._create_beside()
+        except RecordingError:
+            raise
+        except OSError as exc:
+            raise RecordingError(f"cannot write the flight log {path}: "
+                                 f"{exc.strerror or type(exc).__name__}") from exc
+        info = os.fstat(fd)
+        self.identity = (info.st_dev, info.st_ino)
+        self.file: IO[bytes] = os.fdopen(fd, "wb")
+
+    def _check_replaceable(self) -> None:
+        mode = os.lstat(self.path).st_mode
+        if stat.S_ISLNK(mode):
+            raise RecordingError(f"cannot write the flight log {self.path}: it is a symbolic "
+                                 "link (a log is never written through one)")
+        if not stat.S_ISREG(mode):
+            kind = next((name for test, name in _KINDS if test(mode)), "not a file")
+            raise RecordingError(f"cannot write the flight log {self.path}: not a regular file "
+                                 f"({kind})")
+
+    def _create_beside(self) -> int:
+        while True:
+            partial = self.path.with_name(f".{self.path.name}.{secrets.token_hex(4)}.partial")
+            try:
+                fd = os.open(partial, _CREATE, 0o666)
+            except FileExistsError:
+                continue
+            self.partial = partial
+            return fd
+
+    def commit(self) -> None:
+        """The new log takes the place of the one it replaces (the path, never a target)."""
+        if self.partial is not None:
+            os.replace(self.partial, self.path)
+            self.partial = None
+
+    def discard(self) -> None:
+        """Close the file and delete it, if it is still the one this process created (what was
+        at the path before, or was put there since, is left alone)."""
+        with contextlib.suppress(OSError):
+            self.file.close()
+        created = self.partial if self.partial is not None else self.path
+        with contextlib.suppress(OSError):
+            info = os.lstat(created)
+            if (info.st_dev, info.st_ino) == self.identity:
+                created.unlink()
 
 
 def _library() -> str:
@@ -141,7 +245,9 @@ class FlightRecorder:
     Parameters
     ----------
     path : Path
-        The file to create (overwritten if it exists).
+        The file to create, or a regular file to replace (the new log takes its place once it
+        has started; a log that cannot start leaves it as it was).  A symbolic link there, or
+        anything else that is not a regular file, is refused.
     metadata : mapping of str to mapping of str to str
         One MCAP metadata record per top-level key, e.g. ``"run"`` (command line, git revision),
         ``"scenario"``, ``"tuning"``, ``"versions"``. Values that are numbers, booleans or paths
@@ -155,7 +261,8 @@ class FlightRecorder:
     max_thrust_n : float
         Thrust that the normalised SET_ATTITUDE_TARGET thrust 1 stands for.
     chunk_size : int
-        Uncompressed bytes per MCAP chunk: at most this much is lost when the process is killed.
+        Uncompressed bytes per MCAP chunk: at most this much is lost when the process is killed
+        (1 .. :data:`MAX_CHUNK_SIZE`).
     compression : {"zstd", "lz4", "none"}
         Chunk compression.
     scene_every : int
@@ -166,7 +273,8 @@ class FlightRecorder:
     Raises
     ------
     RecordingError
-        The file cannot be created (an :class:`OSError`; the message is one line).
+        The file cannot be created, or a symbolic link or something other than a regular
+        file is at ``path`` (an :class:`OSError`; the message is one line).
     ValueError
         Inconsistent arguments.
     """
@@ -193,8 +301,9 @@ class FlightRecorder:
             )
         if not max_thrust_n > 0.0:
             raise ValueError(f"max_thrust_n must be > 0, got {max_thrust_n}")
-        if chunk_size < 1 or scene_every < 1 or trail_points < 2:
-            raise ValueError("chunk_size and scene_every must be >= 1, trail_points >= 2")
+        if not 1 <= chunk_size <= MAX_CHUNK_SIZE or scene_every < 1 or trail_points < 2:
+            raise ValueError(f"chunk_size must be 1..{MAX_CHUNK_SIZE}, scene_every >= 1, "
+                             "trail_points >= 2")
         offsets = None
         if formation_offsets_m is not None:
             offsets = np.asarray(formation_offsets_m, dtype=float)
@@ -208,11 +317,8 @@ class FlightRecorder:
         self.n_uavs = n_uavs
         self.max_thrust_n = float(max_thrust_n)
         self.scene_every = scene_every
-        try:
-            self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        except OSError as exc:
-            reason = exc.strerror or type(exc).__name__
-            raise RecordingError(f"cannot write the flight log {self.path}: {reason}") from exc
+        self._log_file = _LogFile(self.path)
+        self._file: IO[bytes] = self._log_file.file
         self._stream = _ChunkFlushingStream(self._file)
         self._reserve = DiskReserve(self._file.fileno())
         self._chunk_size = chunk_size
@@ -247,11 +353,9 @@ class FlightRecorder:
             self._stream.flush()
             if not self._hold_reserve():
                 raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            self._log_file.commit()
         except OSError as exc:
-            with contextlib.suppress(OSError):
-                self._file.close()
-            with contextlib.suppress(OSError):
-                self.path.unlink()  # a log that could not start is not left half-written
+            self._log_file.discard()  # a log that could not start is not left half-written
             raise self._error(exc) from exc
 
     # ------------------------------------------------------------------ public API
@@ -337,10 +441,10 @@ class FlightRecorder:
         self._closed = True
         try:
             self._finish_file()
+            size = self._file.tell() / 2**20
         finally:
             with contextlib.suppress(OSError):
                 self._file.close()
-        size = self.path.stat().st_size / 2**20
         raise DiskFullError(f"the disk is full: the flight log {self.path} ends at t = "
                             f"{time_s:.2f} s, complete ({size:.1f} MiB)")
 

@@ -348,7 +348,9 @@ def format_number(value: float | None, spec: str) -> str:
 def print_info(summary: Any, info: dict[str, Any], console: Console | None = None) -> None:
     """``sil info``: the run, its versions, its channels, its faults, the metrics per UAV."""
     console = console or make_console()
-    state = "completed" if info["completed"] else f"stopped: {info['stop_reason']}"
+    reason = info["stop_reason"]
+    state = ("completed" if info["completed"] else reason
+             if reason.startswith("incomplete:") else f"stopped: {reason}")
     console.print(
         f"[bold]{info['log']}[/]{'  (truncated)' if info['truncated'] else ''}\n"
         f"run {info['run_id']} · {info['scenario']} · {info['controller']} · tuning "
@@ -514,10 +516,23 @@ def print_comparison(rows: list[dict[str, Any]], console: Console | None = None,
         console.print("impulses: not isolated (only a lockstep log can be flown again)")
 
 
+#: The footnote of a "-" in the impulse tables.
+NOT_REACHED_NOTE = ("-: not in that log: not reached (the log ends before the impulse), or not "
+                    "isolated (not a lockstep log, or its scenario has no such impulse)")
+
+
 def print_impulses(console: Console, rows: list[dict[str, Any]], labels: list[str],
                    per_uav: bool) -> None:
-    """Each impulse's isolated effect: the log's run minus the same run without it."""
+    """Each impulse's isolated effect: the log's run minus the same run without it.
+
+    A log without an entry for an impulse (one that ends before it, for one) has "-" in that
+    impulse's rows, explained by :data:`NOT_REACHED_NOTE`.
+    """
+    from sil.logs.impulses import WINDOW_S
+
     starts = sorted({entry["start_s"] for r in rows for entry in r["impulses"]})
+    if not starts:
+        return
     table = Table(title="impulses, isolated (run minus the same run without it; worst UAV)")
     table.add_column("impulse: metric", no_wrap=True)
     for label in labels:
@@ -531,16 +546,18 @@ def print_impulses(console: Console, rows: list[dict[str, Any]], labels: list[st
         ("|v| max m/s", lambda w: f"{w['peak_speed_m_s']:.3f}"),
         ("|v| above s/excess m", lambda w: f"{w['time_above_s']:.2f}/{w['excess_m']:.3f}"),
     )
+    missing = False
     for start in starts:
         entries = [next((e for e in r["impulses"] if e["start_s"] == start), None)
                    for r in rows]
+        missing = missing or None in entries
         for name, fmt in metrics:
             table.add_row(f"{start:g} s: {name}",
                           *(fmt(e["worst"]) if e else "-" for e in entries))
     console.print(table)
     console.print(f"** settling: the last time the deviation is outside max({BAND_FRACTION:.0%} "
-                  f"of its peak, {BAND_FLOOR_M:g} m); window {rows[0]['impulses'][0]['window_s']:g}"
-                  " s or to the flight's end")
+                  f"of its peak, {BAND_FLOOR_M:g} m); window {WINDOW_S:g} s after the "
+                  "impulse's start or to the flight's end")
     if per_uav:
         detail = Table(title="impulses per UAV: peak m / settling s / |v| max m/s / above s")
         detail.add_column("impulse, UAV", no_wrap=True)
@@ -561,6 +578,8 @@ def print_impulses(console: Console, rows: list[dict[str, Any]], labels: list[st
                             f"{u['speed']['peak']:.2f} / {u['speed']['time_above_s']:.2f}")
                 detail.add_row(f"{start:g} s, UAV {i + 1}", *(cell(e) for e in entries))
         console.print(detail)
+    if missing:
+        console.print(NOT_REACHED_NOTE)
 
 
 def print_phases(console: Console, phases: dict[int, dict[str, str]],

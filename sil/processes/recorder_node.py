@@ -200,9 +200,11 @@ class RecorderNode:
             else:
                 world_seen.set()
 
-        # Only the run's two kinds of bundle: traffic on any other key never reaches us.
-        subscribers = [session.declare_subscriber(keys.world, on_sample),
-                       session.declare_subscriber(keys.all_controllers, on_sample)]
+        # One subscription, so that the world's and the controllers' bundles are taken in the
+        # order they arrive (two subscriptions' callbacks are not ordered between them: a
+        # replay recorded again came out in another order).  A key that is no sender's costs
+        # one cached look-up (sil.wire.admission.sender_of) and is counted.
+        subscribers = [session.declare_subscriber(keys.everything, on_sample)]
         world = session.liveliness().declare_subscriber(keys.alive("world"), on_world, history=True)
         token = session.liveliness().declare_token(keys.alive("recorder"))
         if not world_seen.wait(2.0):

@@ -143,3 +143,28 @@ class Processes:
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(pid, signal.SIGCONT)
                     os.kill(pid, signal.SIGKILL)
+
+
+def outcome_on_a_fifo(read: Callable[[Path], object], fifo: Path, what: str,
+                      timeout_s: float = 5.0) -> BaseException | None:
+    """What ``read(fifo)`` raised (None if nothing), failing the test if it blocked on the
+    FIFO for ``timeout_s`` (then a writer is opened to end the blocked read)."""
+    import threading
+
+    outcome: list[BaseException | None] = []
+
+    def target() -> None:
+        try:
+            read(fifo)
+            outcome.append(None)
+        except BaseException as exc:  # the caller checks which
+            outcome.append(exc)
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    thread.join(timeout_s)
+    if thread.is_alive():
+        os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))  # end the blocked read
+        thread.join(timeout_s)
+        pytest.fail(f"{what} blocked on a FIFO for {timeout_s:g} s")
+    return outcome[0]

@@ -430,9 +430,11 @@ def test_recorder_errors(tmp_path: Path) -> None:
     with pytest.raises(RecordingError, match="cannot write the flight log") as info:
         FlightRecorder(tmp_path / "no" / "such" / "dir.mcap", metadata={}, n_uavs=1)
     assert isinstance(info.value, OSError) and "\n" not in str(info.value)
-    if Path("/dev/full").exists():  # a full disk is one line too
-        with pytest.raises(RecordingError, match="No space left"):
-            FlightRecorder(Path("/dev/full"), metadata={}, n_uavs=1)
+    # A full disk is one line too (tests/sil/logs/test_disk_full.py fills a real one); a
+    # device such as /dev/full is not a log: refused, and left where it is
+    # (tests/sil/logs/test_log_paths.py).
+    with pytest.raises(ValueError, match="chunk_size"):
+        FlightRecorder(tmp_path / "x.mcap", metadata={}, n_uavs=1, chunk_size=64 << 20)
     with pytest.raises(ValueError, match="shape"):
         FlightRecorder(tmp_path / "x.mcap", metadata={}, n_uavs=2, formation_offsets_m=OFFSETS)
     with pytest.raises(ValueError, match="reserved"):
