@@ -191,6 +191,12 @@ class MavlinkStream:
                 sock = socket.create_connection((self.host, self.port), timeout=0.5)
             except OSError:
                 return
+            if sock.getsockname() == sock.getpeername():
+                # TCP's simultaneous open: a retry towards a port in the ephemeral range that
+                # nobody listens on yet can be given that very port, and connect to itself,
+                # holding the port its vehicle is about to listen on (seen under load).
+                sock.close()
+                return
             self._take(sock, now)
             return
         while True:
