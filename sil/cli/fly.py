@@ -131,15 +131,18 @@ def add_fly_commands(sub: Any) -> None:
 
 
 def _fly_spec(args: argparse.Namespace) -> Any:
-    from sil.cli.run import build_spec
+    from sil.cli.run import build_spec, check_uncertainty_reaches
 
     ns = argparse.Namespace(
         scenario=args.scenario, case=args.case, uavs=len(args.autopilot),
         controller=args.controller, tuning=args.tuning, solver=args.solver,
         duration=args.duration, realtime=None, formation=None, formation_size=None,
-        topology=None,
+        topology=None, link_loss=None, link_delay=None, seed=None, mismatch=None, wind=None,
+        noise=None,
     )
-    return build_spec(ns, args.run_id)
+    spec = build_spec(ns, args.run_id)
+    check_uncertainty_reaches(spec, "sil fly's autopilots", controller_side=False)
+    return spec
 
 
 def _pilot_args(args: argparse.Namespace) -> list[str]:

@@ -216,6 +216,7 @@ def _warn(log: LogContents) -> None:
 
 def _info_dict(summary: Any) -> dict[str, Any]:
     from sil.logs.motors import motor_summary
+    from sil.logs.uncertainty_report import flight_draws
 
     log, spec = summary.log, summary.spec
     timeliness = summary.timeliness
@@ -255,6 +256,10 @@ def _info_dict(summary: Any) -> dict[str, Any]:
         "world_overruns": (None if timeliness is None or timeliness.world is None
                            else timeliness.world.as_dict()),
         "motors": motors,
+        "uncertainty": flight_draws(
+            summary.flight.scenario, spec.n_uavs, len(summary.flight.time_s),
+            spec.tuning_object().attitude_steps_per_tick,
+            spec.tuning_object().attitude_period_s),
     }
 
 

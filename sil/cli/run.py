@@ -25,6 +25,7 @@ from sil.cli.common import (
     positive_float,
     uav_count,
 )
+from sil.cli.uncertainty_args import add_uncertainty_arguments, uncertainty_mapping
 from sil.experiment.scenario import ScenarioError
 from sil.experiment.scenario_files import available_cases
 from sil.processes.run_input import check_capacity
@@ -38,6 +39,7 @@ __all__ = [
     "add_gcs_arguments",
     "add_run_arguments",
     "build_spec",
+    "check_uncertainty_reaches",
     "cmd_controller",
     "cmd_gcs",
     "cmd_record",
@@ -57,6 +59,7 @@ def build_spec(args: argparse.Namespace, run_id: str | None = None) -> RunSpec:
             formation_shape=getattr(args, "formation", None),
             formation_size_m=getattr(args, "formation_size", None),
             topology=getattr(args, "topology", None),
+            uncertainty=uncertainty_mapping(args) if hasattr(args, "link_loss") else None,
         )
         check_start(spec.scenario(), spec.n_uavs)
     except ScenarioError as exc:
@@ -130,6 +133,21 @@ def add_run_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE",
                         help="Zenoh JSON5 config (TLS, mTLS, user/password) for every session "
                              "(default: none)")
+    add_uncertainty_arguments(parser)
+
+
+def check_uncertainty_reaches(spec: RunSpec, who: str, controller_side: bool) -> None:
+    """Refuse an uncertainty this run would not apply: none of it with ``who`` flying the
+    vehicles' physics (``controller_side`` False), or the sensor noise and the neighbour links,
+    which act in our controllers, when ``who`` are the controllers."""
+    uncertainty = spec.scenario().uncertainty
+    if not controller_side and not uncertainty.is_none:
+        raise UsageError(f"the scenario's uncertainty is not modelled with {who}: drop "
+                         f"[uncertainty] and the uncertainty options")
+    if controller_side and not (uncertainty.noise.is_zero and uncertainty.link.is_ideal):
+        raise UsageError(f"sensor noise and neighbour links act in sil's controllers, and "
+                         f"{who} fly these vehicles: drop --noise, --link-delay, --link-loss "
+                         f"([uncertainty.noise], [uncertainty.link])")
 
 
 def add_gcs_arguments(parser: argparse.ArgumentParser, required: bool = False) -> None:
@@ -175,6 +193,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         args.realtime = args.realtime or 1.0  # flown from outside: on the wall clock
         args.duration = args.duration or math.inf  # until --duration or Ctrl-C
     spec = build_spec(args, args.run_id)
+    if args.vehicle_links is not None:
+        check_uncertainty_reaches(spec, "--vehicle-links' companions", controller_side=True)
     distributed = not args.inprocess and args.vehicle_links is None
     # Before anything starts (its log's directory included): a formation this machine cannot
     # start or hold is refused in one line (RunInputError).
@@ -213,13 +233,17 @@ def cmd_world(args: argparse.Namespace) -> int:
         from sil.cli.physics import cmd_world_physics
 
         duration, args.duration = args.duration, None  # physics seconds, not the scenario's
-        return cmd_world_physics(args, build_spec(args, args.run_id), duration)
+        spec = build_spec(args, args.run_id)
+        check_uncertainty_reaches(spec, "--autopilot-physics", controller_side=False)
+        return cmd_world_physics(args, spec, duration)
     if args.mavlink is not None:
         _check_vehicle_base(args.mavlink)
         # Vehicles flown from outside run on the wall clock, until --duration or Ctrl-C.
         args.realtime = args.realtime or 1.0
         args.duration = args.duration or math.inf
     spec = build_spec(args, args.run_id)
+    if args.mavlink is not None:
+        check_uncertainty_reaches(spec, "--mavlink's companions", controller_side=True)
     ensure_plant("sil world")
     return serve_world(spec, WorldOptions(
         listen=(args.listen,), zenoh_config=args.zenoh_config,

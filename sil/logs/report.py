@@ -22,6 +22,7 @@ from sil.logs.metrics import (
     settled_error,
     sustained_oscillation,
 )
+from sil.logs.uncertainty_report import print_uncertainty
 from sil.simulation.timeliness import RunTimeliness
 from sil.wire.results import FlightResult
 
@@ -508,6 +509,7 @@ def print_info(summary: Any, info: dict[str, Any], console: Console | None = Non
             console.print(f"  t = {f['time_s']:.2f} s  {f['kind']}  {who}{f['text']}")
     else:
         console.print("faults recorded: none")
+    print_uncertainty(console, info.get("uncertainty"))
     if not len(summary.flight.time_s):
         console.print(f"metrics per UAV: none, {summary.flight.stop_reason}")
         return

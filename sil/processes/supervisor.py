@@ -16,6 +16,7 @@ import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from sil.experiment.uncertainty.options import to_flags
 from sil.processes.exit_status import EXIT_LOG_FAILED
 from sil.processes.launcher import Launcher, LaunchError
 from sil.processes.stop_signals import StopRequest, request_stop_on, restore_handlers
@@ -95,6 +96,7 @@ class DistributedRun:
             *(["--formation-size", repr(spec.formation_size_m)]
               if spec.formation_size_m else []),
             *(["--topology", spec.topology] if spec.topology else []),
+            *to_flags(spec.uncertainty or {}),
             *(["--wait-for", "gcs"] if self.gcs_args else []),
             *(["--mavlink", self.vehicle_links] if self.vehicle_links else []),
             *(["--signing-key-file", str(self.signing_key_file)]

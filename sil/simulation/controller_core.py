@@ -17,6 +17,7 @@ from controller.tunings import Tuning
 from interfaces.types import POSITION, AttitudeTarget
 from sil.experiment.scenario import Scenario
 from sil.simulation.companion import Companion
+from sil.simulation.perception import Perception
 from sil.wire.protocol import (
     CompanionLink,
     diagnostics_payload,
@@ -56,6 +57,8 @@ class ControllerCore:
         #: The UAVs whose states this controller needs (itself and its neighbours), 1-based.
         self.sources = tuple(sorted({uav, *(j + 1 for j in self.companion.neighbours)}))
         self._source_rows = np.array(self.sources) - 1
+        #: Its sensors' noise and its links to the neighbours (the scenario's uncertainty).
+        self.perception = Perception(uav, self.sources, scenario.uncertainty)
         self.last_output: CompanionOutput | None = None
         #: Maps the target before it is encoded (``sil fly --thrust-mode``); None: as computed.
         self.target_map: Callable[[AttitudeTarget, np.ndarray], AttitudeTarget] | None = None
@@ -65,9 +68,12 @@ class ControllerCore:
     def skip_state_batch(self, tick: int, states: np.ndarray) -> None:
         """Tick ``tick``'s states, shape (n, 12), seen and not answered: a newer batch is
         already waiting (a controller behind the world answers the newest state and skips the
-        rest).  Its own state joins the controller's history; counted in
+        rest).  Its own state, as perceived, joins the controller's history; counted in
         :attr:`states_skipped`."""
-        self.companion.observe(tick, states[self.uav - 1])
+        own = states[self.uav - 1]
+        if not self.perception.is_identity:
+            own = self._perceived(tick, {j: states[j - 1] for j in self.sources})[0]
+        self.companion.observe(tick, own)
         self.states_skipped += 1
 
     def on_tick(self, tick: int, states: Mapping[int, np.ndarray],
@@ -79,6 +85,9 @@ class ControllerCore:
         them).
         """
         started = time.perf_counter_ns()
+        if not self.perception.is_identity:
+            own, positions, absent = self._perceived(tick, states)
+            return self._publications(tick, own, positions, started, crashed, absent)
         positions = np.zeros((self.n_uavs, 3))
         for j, state in states.items():
             positions[j - 1] = state[POSITION]
@@ -89,15 +98,36 @@ class ControllerCore:
         """:meth:`on_tick` from every UAV's state at ``tick``, shape (n, 12), as the world sends
         them (only the rows of :attr:`sources` are read)."""
         started = time.perf_counter_ns()
+        if not self.perception.is_identity:
+            own, positions, absent = self._perceived(
+                tick, {j: states[j - 1] for j in self.sources})
+            return self._publications(tick, own, positions, started, crashed, absent)
         positions = np.zeros((self.n_uavs, 3))
         positions[self._source_rows] = states[self._source_rows, POSITION]
         return self._publications(tick, states[self.uav - 1], positions, started, crashed)
 
+    def _perceived(self, tick: int, states: Mapping[int, np.ndarray],
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Its own state, every UAV's position and which it holds nothing of, as
+        :attr:`perception` has them at ``tick``."""
+        held = self.perception.perceive(tick, states)
+        positions = np.zeros((self.n_uavs, 3))
+        missing = np.ones(self.n_uavs, dtype=bool)
+        for j, state in held.items():
+            if state is not None:
+                positions[j - 1] = state[POSITION]
+                missing[j - 1] = False
+        own = held[self.uav]
+        assert own is not None  # its own reading never goes through a link
+        return own, positions, missing
+
     def _publications(
         self, tick: int, own_state: np.ndarray, positions: np.ndarray, started: int,
-        crashed: Sequence[bool],
+        crashed: Sequence[bool], missing: np.ndarray | None = None,
     ) -> list[Publication]:
         absent = np.array(crashed, dtype=bool) if any(crashed) else None
+        if missing is not None and missing.any():
+            absent = missing if absent is None else absent | missing
         output = self.companion.tick(tick, own_state, positions, absent)
         self.last_output = output
         t = tick * self.period_s

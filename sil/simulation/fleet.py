@@ -16,6 +16,7 @@ from controller.tunings import Tuning
 from fmu.plant import PlantError, QuadrotorPlant
 from interfaces.types import AttitudeTarget
 from sil.experiment.scenario import Scenario
+from sil.experiment.uncertainty.wind_force import wind_acceleration
 from sil.simulation.ground import FLOWN_HEIGHT_M, Ground, Touchdown
 from sil.simulation.loads import ExternalLoads
 
@@ -33,7 +34,9 @@ class Fleet:
     """The autopilots and airframes of a world: attitude loops plus plant FMUs.
 
     The attitude loops of every vehicle step together (:class:`~controller.contract.AttitudeLoops`
-    of the controller ``kind``).
+    of the controller ``kind``).  The scenario's wind (:attr:`Scenario.uncertainty`) loads each
+    vehicle with :func:`~sil.experiment.uncertainty.wind_force.wind_acceleration` of its own
+    gust, one sample per attitude-loop step, on its true mass.
 
     Parameters
     ----------
@@ -66,6 +69,13 @@ class Fleet:
         self.motors = np.ones(n, dtype=bool)
         self.ground = Ground(scenario.plant.g)
         self._loads = ExternalLoads(self.ground)
+        spec = scenario.uncertainty
+        #: Each vehicle's gust (None: calm air), its true mass and the drag area.
+        self._gusts = [spec.gust(i + 1, tuning.attitude_period_s) for i in range(n)]
+        self._masses = [spec.plant(scenario.plant, i + 1).mass_kg for i in range(n)]
+        self._drag_area_m2 = spec.wind.drag_area_m2
+        #: The mean wind at each vehicle over the last :meth:`fly` [m/s, ENU] (0 in calm air).
+        self.wind_m_s = np.zeros((n, 3))
         #: Vehicles out of the flight: their plants are no longer stepped, their states kept.
         self.frozen = np.zeros(n, dtype=bool)
         #: Whether each vehicle has flown since its last contact with the ground.
@@ -142,6 +152,13 @@ class Fleet:
             acting = (functools.partial(self.scenario.disturbance_at, t, i + 1) if shared is None
                       else shared)
             disturbance, _ = self._loads.inputs(self.states[i], acting)
+            gust = self._gusts[i]
+            if gust is not None:
+                wind = gust.step()
+                self.wind_m_s[i] += wind
+                disturbance = disturbance.copy()
+                disturbance[3:] += wind_acceleration(wind, self.states[i, 3:6],
+                                                     self._masses[i], self._drag_area_m2)
             last = self._last_disturbance[i]
             if last is None or not np.array_equal(disturbance, last):
                 port.set(disturbance)
@@ -163,7 +180,9 @@ class Fleet:
         self.attitude_slack[:] = 0.0
         thrust = np.array([target.thrust_n for target in targets])
         self.touchdowns, self.plant_errors = [], []
-        for j in range(self.tuning.attitude_steps_per_tick):
+        self.wind_m_s[:] = 0.0
+        steps = self.tuning.attitude_steps_per_tick
+        for j in range(steps):
             self._apply_disturbances(t0 + j * dt + 0.5 * dt, t0 + j * dt)
             torques, status, slack = self._loops.step(self.states, targets)
             self.attitude_failures += status == FAILED
@@ -186,6 +205,7 @@ class Fleet:
             np.maximum(peaks, np.abs(self._inputs), out=peaks)
             np.abs(self.states[:, _BOUNDED_STATES], out=self._samples[j])
         self._measure_bounds(dt)
+        self.wind_m_s /= steps
         return peaks
 
     def _measure_bounds(self, dt: float) -> None:

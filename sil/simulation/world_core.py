@@ -113,8 +113,8 @@ class WorldCore:
         self.command_timeout_s = command_timeout_s
         initial = scenario.initial_positions(n_uavs)
         parameters = []
-        for i in range(n_uavs):
-            p = scenario.plant.fmu_parameters()
+        for i in range(n_uavs):  # each UAV's true plant: drawn when the scenario says so
+            p = scenario.uncertainty.plant(scenario.plant, i + 1).fmu_parameters()
             p.update(x0=initial[i, 0], y0=initial[i, 1], z0=initial[i, 2])
             p["h_internal"] = min(1e-3, tuning.attitude_period_s)
             parameters.append(p)

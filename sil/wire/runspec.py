@@ -9,6 +9,7 @@ import secrets
 import tomllib
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
 
 from controller.tunings import Tuning, get_tuning
 from sil.experiment.scenario import Scenario
@@ -18,6 +19,8 @@ from sil.experiment.scenario_files import SCENARIO_DIR, load_case, load_scenario
 MAX_UAVS = 255
 #: A scenario file larger than this is not one (a log or a peer that says so is refused).
 MAX_SCENARIO_BYTES = 1 << 20
+#: The largest ``uncertainty`` override, as JSON (every key of the table fits in 2 kB).
+MAX_UNCERTAINTY_BYTES = 16_384
 #: The longest flight, in simulated seconds: a day, some 50 times a quadrotor's endurance on a
 #: battery (a soak test still fits).  A UAV's log grows about 15 kB per simulated second
 #: (measured: 27.7 MB for 3 UAVs and 600 s of Case 1), 1.3 GB a day; the summary holds about
@@ -106,6 +109,10 @@ class RunSpec:
     formation_shape, formation_size_m, topology : optional
         Overrides of the scenario's formation (``--formation``, ``--formation-size``,
         ``--topology``).
+    uncertainty : dict or None
+        Keys of the scenario's ``[uncertainty]`` table replaced (``--seed``, ``--mismatch``,
+        ``--wind``, ``--noise``, ``--link-delay``, ``--link-loss``;
+        :meth:`~sil.experiment.uncertainty.spec.UncertaintySpec.overridden`).
     """
 
     run_id: str
@@ -120,6 +127,7 @@ class RunSpec:
     formation_shape: str | None = None
     formation_size_m: float | None = None
     topology: str | None = None
+    uncertainty: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         # What arrives in a log or a grant is checked before anything is sized by it.
@@ -132,6 +140,11 @@ class RunSpec:
                 raise ValueError(f"{name} must be a string")
         if len(self.scenario_toml) > MAX_SCENARIO_BYTES:
             raise ValueError(f"the scenario is larger than {MAX_SCENARIO_BYTES} bytes")
+        if self.uncertainty is not None:  # its keys and values are checked with the scenario
+            if not isinstance(self.uncertainty, dict):
+                raise ValueError("uncertainty must be a table of the [uncertainty] keys")
+            if len(json.dumps(self.uncertainty)) > MAX_UNCERTAINTY_BYTES:
+                raise ValueError(f"uncertainty is larger than {MAX_UNCERTAINTY_BYTES} bytes")
         for name in ("duration_s", "realtime_factor", "formation_size_m"):
             value = getattr(self, name)
             if value is not None and not (isinstance(value, int | float)
@@ -164,8 +177,8 @@ class RunSpec:
         The scenario is read and validated here and the formation is checked for ``n_uavs``
         (``None``: as many UAVs as the scenario lists start points);
         ``overrides`` are the optional fields (``duration_s``, ``realtime_factor``,
-        ``formation_shape``, ``formation_size_m``, ``topology``).  Without ``run_id`` one is made
-        of the scenario, the controller, the time and a random suffix.
+        ``formation_shape``, ``formation_size_m``, ``topology``, ``uncertainty``).  Without
+        ``run_id`` one is made of the scenario, the controller, the time and a random suffix.
 
         Raises
         ------
@@ -192,8 +205,18 @@ class RunSpec:
         return spec
 
     def scenario(self) -> Scenario:
-        """The scenario, parsed and validated, with the formation overrides applied."""
+        """The scenario, parsed and validated, with the formation and uncertainty overrides
+        applied.
+
+        Raises
+        ------
+        sil.experiment.scenario.ScenarioError
+            Naming the key, the override's too.
+        """
         scenario = Scenario.from_mapping(tomllib.loads(self.scenario_toml))
+        if self.uncertainty is not None:
+            scenario = scenario.with_uncertainty(
+                scenario.uncertainty.overridden(self.uncertainty))
         overrides: dict[str, object] = {}
         if self.formation_shape is not None:
             overrides["shape"] = self.formation_shape

@@ -18,6 +18,7 @@ kind)::
     mean_m_s = [2.0, 0.0, 0.0]              # world ENU, each |v| <= 100 m/s
     w20_m_s = 5.0                           # or intensity_m_s = [su, sv, sw], not both
     altitude_m = 2.0                        # 0 < h <= 304.8 m; needed with a turbulence
+    drag_area_m2 = 0.02                     # C_D A, 0 <= . <= 10 (wind_force.py)
     [uncertainty.noise]                     # sensor_noise.py; std >= 0, bias any sign
     position_std_m = 0.02                   # and position_bias_m = [bx, by, bz]
     velocity_std_m_s = 0.05                 # velocity_bias_m_s
@@ -42,7 +43,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from controller.params import QuadrotorParams
-from sil.experiment.scenario import (
+from sil.experiment.tables import (
     MAX_ANGLE_RAD,
     MAX_SPEED_M_S,
     ScenarioError,
@@ -54,6 +55,7 @@ from sil.experiment.uncertainty.dryden import LOW_ALTITUDE_MAX_M, DrydenGust, Dr
 from sil.experiment.uncertainty.link import MAX_DELAY_TICKS, NeighbourLink
 from sil.experiment.uncertainty.mismatch import MismatchWidths, check_feasible, draw_plant
 from sil.experiment.uncertainty.sensor_noise import NoiseModel, SensorNoise
+from sil.experiment.uncertainty.wind_force import DEFAULT_DRAG_AREA_M2, MAX_DRAG_AREA_M2
 
 __all__ = ["MAX_NOISE_POSITION_M", "MAX_WIND_M_S", "LinkSpec", "UncertaintySpec", "WindSpec"]
 
@@ -81,6 +83,7 @@ class WindSpec:
     w20_m_s: float | None = None
     intensity_m_s: Vector3 | None = None
     altitude_m: float | None = None
+    drag_area_m2: float = DEFAULT_DRAG_AREA_M2
 
     @property
     def is_calm(self) -> bool:
@@ -202,6 +205,26 @@ class UncertaintySpec:
                             _fraction(lt, "loss_probability"))
         return cls(seed, mismatch, wind, noise, link)
 
+    def overridden(self, changes: Mapping[str, Any]) -> UncertaintySpec:
+        """This spec with the keys ``changes`` names replaced (``{"seed": 2, "wind":
+        {"w20_m_s": 3.0}}`` keeps the mean wind): how command-line flags change a scenario's
+        table.
+
+        Raises
+        ------
+        ScenarioError
+            As :meth:`from_mapping`, for the merged table.
+        """
+        if not isinstance(changes, Mapping):
+            raise ScenarioError("uncertainty: must be a table")
+        merged = self.to_mapping()
+        for key, value in changes.items():
+            if isinstance(value, Mapping) and isinstance(merged.get(key), dict):
+                merged[key] = {**merged[key], **value}
+            else:
+                merged[key] = value
+        return UncertaintySpec.from_mapping(merged)
+
     def to_mapping(self) -> dict[str, Any]:
         """The ``[uncertainty]`` table of this spec (plain ints, floats and lists, for TOML and
         a log's metadata): ``from_mapping(spec.to_mapping()) == spec``."""
@@ -213,7 +236,7 @@ class UncertaintySpec:
 
 
 def _wind(table: ScenarioTable) -> WindSpec:
-    table.only("mean_m_s", "w20_m_s", "intensity_m_s", "altitude_m")
+    table.only("mean_m_s", "w20_m_s", "intensity_m_s", "altitude_m", "drag_area_m2")
     mean = _vector(table, "mean_m_s", (0.0, 0.0, 0.0), -MAX_WIND_M_S, MAX_WIND_M_S)
     w20 = _number(table, "w20_m_s", None, 0.0, MAX_WIND_M_S)
     intensity = _vector(table, "intensity_m_s", None, 0.0, MAX_WIND_M_S)
@@ -225,7 +248,8 @@ def _wind(table: ScenarioTable) -> WindSpec:
     elif w20 is not None or intensity is not None:
         raise ScenarioError(f"{table.key('altitude_m')}: missing key (the turbulence's scale "
                             f"lengths need it, > 0 and <= {LOW_ALTITUDE_MAX_M} m)")
-    return WindSpec(mean, w20, intensity, altitude)
+    drag = _number(table, "drag_area_m2", DEFAULT_DRAG_AREA_M2, 0.0, MAX_DRAG_AREA_M2)
+    return WindSpec(mean, w20, intensity, altitude, drag)
 
 
 def _number(table: ScenarioTable, name: str, default: float | None, low: float,

@@ -64,7 +64,7 @@ def parser_keys() -> tuple[list[str], list[str]]:
 def test_the_parser_keys_are_found() -> None:
     top, keys = parser_keys()
     assert {"scenario", "formation", "trajectory", "initial", "limits", "disturbance",
-            "plant"} == set(top)
+            "plant", "uncertainty"} == set(top)
     for key in ("name", "duration_s", "shape", "size_m", "topology", "positions_m",
                 "velocity_max_m_s", "yaw_input_max", "constant", "impulse", "uavs", "jr"):
         assert key in keys
@@ -80,6 +80,30 @@ def test_the_doc_has_a_row_for_every_key_the_parser_accepts() -> None:
     rows = set(re.findall(r"^\| `([A-Za-z0-9_]+)` \|", text, re.M))
     missing = sorted(set(keys) - rows)
     assert not missing, f"docs/scenarios.md has no '| `key` |' row for {missing}"
+
+
+#: Every key of ``[uncertainty]`` (its parser is ``UncertaintySpec.from_mapping``).
+FULL_UNCERTAINTY = {
+    "seed": 1,
+    "mismatch": {"mass": 0.1, "arm_length": 0.1, "inertia": 0.1, "rotor_inertia": 0.1},
+    "wind": {"mean_m_s": [1.0, 0.0, 0.0], "intensity_m_s": [0.5, 0.5, 0.3], "altitude_m": 2.0,
+             "drag_area_m2": 0.02},
+    "noise": {f"{q}_{kind}{unit}": value for q, unit, value in (
+        ("position", "_m", 0.01), ("velocity", "_m_s", 0.01), ("angle", "_rad", 0.01),
+        ("rate", "_rad_s", 0.01)) for kind, value in (("std", value), ("bias", [0.0] * 3))},
+    "link": {"delay_ticks": 1, "loss_probability": 0.1},
+}
+
+
+def test_the_doc_has_a_row_for_every_uncertainty_key() -> None:
+    from sil.experiment.uncertainty.spec import UncertaintySpec
+
+    spec = UncertaintySpec.from_mapping(FULL_UNCERTAINTY)  # every key listed is one it reads
+    assert not spec.wind.w20_m_s and not spec.is_none
+    keys = {"seed", "w20_m_s"} | {k for table in FULL_UNCERTAINTY.values()
+                                  if isinstance(table, dict) for k in table}
+    rows = set(re.findall(r"^\| `([A-Za-z0-9_]+)` \|", DOC.read_text(), re.M))
+    assert not sorted(keys - rows), f"docs/scenarios.md lacks rows for {sorted(keys - rows)}"
 
 
 def test_the_doc_names_every_shape_and_topology_the_parser_accepts() -> None:

@@ -124,7 +124,9 @@ BAD = [
     ({"mismatch": {"mass": "0.2"}}, "uncertainty.mismatch.mass: must be a number, got '0.2'"),
     ({"mismatch": {"mass": math.nan}}, "uncertainty.mismatch.mass: must be a finite number"),
     ({"wind": {"gusts": 1}}, "uncertainty.wind.gusts: unknown key (allowed here: mean_m_s, "
-                             "w20_m_s, intensity_m_s, altitude_m)"),
+                             "w20_m_s, intensity_m_s, altitude_m, drag_area_m2)"),
+    ({"wind": {"drag_area_m2": -0.1}}, "uncertainty.wind.drag_area_m2: must be >= 0.0 and "
+                                       "<= 10.0, got -0.1"),
     ({"wind": {"mean_m_s": [1.0, 2.0]}}, "uncertainty.wind.mean_m_s: must be a list of 3 "
                                          "numbers, got [1.0, 2.0]"),
     ({"wind": {"mean_m_s": 3.0}}, "uncertainty.wind.mean_m_s: must be a list of 3 numbers"),
