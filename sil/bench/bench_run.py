@@ -5,7 +5,9 @@ Measured in one run, on this machine:
 - wall time of ``sil run --uavs 3 --case 2`` (lockstep, 60 s of flight), split into start-up
   (launch until the world's first tick) and flight (first to last tick), seen by a Zenoh
   subscriber of the run's clock;
-- the same flight in one process (``fly_in_process`` with the same log writing);
+- the same flight in one process (``fly_in_process``) logged as ``sil run --inprocess`` logs
+  it (by a writer process of its own, :mod:`sil.logs.log_process`), and bare (no log): what
+  the log costs the flight;
 - the real-time factor (simulated / wall flight time), and the distributed/in-process ratio;
 - what a lockstep tick waits for, in one process without logging: the world's step and one
   controller's tick (medians);
@@ -22,7 +24,7 @@ Measured in one run, on this machine:
 
 Targets (2-core machine): Case 2 with 3 UAVs at >= 50x real time excluding start-up, distributed
 within 3x of in-process, start-up <= 3 s, 24 UAVs at >= 5x real time, authentication <= 5 % of
-a 3-UAV tick.
+a 3-UAV tick, the logged in-process flight within 1.5x of the bare one.
 """
 
 from __future__ import annotations
@@ -47,6 +49,8 @@ TARGET_STARTUP_S = 3.0
 TARGET_REALTIME_FACTOR_24 = 5.0
 #: Authenticating commands and states (issue 15) may cost this share of a 3-UAV tick.
 TARGET_AUTHENTICATION_SHARE = 0.05
+#: The in-process flight fully logged may take this many times the bare flight (issue 25).
+TARGET_LOG_RATIO = 1.5
 
 
 def _rss_kib(pid: int) -> int:
@@ -248,8 +252,13 @@ def _cpu_per_tick(cpu: dict[str, tuple[int, dict[str, float]]]) -> dict[str, flo
     return {role: 1e3 * (last[role] - first[role]) / (n1 - n0) for role in first}
 
 
-def in_process(n_uavs: int, case: int, duration_s: float | None, log_dir: Path) -> dict[str, Any]:
-    """Time the same flight in this process, with the same log writing."""
+def in_process(n_uavs: int, case: int, duration_s: float | None, log_dir: Path | None,
+               name: str = "inprocess") -> dict[str, Any]:
+    """Time the same flight in this process: logged to ``log_dir`` as ``sil run --inprocess``
+    logs it (the run's log written by a process of its own, :class:`sil.logs.log_process.
+    LogProcess`), or bare (``log_dir`` None: no sink at all).  The time runs from opening the
+    log to its end on disk."""
+    from sil.logs.log_process import LogProcess
     from sil.processes.recorder_node import open_run_log
     from sil.simulation.closed_loop import fly_in_process
     from sil.wire.runspec import RunSpec
@@ -257,18 +266,22 @@ def in_process(n_uavs: int, case: int, duration_s: float | None, log_dir: Path) 
     spec = RunSpec.create(case=case, n_uavs=n_uavs, controller="impc", tuning="default",
                           solver="active-set", run_id=f"bench-inprocess-{n_uavs}",
                           duration_s=duration_s)
-    log = open_run_log(log_dir / f"inprocess-{n_uavs}.mcap", spec, {})
+    scenario, tuning = spec.scenario(), spec.tuning_object()
+    started = time.perf_counter()
+    log = None
+    if log_dir is not None:
+        log = LogProcess(open_run_log(log_dir / f"{name}-{n_uavs}.mcap", spec, {}))
 
     def sink(tick: int, publications: list) -> None:
+        assert log is not None
         for pub in publications:
             log.add(tick, pub.topic, pub.payload)
         log.flush_before(tick + 1)
 
-    started = time.perf_counter()
-    result = fly_in_process(
-        spec.scenario(), spec.tuning_object(), n_uavs, "impc", duration_s=duration_s, sink=sink
-    )
-    log.close()
+    result = fly_in_process(scenario, tuning, n_uavs, "impc", duration_s=duration_s,
+                            sink=None if log is None else sink)
+    if log is not None:
+        log.close()
     flight = time.perf_counter() - started
     ticks = len(result.time_s)
     return {
@@ -276,8 +289,24 @@ def in_process(n_uavs: int, case: int, duration_s: float | None, log_dir: Path) 
         "flight_s": flight,
         "ticks": ticks,
         "tick_ms": 1e3 * flight / ticks,
-        "realtime_factor": ticks * spec.tuning_object().translational_period_s / flight,
+        "realtime_factor": ticks * tuning.translational_period_s / flight,
+        "writer_cpu_ms_per_tick": 0.0 if log is None else 1e3 * log.writer_cpu_s / ticks,
     }
+
+
+def logged_and_bare(n_uavs: int, case: int, duration_s: float | None, log_dir: Path,
+                    repeats: int = 3) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The logged in-process flight and the bare one, flown alternately ``repeats`` times each
+    (the machine's load drifts); the flight of median time of each."""
+    logged, bare = [], []
+    for repeat in range(repeats):
+        bare.append(in_process(n_uavs, case, duration_s, None))
+        logged.append(in_process(n_uavs, case, duration_s, log_dir, f"inprocess{repeat}"))
+
+    def median(rows: list[dict[str, Any]]) -> dict[str, Any]:
+        return sorted(rows, key=lambda row: row["flight_s"])[len(rows) // 2]
+
+    return median(logged), median(bare)
 
 
 def compute_per_tick(n_uavs: int, case: int, duration_s: float | None) -> dict[str, float]:
@@ -327,7 +356,7 @@ def run(scaling: Sequence[int] = (3, 6, 12, 24), scaling_duration_s: float = 20.
     with tempfile.TemporaryDirectory() as tmp:
         log_dir = Path(tmp)
         main = distributed(3, 2, duration_s, log_dir)
-        reference = in_process(3, 2, duration_s, log_dir)
+        reference, bare = logged_and_bare(3, 2, duration_s, log_dir)
         compute = compute_per_tick(3, 2, duration_s)
         floor = {
             "transport": [transport_floor.round_trip(one_core=one) for one in (False, True)],
@@ -336,6 +365,7 @@ def run(scaling: Sequence[int] = (3, 6, 12, 24), scaling_duration_s: float = 20.
         }
         table = [main] + [distributed(n, 2, scaling_duration_s, log_dir) for n in scaling if n != 3]
     ratio = main["flight_s"] / reference["flight_s"]
+    log_ratio = reference["flight_s"] / bare["flight_s"]
     largest = max(table, key=lambda row: row["n_uavs"])
     authentication = transport_floor.tick_cost_us(floor["authentication"], 3) / (
         1e3 * main["tick_ms"])
@@ -350,9 +380,12 @@ def run(scaling: Sequence[int] = (3, 6, 12, 24), scaling_duration_s: float = 20.
         ] >= TARGET_REALTIME_FACTOR_24,
         f"authentication <= {100 * TARGET_AUTHENTICATION_SHARE:g} % of a 3-UAV tick":
         authentication <= TARGET_AUTHENTICATION_SHARE,
+        f"logged in-process flight <= {TARGET_LOG_RATIO:g}x the bare one": log_ratio
+        <= TARGET_LOG_RATIO,
     }
-    return {"main": main, "in_process": reference, "compute": compute, "floor": floor,
-            "ratio": ratio, "table": table, "checks": checks}
+    return {"main": main, "in_process": reference, "bare": bare, "log_ratio": log_ratio,
+            "compute": compute, "floor": floor, "ratio": ratio, "table": table,
+            "checks": checks}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -375,8 +408,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"  distributed: total {m['total_s']:.2f} s = start-up {m['startup_s']:.2f} s "
           f"+ flight {m['flight_s']:.2f} s + shutdown/summary; "
           f"{m['realtime_factor']:.1f}x real time, {m['tick_ms']:.3f} ms per tick")
+    b = figures["bare"]
     print(f"  in-process:  flight {r['flight_s']:.2f} s, {r['realtime_factor']:.1f}x real time, "
-          f"{r['tick_ms']:.3f} ms per tick")
+          f"{r['tick_ms']:.3f} ms per tick, logged (its writer process: "
+          f"{r['writer_cpu_ms_per_tick']:.3f} ms of CPU per tick)")
+    print(f"  in-process, bare (no log): flight {b['flight_s']:.2f} s, "
+          f"{b['realtime_factor']:.1f}x real time, {b['tick_ms']:.3f} ms per tick")
+    print(f"  logged / bare in-process flight time: {figures['log_ratio']:.2f} "
+          f"(target <= {TARGET_LOG_RATIO:g}; medians of 3 flights each, alternated)")
     print(f"  distributed / in-process flight time: {figures['ratio']:.2f}")
     c = figures["compute"]
     print(f"  compute per tick (one process, no log, medians): world step "

@@ -73,6 +73,8 @@ LOG_FORMAT = "formation-sil-flight-log/1"
 #: The largest ``chunk_size`` of a recorder (the reader takes chunks of up to 16 MiB).
 MAX_CHUNK_SIZE = 4 << 20
 
+#: Input topics whose ``(uav, kind)`` is remembered (a run has ``6 N + 2``).
+_TOPICS_REMEMBERED = 4096
 _COMPRESSION = {
     "zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE,
 }
@@ -333,6 +335,7 @@ class FlightRecorder:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._counts: dict[str, int] = {}
+        self._topics: dict[str, tuple[int, str]] = {}  # input topic -> (uav, kind)
         self._repeats = RepeatedTicks()
         self._raw_classes = {key: message_class(name) for key, name in _RAW_TYPE.items()}
         self._raw_schemas = {key: protobuf_schema(cls) for key, cls in self._raw_classes.items()}
@@ -382,16 +385,8 @@ class FlightRecorder:
         RecordingError
             The file cannot be written (disk full, ...).
         """
-        uav = 0
-        parsed = parse_uav_topic(topic)
-        if parsed is not None and parsed[1] in _RAW_TYPE and parsed[1] not in ("clock", "event"):
-            uav, kind = parsed
-            if not 1 <= uav <= self.n_uavs:
-                raise ValueError(f"{topic}: UAVs are numbered 1..{self.n_uavs}")
-        elif topic in ("clock", "event"):
-            kind = topic
-        else:
-            raise ValueError(f"not a formation-sil topic: {topic!r}")
+        known = self._topics.get(topic)
+        uav, kind = known if known is not None else self._topic(topic)
         if log_time_ns < 0:
             raise ValueError(f"{topic}: log time must be >= 0 ns, got {log_time_ns}")
         log_time_ns = int(log_time_ns)
@@ -486,9 +481,21 @@ class FlightRecorder:
                 with contextlib.suppress(OSError):
                     self._file.close()
 
+    def detach(self) -> None:
+        """Let go of the file without ending it: another process owns it now (a forked writer,
+        :class:`sil.logs.log_process.LogProcess`); this recorder is closed.
+
+        Nothing is buffered here to be lost or written twice: every :meth:`write` hands what it
+        completed to the OS, and what a chunk has gathered is the other process's copy.
+        """
+        with self._lock:
+            self._closed = True
+            with contextlib.suppress(OSError):
+                self._file.close()
+
     @property
     def closed(self) -> bool:
-        """Whether :meth:`close` was called."""
+        """Whether :meth:`close` (or :meth:`detach`) was called."""
         return self._closed
 
     def __enter__(self) -> FlightRecorder:
@@ -507,6 +514,28 @@ class FlightRecorder:
     def _error(self, exc: OSError) -> RecordingError:
         reason = exc.strerror or str(exc) or type(exc).__name__
         return RecordingError(f"cannot write the flight log {self.path}: {reason}")
+
+    def _topic(self, topic: str) -> tuple[int, str]:
+        """``(uav, kind)`` of an input topic (uav 0: ``clock``, ``event``), remembered.
+
+        Raises
+        ------
+        ValueError
+            Not a formation-sil topic, or a UAV out of range.
+        """
+        uav = 0
+        parsed = parse_uav_topic(topic)
+        if parsed is not None and parsed[1] in _RAW_TYPE and parsed[1] not in ("clock", "event"):
+            uav, kind = parsed
+            if not 1 <= uav <= self.n_uavs:
+                raise ValueError(f"{topic}: UAVs are numbered 1..{self.n_uavs}")
+        elif topic in ("clock", "event"):
+            kind = topic
+        else:
+            raise ValueError(f"not a formation-sil topic: {topic!r}")
+        if len(self._topics) < _TOPICS_REMEMBERED:
+            self._topics[topic] = (uav, kind)
+        return uav, kind
 
     def _channel(self, topic: str, schema: Schema) -> int:
         schema_id = self._schemas.get(schema.name)

@@ -93,6 +93,7 @@ def run_inprocess(spec: RunSpec, log_path: Path, metadata: dict[str, Any],
         A ground-station endpoint that does not open, or no room to start the log (nothing
         is left behind).
     """
+    from sil.logs.log_process import LogProcess
     from sil.logs.recording import RecordingError
     from sil.logs.run_summary import print_summary
     from sil.processes.recorder_node import open_run_log
@@ -101,7 +102,10 @@ def run_inprocess(spec: RunSpec, log_path: Path, metadata: dict[str, Any],
 
     gcs = None if options.gcs is None else open_gcs_bridge(options.gcs, spec)
     try:
-        log = open_run_log(log_path, spec, metadata)
+        # written by a process of its own (the flight's thread when it cannot fork): on a
+        # free core a logged flight costs about what a bare one does, and a kill -9 of the
+        # flight still leaves a complete log
+        log = LogProcess(open_run_log(log_path, spec, metadata))
     except RecordingError as exc:
         if gcs is not None:
             gcs.close()

@@ -71,9 +71,16 @@ def json_schema(document: Mapping[str, Any]) -> Schema:
     return Schema(document["title"], "jsonschema", "json", lambda: json_bytes(document))
 
 
+#: ``json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)``, the encoder made
+#: once (``dumps`` with options makes one per call: a third of its cost on a view's message).
+_ENCODE = json.JSONEncoder(
+    sort_keys=True, separators=(",", ":"), allow_nan=False, check_circular=False
+).encode
+
+
 def json_bytes(obj: Mapping[str, Any]) -> bytes:
     """``obj`` as compact JSON with sorted keys (no NaN: see :mod:`sil.logs.views.json_values`)."""
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+    return _ENCODE(obj).encode()
 
 
 def stamp(target: Any, log_time_ns: int) -> None:
