@@ -77,6 +77,9 @@ _BEFORE = pytest.StashKey[set[str] | None]()
 #: each, left out of the quick loop.  A file not listed runs in the quick loop.
 MARKED: dict[str, tuple[str, ...]] = {
     "tests/sil/processes/": ("processes", "slow"),
+    "tests/sil/study/test_study_engine.py": ("processes", "slow"),  # a real Dask cluster
+    "tests/sil/study/test_sample_flight.py": ("slow",),
+    "tests/sil/study/test_bench_study.py": ("processes", "slow"),
     "tests/sil/mavlink/test_arducopter.py": ("sitl", "processes", "slow"),
     "tests/sil/mavlink/test_arducopter_signing.py": ("sitl", "processes", "slow"),
     "tests/sil/mavlink/test_ardupilot_sitl.py": ("sitl", "processes", "slow"),

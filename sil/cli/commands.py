@@ -26,6 +26,7 @@ def run_command(argv: Sequence[str]) -> int:
     from sil.cli.fly import cmd_fly, cmd_pilot, cmd_sitl
     from sil.cli.logs import cmd_compare, cmd_info, cmd_plot, cmd_replay
     from sil.cli.run import cmd_controller, cmd_gcs, cmd_record, cmd_run, cmd_world
+    from sil.cli.study import cmd_study
     from sil.cli.tools import cmd_analyze, cmd_bench, cmd_fmu, cmd_tuning_map
     from sil.experiment.scenario import ScenarioError
     from sil.processes.run_input import RunInputError
@@ -35,7 +36,7 @@ def run_command(argv: Sequence[str]) -> int:
         "world": cmd_world, "controller": cmd_controller, "record": cmd_record,
         "gcs": cmd_gcs, "replay": cmd_replay, "info": cmd_info, "plot": cmd_plot,
         "compare": cmd_compare, "fly": cmd_fly, "pilot": cmd_pilot,
-        "tuning-map": cmd_tuning_map, "sitl": cmd_sitl,
+        "tuning-map": cmd_tuning_map, "sitl": cmd_sitl, "study": cmd_study,
     }
     try:
         return handlers[args.command](args)

@@ -18,6 +18,7 @@ from sil.cli.common import (
     run_id,
     uav_count,
 )
+from sil.cli.study_parser import add_study_parser
 from sil.experiment.scenario_files import available_cases
 from sil.mavlink.sitl import DEFAULT_REFERENCE
 from sil.processes.run_input import WORLD_STARTUP_TIMEOUT_S
@@ -269,10 +270,12 @@ def build_parser() -> argparse.ArgumentParser:
     tmap.add_argument("--json", action="store_true",
                       help="print the cells as JSON instead of the table")
 
+    add_study_parser(sub)
+
     bench = sub.add_parser("bench", help="benchmarks that print figures and check targets")
-    bench.add_argument("what", choices=("fmu", "controller", "run"),
-                       help="what to measure: the plant FMU, the TS and RS ticks, or the main "
-                            "job (required)")
+    bench.add_argument("what", choices=("fmu", "controller", "run", "study"),
+                       help="what to measure: the plant FMU, the TS and RS ticks, the main "
+                            "job, or a robustness study's flights and engine (required)")
     bench.add_argument("options", nargs=argparse.REMAINDER,
                        help="the benchmark's own options, e.g. --duration S for run "
                             "(sil bench WHAT --help lists them; default: none)")

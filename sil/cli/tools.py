@@ -100,6 +100,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from sil.bench import bench_run
 
         return bench_run.main(args.options)
+    if args.what == "study":
+        from sil.study import bench_study
+
+        return bench_study.main(args.options)
     from sil.bench import bench_controller
 
     return bench_controller.main(args.options)
