@@ -47,6 +47,7 @@ _MSG = mavlink2.MAVLink_set_attitude_target_message
 _FULL_PAYLOAD = _MSG.unpacker.size  # MAVLink 2 trims trailing zeros; unpack the padded payload
 _HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, msgid 24 bit
 _CRC_EXTRA = bytes((_MSG.crc_extra,))
+_CRC = struct.Struct("<H")
 
 
 class CodecError(ValueError):
@@ -94,26 +95,25 @@ class AttitudeTargetCodec:
 
     def encode(self, target: AttitudeTarget, target_system: int, time_boot_ms: int) -> bytes:
         """The MAVLink 2 frame for ``target`` addressed to ``target_system``."""
-        q = euler_to_quaternion_ned_frd(target.roll_rad, target.pitch_rad, target.yaw_rad)
+        q = euler_to_quaternion_ned_frd(target.roll_rad, target.pitch_rad, target.yaw_rad).tolist()
         p, q_flu, r_flu = euler_rates_to_body_rates(
             target.roll_rad,
             target.pitch_rad,
             (target.roll_rate_rad_s, target.pitch_rate_rad_s, target.yaw_rate_rad_s),
-        )
+        ).tolist()
         q_rate, r = -q_flu, -r_flu  # FLU -> FRD (bridge.frames.flu_to_frd)
-        thrust = min(max(target.thrust_n / self.max_thrust_n, 0.0), 1.0)
-        message = mavlink2.MAVLink_set_attitude_target_message(
-            int(time_boot_ms) & 0xFFFFFFFF,
-            target_system,
-            AUTOPILOT_COMPONENT,
+        thrust = float(min(max(target.thrust_n / self.max_thrust_n, 0.0), 1.0))
+        time_ms = int(time_boot_ms) & 0xFFFFFFFF
+        if self.mav.signing.sign_outgoing:  # a signed link: pymavlink signs it
+            message = mavlink2.MAVLink_set_attitude_target_message(
+                time_ms, target_system, AUTOPILOT_COMPONENT, TYPE_MASK_ATTITUDE_RATES_THRUST, q,
+                p, q_rate, r, thrust,
+            )
+            return bytes(message.pack(self.mav))
+        return _unsigned_frame(self.mav, _MSG.unpacker.pack(
+            time_ms, *q, p, q_rate, r, thrust, target_system, AUTOPILOT_COMPONENT,
             TYPE_MASK_ATTITUDE_RATES_THRUST,
-            [float(v) for v in q],
-            float(p),
-            float(q_rate),
-            float(r),
-            float(thrust),
-        )
-        return bytes(message.pack(self.mav))
+        ))
 
     def decode(self, data: bytes) -> DecodedAttitudeTarget:
         """Parse one frame; raises :class:`CodecError` on anything else."""
@@ -138,14 +138,16 @@ class AttitudeTargetCodec:
         norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         if not math.isfinite(norm) or abs(norm - 1.0) > 1e-3:
             raise CodecError(f"attitude quaternion is not unit length (|q| = {norm:.6f})")
-        if not all(math.isfinite(v) for v in (p, q_rate, r, thrust)):
+        if not (math.isfinite(p) and math.isfinite(q_rate) and math.isfinite(r)
+                and math.isfinite(thrust)):
             raise CodecError("non-finite body rate or thrust")
         roll, pitch, yaw = quaternion_ned_frd_to_euler(q)
         # FRD -> FLU (bridge.frames.frd_to_flu), then body rates -> Euler-angle rates.
-        euler_rates = body_rates_to_euler_rates(roll, pitch, (p, -q_rate, -r))
+        roll_rate, pitch_rate, yaw_rate = body_rates_to_euler_rates(
+            roll, pitch, (p, -q_rate, -r)).tolist()
         target = AttitudeTarget(
-            roll, pitch, yaw, float(euler_rates[0]), float(euler_rates[1]),
-            float(euler_rates[2]), float(thrust) * self.max_thrust_n, self.max_thrust_n,
+            roll, pitch, yaw, roll_rate, pitch_rate, yaw_rate,
+            float(thrust) * self.max_thrust_n, self.max_thrust_n,
         )
         return DecodedAttitudeTarget(
             src_system, src_component, target_system, target_component, time_boot_ms,
@@ -169,6 +171,17 @@ def payload_values(frame: bytes, length: int) -> tuple:
     return _MSG.unpacker.unpack(payload[:_FULL_PAYLOAD])
 
 
+def _unsigned_frame(mav: mavlink2.MAVLink, payload: bytes) -> bytes:
+    """The unsigned MAVLink 2 frame of a SET_ATTITUDE_TARGET ``payload`` (packed in wire
+    order) from ``mav``'s system and component at its sequence number: the bytes of pymavlink's
+    ``MAVLink_message._pack``, in fewer steps (trailing zeros trimmed, one byte kept; the
+    X.25 CRC of header and payload with the message's CRC extra)."""
+    payload = payload.rstrip(b"\0") or payload[:1]
+    frame = _HEADER.pack(0xFD, len(payload), 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+                         _MSG.id & 0xFFFF, _MSG.id >> 16) + payload
+    return frame + _CRC.pack(x25crc(frame[1:] + _CRC_EXTRA).crc)
+
+
 def _unsigned_frame_fields(data: bytes) -> tuple | None:
     """The fields of an unsigned MAVLink 2 SET_ATTITUDE_TARGET frame with a good checksum
     (source system and component first, then the payload's fields in wire order), or ``None``
@@ -183,8 +196,7 @@ def _unsigned_frame_fields(data: bytes) -> tuple | None:
     _, length, incompat, _, _, src_system, src_component, msgid = header
     if incompat != 0 or msgid != _MSG.id or length > _FULL_PAYLOAD or len(data) != 12 + length:
         return None
-    crc = x25crc(data[1 : 10 + length])
-    crc.accumulate(_CRC_EXTRA)
-    if crc.crc != data[10 + length] | (data[11 + length] << 8):
+    crc = x25crc(bytes(data[1 : 10 + length]) + _CRC_EXTRA).crc  # header, payload, the extra
+    if crc != data[10 + length] | (data[11 + length] << 8):
         return None
     return (src_system, src_component, *payload_values(data, length))

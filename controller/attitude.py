@@ -165,6 +165,14 @@ class AttitudeControllerBank:
         self._x_prev: np.ndarray | None = None
         self._u = np.zeros((n, mpc.model.n_inputs))
         self._ref = np.zeros((n, mpc.model.n_states))
+        #: Each step's rows ``[X_bar; u_base; x; x_prev]``, written in place, and their blocks
+        #: ``x - x_prev``, ``C x`` (with ``X_bar`` these two), ``u_base``, ``x``, ``x_prev``.
+        ends = np.cumsum([len(_RS_COLUMNS), self._n_out, mpc.model.n_inputs, len(_RS_COLUMNS),
+                          len(_RS_COLUMNS)])
+        self._rows = np.zeros((n, int(ends[-1])))
+        self._blocks = tuple(slice(int(start), int(end))
+                             for start, end in zip((0, *ends[:-1]), ends, strict=True))
+        self._error_columns = slice(0, int(ends[1]))
 
     def reset(self, index: int, state: np.ndarray) -> None:
         """Vehicle ``index`` starts afresh from ``state`` (its motors were stopped): no torque
@@ -195,7 +203,7 @@ class AttitudeControllerBank:
             How far each vehicle's constrained states (:attr:`soft_state_names`) were allowed
             past their bounds.
         """
-        x = states[:, _RS_COLUMNS]
+        x = states.take(_RS_COLUMNS, axis=1)
         if self._x_prev is None:
             self._x_prev = x.copy()
         ref = self._ref
@@ -203,16 +211,23 @@ class AttitudeControllerBank:
             ref[i, -3] = target.roll_rad
             ref[i, -2] = target.pitch_rad
             ref[i, -1] = target.yaw_rad
-        error = np.hstack((x - self._x_prev, x @ self._C_t)) - ref
+        # The rows [x - x_prev, C x, u, x, x_prev], the first two less the reference, in place.
+        rows = self._rows
+        increment, outputs, u_base, now, before = self._blocks
+        np.subtract(x, self._x_prev, out=rows[:, increment])
+        rows[:, outputs] = x @ self._C_t
+        error = rows[:, self._error_columns]
+        error -= ref
+        rows[:, u_base] = self._u
+        rows[:, now] = x
+        rows[:, before] = self._x_prev
         if self._native is not None:  # every tick of every vehicle in one native call
-            du, status, slack = self._native.moves_batch(
-                np.hstack((error, self._u, x, self._x_prev)), self._u
-            )
-            self._u = np.clip(self._u + du, self._lo, self._hi)
+            du, status, slack = self._native.moves_batch(rows, self._u)
+            self._move(du)
             self._x_prev = x
             return self._u.copy(), status, slack
         fused_t, theta0, n_z, n_in = self._fast
-        r = np.hstack((error, self._u, x, self._x_prev)) @ fused_t
+        r = rows @ fused_t
         du = r[:, n_z : n_z + n_in].copy()
         status = np.full(len(targets), UNCONSTRAINED, dtype=np.intp)
         slack = np.zeros((len(targets), len(self.soft_state_names)))
@@ -226,9 +241,14 @@ class AttitudeControllerBank:
                 status[i] = (SOFTENED if solution.softened else SOLVED if solution.solved
                              else FAILED)
                 slack[i] = solution.slack
-        self._u = np.clip(self._u + du, self._lo, self._hi)
+        self._move(du)
         self._x_prev = x
         return self._u.copy(), status, slack
+
+    def _move(self, du: np.ndarray) -> None:
+        """``u <- clip(u + du)`` to the input bounds, in place."""
+        np.add(self._u, du, out=self._u)
+        self._u.clip(self._lo, self._hi, out=self._u)
 
 
 _RS_COLUMNS = np.array([6, 9, 7, 10, 8, 11])  # interfaces.types.rotational_state, for (n, 12)

@@ -122,6 +122,7 @@ class FormationGraph:
         # deg_i p_i* - sum_j e_ij p_j*, the constant part of eq. (8) for every vehicle.
         anchor = E.sum(axis=1)[:, None] * P - E @ P
         object.__setattr__(self, "_anchor", anchor)
+        object.__setattr__(self, "_degrees", tuple(float(row.sum()) for row in self.adjacency))
 
     @property
     def size(self) -> int:
@@ -153,11 +154,12 @@ class FormationGraph:
         """
         # sum_j e_ij ((p_i - p_j) - (p_i* - p_j*)) = deg_i p_i - e_i P - (deg_i p_i* - e_i P*)
         weights, anchor, rows = self.adjacency[i], self._anchor[i], positions_m
+        degree = self._degrees[i]
         if absent is not None and absent.any():
             weights = np.where(absent, 0.0, weights)
             anchor = float(weights.sum()) * self.offsets_m[i] - weights @ self.offsets_m
             rows = np.where(absent[:, None], 0.0, positions_m)  # 0 x NaN would be NaN
-        degree = float(weights.sum())
+            degree = float(weights.sum())
         error = degree * positions_m[i] - weights @ rows - anchor
         return -self.gains_n_per_m * error
 

@@ -452,9 +452,10 @@ class IncrementalMpc:
         """An :class:`MpcSolution` from a native tick's output row (``MpcKernel.tick``)."""
         assert self.kernel is not None
         m, nz = self.model.n_inputs, self._n_z
-        status, iterations = int(row[nz + 1]), int(row[nz + 2])
-        active = tuple(int(a) for a in row[nz + 4 : nz + 4 + int(row[nz + 3])])
-        cost, qp_time = float(row[nz]), float(row[-1])
+        cost, code, count, n_active = row[nz : nz + 4].tolist()
+        status, iterations = int(code), int(count)
+        active = tuple(int(a) for a in row[nz + 4 : nz + 4 + int(n_active)].tolist())
+        qp_time = float(row[-1])
         slack = self.kernel.slack(row).copy()
         if status == UNCONSTRAINED:
             return MpcSolution(row[:m].copy(), "unconstrained", True, 0, (), cost, slack)
@@ -492,8 +493,9 @@ class IncrementalMpc:
         m = self.model.n_inputs
         du = rows[:, :m].copy()
         status = rows[:, self._n_z + 1].astype(np.intp)
-        for i in np.flatnonzero(status == FAILED):
-            du[i] = self._saturate(du[i], u_base[i])
+        if FAILED in status.tolist():
+            for i in np.flatnonzero(status == FAILED):
+                du[i] = self._saturate(du[i], u_base[i])
         return du, status, self.kernel.slack(rows).copy()
 
     def fast_path_matrices(self) -> tuple[np.ndarray, np.ndarray, int, int]:

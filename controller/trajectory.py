@@ -35,6 +35,7 @@ class PiecewiseLinear:
             raise ValueError(f"segment start times must increase strictly, got {starts}")
         if not np.all(np.isfinite(np.array(self.segments, dtype=float))):
             raise ValueError("trajectory segments must be finite numbers")
+        object.__setattr__(self, "_starts", tuple(starts))  # what _segment bisects
 
     @classmethod
     def from_rows(cls, rows: Sequence[Sequence[float]]) -> PiecewiseLinear:
@@ -48,8 +49,7 @@ class PiecewiseLinear:
 
     def _segment(self, t: float) -> tuple[float, float, float]:
         # A segment covers (start, next start]: the paper writes "t <= 10 s" for the first.
-        starts = [s[0] for s in self.segments]
-        index = max(bisect.bisect_left(starts, t) - 1, 0)
+        index = max(bisect.bisect_left(self._starts, t) - 1, 0)
         return self.segments[index]
 
     def value(self, t: float) -> float:
@@ -72,8 +72,9 @@ class Trajectory:
 
     def sample(self, t: float, offset_m: np.ndarray | None = None) -> ReferenceSample:
         """Position and velocity at ``t``, shifted by a formation offset ``p_i* - p_1*``."""
-        axes = (self.x, self.y, self.z)
-        position = np.array([a.value(t) for a in axes])
+        segments = [axis._segment(t) for axis in (self.x, self.y, self.z)]
+        # PiecewiseLinear.value and .slope of each axis, its segment looked up once.
+        position = np.array([value + slope * (t - start) for start, value, slope in segments])
         if offset_m is not None:
             position = position + offset_m
-        return ReferenceSample(position, np.array([a.slope(t) for a in axes]))
+        return ReferenceSample(position, np.array([slope for _, _, slope in segments]))

@@ -197,7 +197,7 @@ class TranslationalController:
         x = translational_state(state)
         x_ref = reference.translational()
         if self.inner_loop is not None:
-            realised = realised_horizontal_force(self._thrust_n, *state[ANGLES])
+            realised = realised_horizontal_force(self._thrust_n, *state[ANGLES].tolist())
             x = self.inner_loop.extended_state(x, realised, self._sent)
             x_ref = np.concatenate((x_ref, np.zeros(x.size - x_ref.size)))
         return x, x_ref

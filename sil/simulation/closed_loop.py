@@ -97,21 +97,22 @@ def fly_in_process(
         reason = ""
         while not world.finished:
             k = world.tick
-            publications = world.publish_tick()
+            # the payloads only a sink reads are not made without one (none feeds the flight)
+            publications = world.publish_tick() if sink is not None else []
             now = world.states()
             states[k] = now
             down = world.crashed_flags()
             commands: dict[int, bytes] = {}
             row: list[TickDiagnostics] = []
             for core in controllers:
-                out = core.on_state_batch(k, now, down)
+                out = core.on_state_batch(k, now, down, publish=sink is not None)
                 publications.extend(out)
                 commands[core.uav] = out[-1].payload
                 assert core.last_output is not None
                 refs[k, core.uav - 1] = core.last_output.reference_m
                 row.append(core.last_output.diagnostics)
             diagnostics.append(row)
-            step = world.step(commands)
+            step = world.step(commands, report=sink is not None)
             publications.extend(step.publications)
             for i in range(n_uavs):
                 targets[k, i] = _target_row(world.applied_target(i + 1))

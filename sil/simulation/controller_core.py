@@ -64,6 +64,8 @@ class ControllerCore:
         self.target_map: Callable[[AttitudeTarget, np.ndarray], AttitudeTarget] | None = None
         #: States seen and not answered (:meth:`skip_state_batch`), reported in each timing.
         self.states_skipped = 0
+        self._topics = {leaf: uav_topic(uav, leaf)
+                        for leaf in ("diag", "timing", "heartbeat", "attitude_target")}
 
     def skip_state_batch(self, tick: int, states: np.ndarray) -> None:
         """Tick ``tick``'s states, shape (n, 12), seen and not answered: a newer batch is
@@ -94,17 +96,19 @@ class ControllerCore:
         return self._publications(tick, states[self.uav], positions, started, crashed)
 
     def on_state_batch(self, tick: int, states: np.ndarray,
-                       crashed: Sequence[bool] = ()) -> list[Publication]:
+                       crashed: Sequence[bool] = (), publish: bool = True) -> list[Publication]:
         """:meth:`on_tick` from every UAV's state at ``tick``, shape (n, 12), as the world sends
-        them (only the rows of :attr:`sources` are read)."""
+        them (only the rows of :attr:`sources` are read).  ``publish`` False: the attitude
+        target alone (a run that logs nothing; the controller's state moves on alike)."""
         started = time.perf_counter_ns()
         if not self.perception.is_identity:
             own, positions, absent = self._perceived(
                 tick, {j: states[j - 1] for j in self.sources})
-            return self._publications(tick, own, positions, started, crashed, absent)
+            return self._publications(tick, own, positions, started, crashed, absent, publish)
         positions = np.zeros((self.n_uavs, 3))
         positions[self._source_rows] = states[self._source_rows, POSITION]
-        return self._publications(tick, states[self.uav - 1], positions, started, crashed)
+        return self._publications(tick, states[self.uav - 1], positions, started, crashed,
+                                  publish=publish)
 
     def _perceived(self, tick: int, states: Mapping[int, np.ndarray],
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -123,7 +127,7 @@ class ControllerCore:
 
     def _publications(
         self, tick: int, own_state: np.ndarray, positions: np.ndarray, started: int,
-        crashed: Sequence[bool], missing: np.ndarray | None = None,
+        crashed: Sequence[bool], missing: np.ndarray | None = None, publish: bool = True,
     ) -> list[Publication]:
         absent = np.array(crashed, dtype=bool) if any(crashed) else None
         if missing is not None and missing.any():
@@ -135,17 +139,20 @@ class ControllerCore:
         if self.target_map is not None:
             sent = self.target_map(sent, own_state)
         target = self.link.attitude_target(tick, t, sent)
+        topics = self._topics
+        if not publish:
+            return [Publication(topics["attitude_target"], target)]
         elapsed_us = (time.perf_counter_ns() - started) / 1e3
         out = [
-            Publication(uav_topic(self.uav, "diag"), diagnostics_payload(tick, self.uav, output)),
-            Publication(uav_topic(self.uav, "timing"), timing_payload(
+            Publication(topics["diag"], diagnostics_payload(tick, self.uav, output)),
+            Publication(topics["timing"], timing_payload(
                 tick, self.uav, elapsed_us, 1e6 * output.diagnostics.qp_time_s,
                 self.states_skipped)),
         ]
         heartbeat = self.link.heartbeat(tick)
         if heartbeat is not None:
-            out.append(Publication(uav_topic(self.uav, "heartbeat"), heartbeat))
-        out.append(Publication(uav_topic(self.uav, "attitude_target"), target))
+            out.append(Publication(topics["heartbeat"], heartbeat))
+        out.append(Publication(topics["attitude_target"], target))
         return out
 
 

@@ -4,12 +4,10 @@ controller, :mod:`controller.registry`) at its own rate driving one plant FMU.
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 
 from controller.contract import AttitudeLoops
-from controller.dense_qp import FAILED, SOFTENED
+from controller.dense_qp import FAILED, SOFTENED, UNCONSTRAINED
 from controller.qp_problem import SolverName
 from controller.registry import ControllerKind, controller_named
 from controller.tunings import Tuning
@@ -64,7 +62,7 @@ class Fleet:
         self._disturbance_ports = [plant.bind_inputs(DISTURBANCE_INPUTS) for plant in plants]
         self.states = np.array([plant.read_outputs() for plant in plants])
         self._inputs = np.zeros((n, 4))
-        self._last_disturbance: list[np.ndarray | None] = [None] * n
+        self._last_disturbance: list[list[float] | None] = [None] * n
         #: Whether each vehicle's motors run (a disarmed vehicle's are stopped).
         self.motors = np.ones(n, dtype=bool)
         self.ground = Ground(scenario.plant.g)
@@ -74,6 +72,9 @@ class Fleet:
         self._gusts = [spec.gust(i + 1, tuning.attitude_period_s) for i in range(n)]
         self._masses = [spec.plant(scenario.plant, i + 1).mass_kg for i in range(n)]
         self._drag_area_m2 = spec.wind.drag_area_m2
+        #: The scenario's disturbance per set of active impulses (see :meth:`_disturbance`).
+        self._disturbances: dict[tuple, np.ndarray] = {}
+        self._per_uav_impulses = scenario.per_uav_impulses
         #: The mean wind at each vehicle over the last :meth:`fly` [m/s, ENU] (0 in calm air).
         self.wind_m_s = np.zeros((n, 3))
         #: Vehicles out of the flight: their plants are no longer stepped, their states kept.
@@ -100,8 +101,13 @@ class Fleet:
         self.bound_excess = np.zeros((n, 4))
         limits = scenario.limits
         self._bounds = np.array([limits.velocity_max_m_s, limits.roll_pitch_rate_max_rad_s])
+        #: Each bounded state's bound (its group's).
+        self._state_bounds = np.repeat(self._bounds, np.diff([*_BOUND_GROUPS,
+                                                             len(_BOUNDED_STATES)]))
         #: The period's samples of ``|vx|..|theta_dot|``, one per attitude-loop step.
         self._samples = np.zeros((tuning.attitude_steps_per_tick, n, len(_BOUNDED_STATES)))
+        #: The period's inputs, one row per attitude-loop step (their peaks: :meth:`fly`).
+        self._period_inputs = np.zeros((tuning.attitude_steps_per_tick, n, 4))
 
     def attitude_softening(self, index: int) -> dict[str, float]:
         """Vehicle ``index``'s softened attitude states of the last period and their largest
@@ -128,7 +134,10 @@ class Fleet:
         """Note the touchdowns of the states at ``time_s``; a hard one stops its vehicle there:
         on the ground, still (in the step that reached the ground its contact was not yet
         applied, so the vertical speed is the speed it hit with)."""
-        self._flown |= self.states[:, 2] > FLOWN_HEIGHT_M
+        if not all(self._flown.tolist()):
+            self._flown |= self.states[:, 2] > FLOWN_HEIGHT_M
+        if not any(touching.tolist()):  # no vehicle near the ground: no touchdown (usually)
+            return
         landing = touching & self._flown & ~self.frozen
         for i in np.flatnonzero(landing):
             self._flown[i] = False
@@ -141,17 +150,29 @@ class Fleet:
                 stopped[9:12] = 0.0
                 self.freeze(int(i), stopped)
 
+    def _disturbance(self, t: float, uav: int | None) -> np.ndarray:
+        """:meth:`Scenario.disturbance_at` ``(t, uav)``, computed once per set of active
+        impulses (it depends on nothing else); the array is shared, never written to."""
+        key = (uav, *[impulse.active(t, uav) for impulse in self.scenario.impulses])
+        disturbance = self._disturbances.get(key)
+        if disturbance is None:
+            disturbance = self._disturbances[key] = self.scenario.disturbance_at(t, uav)
+        return disturbance
+
     def _apply_disturbances(self, t: float, sample_s: float) -> None:
         """Set each plant's disturbance inputs for time ``t`` (:class:`ExternalLoads`: with the
         ground's reaction for a vehicle that touches it at ``sample_s``), only when they change."""
-        shared = None if self.scenario.per_uav_impulses else self.scenario.disturbance_at(t)
-        self._watch_ground(self._loads.touching(self.states), sample_s)
-        for i, port in enumerate(self._disturbance_ports):
-            if self.frozen[i]:
+        shared = None if self._per_uav_impulses else self._disturbance(t, None)
+        touching = self._loads.touching(self.states)
+        self._watch_ground(touching, sample_s)
+        frozen = self.frozen.tolist()
+        for i, near_ground in enumerate(touching.tolist()):
+            if frozen[i]:
                 continue
-            acting = (functools.partial(self.scenario.disturbance_at, t, i + 1) if shared is None
-                      else shared)
-            disturbance, _ = self._loads.inputs(self.states[i], acting)
+            acting = self._disturbance(t, i + 1) if shared is None else shared
+            # Off the ground the loads are the scenario's alone (ExternalLoads.inputs).
+            disturbance = (self._loads.inputs(self.states[i], acting)[0] if near_ground
+                           else acting)
             gust = self._gusts[i]
             if gust is not None:
                 wind = gust.step()
@@ -159,10 +180,10 @@ class Fleet:
                 disturbance = disturbance.copy()
                 disturbance[3:] += wind_acceleration(wind, self.states[i, 3:6],
                                                      self._masses[i], self._drag_area_m2)
-            last = self._last_disturbance[i]
-            if last is None or not np.array_equal(disturbance, last):
-                port.set(disturbance)
-                self._last_disturbance[i] = disturbance
+            values = disturbance.tolist()  # as np.array_equal: a NaN differs from itself
+            if values != self._last_disturbance[i]:
+                self._disturbance_ports[i].set(disturbance)
+                self._last_disturbance[i] = values
 
     def fly(self, targets: list[AttitudeTarget], t0: float) -> np.ndarray:
         """Track each vehicle's target for one TS period from ``t0``.
@@ -175,45 +196,49 @@ class Fleet:
         ``T_R``).
         """
         dt = self.tuning.attitude_period_s
-        peaks = np.zeros_like(self._inputs)
         self.attitude_softened[:] = 0
         self.attitude_slack[:] = 0.0
         thrust = np.array([target.thrust_n for target in targets])
         self.touchdowns, self.plant_errors = [], []
         self.wind_m_s[:] = 0.0
         steps = self.tuning.attitude_steps_per_tick
+        inputs, states = list(self._inputs), list(self.states)  # row views
         for j in range(steps):
             self._apply_disturbances(t0 + j * dt + 0.5 * dt, t0 + j * dt)
             torques, status, slack = self._loops.step(self.states, targets)
-            self.attitude_failures += status == FAILED
-            self.attitude_softened += status == SOFTENED
+            if status.tolist().count(UNCONSTRAINED) != len(status):  # a QP solved, softened, failed
+                self.attitude_failures += status == FAILED
+                self.attitude_softened += status == SOFTENED
             np.maximum(self.attitude_slack, slack, out=self.attitude_slack)
             self._inputs[:, 0] = thrust
             self._inputs[:, 1:] = torques
-            self._inputs[~self.motors] = 0.0
+            if not all(self.motors.tolist()):
+                self._inputs[~self.motors] = 0.0
+            frozen = self.frozen.tolist()
             for i, plant in enumerate(self.plants):
-                if self.frozen[i]:
+                if frozen[i]:
                     continue
-                self._controls[i].set(self._inputs[i])
+                self._controls[i].set(inputs[i])
                 try:
                     plant.step(dt)
                 except PlantError as exc:  # its state untouched: frozen as it was
                     self.plant_errors.append((i, str(exc)))
                     self.freeze(i, self.states[i].copy())
                     continue
-                plant.read_outputs(self.states[i])
-            np.maximum(peaks, np.abs(self._inputs), out=peaks)
-            np.abs(self.states[:, _BOUNDED_STATES], out=self._samples[j])
+                plant.read_outputs(states[i])
+            self._period_inputs[j] = self._inputs
+            self.states.take(_BOUNDED_STATES, axis=1, out=self._samples[j])
+        np.abs(self._samples, out=self._samples)
         self._measure_bounds(dt)
         self.wind_m_s /= steps
-        return peaks
+        return np.abs(self._period_inputs, out=self._period_inputs).max(axis=0)
 
     def _measure_bounds(self, dt: float) -> None:
         """The period's :attr:`state_peaks` and :attr:`bound_excess` from its samples (each
         counted with its worst component against its bound)."""
         self._samples.max(axis=0, out=self.state_peaks)
         self.bound_excess[:] = 0.0
-        if (np.maximum.reduceat(self.state_peaks, _BOUND_GROUPS, axis=1) <= self._bounds).all():
+        if (self.state_peaks <= self._state_bounds).all():
             return  # no sample above a bound: the usual period, and the cheap one
         excess = np.maximum.reduceat(self._samples, _BOUND_GROUPS, axis=2) - self._bounds
         np.maximum(excess, 0.0, out=excess)

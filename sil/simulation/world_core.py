@@ -136,6 +136,8 @@ class WorldCore:
             self.close()
             raise
         self.tick = 0
+        self._state_topics = [uav_topic(i + 1, "state") for i in range(n_uavs)]
+        self._inputs_topics = [uav_topic(i + 1, "inputs") for i in range(n_uavs)]
         #: Whether the 50 m tracking envelope applies (not for vehicles flown from outside).
         self.track_reference = True
 
@@ -160,7 +162,7 @@ class WorldCore:
         for i, slot in enumerate(self._slots):
             out.append(
                 Publication(
-                    uav_topic(i + 1, "state"),
+                    self._state_topics[i],
                     state_payload(self.tick, t, i + 1, self._fleet.states[i], slot.failsafe,
                                   bool(slot.crashed)),
                 )
@@ -245,11 +247,12 @@ class WorldCore:
         """Whether UAV ``uav``'s controller has been declared lost."""
         return self._slots[uav - 1].lost
 
-    def step(self, commands: Mapping[int, bytes]) -> WorldStep:
+    def step(self, commands: Mapping[int, bytes], report: bool = True) -> WorldStep:
         """Apply this tick's commands (1-based UAV -> attitude-target payload) and fly one period.
 
         A UAV without a (valid) command keeps its last target; past ``command_timeout_s`` it
-        flies the failsafe target.  The step ends with the actuator report of every UAV.
+        flies the failsafe target.  The step ends with the actuator report of every UAV
+        (``report`` False: without them, for a run that logs nothing; its events are kept).
         """
         result = WorldStep()
         t = self.time_s
@@ -285,9 +288,11 @@ class WorldCore:
         for i, slot in enumerate(self._slots):
             slot.peaks = peaks[i].copy()
             self._detect_landing(i, slot, result)
+            if not report:
+                continue
             result.publications.append(
                 Publication(
-                    uav_topic(i + 1, "inputs"),
+                    self._inputs_topics[i],
                     inputs_payload(
                         self.tick, i + 1, slot.peaks, int(self._fleet.attitude_failures[i]),
                         slot.failsafe, int(self._fleet.attitude_softened[i]),
