@@ -56,7 +56,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import cholesky, expm, solve_continuous_lyapunov
-from scipy.signal import lfilter
 
 __all__ = [
     "AIRSPEED_FLOOR_M_S",
@@ -206,6 +205,8 @@ class _FormingFilter:
         """The output at the next ``len(normals)`` samples; ``normals`` has one column per
         state."""
         drive = normals @ self.gd.T
+        from scipy.signal import lfilter  # 0.5 s to import: only a flight in wind pays it
+
         last = lfilter([1.0], [1.0, -self.lag], drive[:, -1], zi=[self.lag * self.x[-1]])[0]
         states = [last]
         if len(self.x) == 2:
