@@ -80,8 +80,8 @@ def add_study_parser(sub: Any) -> argparse.ArgumentParser:
                             help="the rows: DIR/rows.csv, or DIR/rows/part-NNNNN.parquet per "
                                  "batch (default: %(default)s)")
     robustness.add_argument("--out", type=Path, required=True, metavar="DIR",
-                            help="the study's directory (new, empty, or this study's to "
-                                 "resume it)")
+                            help="the study's directory (required): new, empty, or this "
+                                 "study's to resume it")
     add_uncertainty_arguments(robustness)  # --seed is the study's: each sample's is drawn
     refly = kinds.add_parser(
         "refly", help="fly one sample of a study again, with a full MCAP log",

@@ -78,24 +78,28 @@ def add_uncertainty_arguments(parser: argparse.ArgumentParser) -> None:
         "uncertainty", "each replaces keys of the scenario's [uncertainty] table "
         "(docs/robustness.md; default: the scenario's, none for the packaged cases)")
     group.add_argument("--seed", type=_seed, default=None, metavar="N",
-                       help="the seed every draw comes from, 0..2**63-1")
+                       help="the seed every draw comes from, 0..2**63-1 (default: the "
+                            "scenario's, 0)")
     group.add_argument("--mismatch", type=_table(_MISMATCH_KEYS), default=None,
                        metavar="A|KEY=A,...",
                        help="the true plant drawn per UAV, uniform within +-A of the "
                             "nominal: A for every parameter, or mass=, arm_length=, inertia=, "
-                            "rotor_inertia= (0 <= A < 1)")
+                            "rotor_inertia= (0 <= A < 1; default: the scenario's, none)")
     group.add_argument("--wind", type=_table(), default=None, metavar="KEY=V,...",
                        help="mean wind and Dryden turbulence: mean_m_s=E:N:U, w20_m_s=W "
                             "or intensity_m_s=SU:SV:SW, altitude_m=H (needed with a "
-                            "turbulence), drag_area_m2=CDA")
+                            "turbulence), drag_area_m2=CDA (default: the scenario's, calm air)")
     group.add_argument("--noise", type=_table(), default=None, metavar="KEY=V,...",
                        help="Gaussian noise on the state each controller sees: "
                             "position_std_m=, velocity_std_m_s=, angle_std_rad=, "
-                            "rate_std_rad_s=, and biases such as position_bias_m=X:Y:Z")
+                            "rate_std_rad_s=, and biases such as position_bias_m=X:Y:Z "
+                            "(default: the scenario's, none)")
     group.add_argument("--link-delay", type=_delay, default=None, metavar="TICKS",
-                       help="delay of every neighbour state, in TS ticks")
+                       help="delay of every neighbour state, in TS ticks (default: the "
+                            "scenario's, 0)")
     group.add_argument("--link-loss", type=_probability, default=None, metavar="P",
-                       help="probability that a neighbour state is lost (0 <= P < 1)")
+                       help="probability that a neighbour state is lost, 0 <= P < 1 (default: the "
+                            "scenario's, 0)")
 
 
 def uncertainty_mapping(args: argparse.Namespace) -> dict[str, Any] | None:
