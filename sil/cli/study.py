@@ -9,10 +9,13 @@ from pathlib import Path
 
 from sil.cli.common import UsageError, check_log_path, ensure_plant
 
-__all__ = ["EXIT_INTERRUPTED", "cmd_study"]
+__all__ = ["EXIT_ERROR_ROWS", "EXIT_INTERRUPTED", "cmd_study"]
 
 #: Exit status of a study stopped by Ctrl-C (what is stored stays; the same command resumes).
 EXIT_INTERRUPTED = 130
+#: Exit status of a study whose table holds ``error:`` rows (flights that raised): the table is
+#: whole, but those rows are not results.
+EXIT_ERROR_ROWS = 1
 
 
 def cmd_study(args: argparse.Namespace) -> int:
@@ -30,6 +33,7 @@ def _robustness(args: argparse.Namespace) -> int:
     from sil.cli.uncertainty_args import uncertainty_mapping
     from sil.study.engine import run_study
     from sil.study.robustness_spec import controllers_of, study_from_options
+    from sil.study.store import read_rows
 
     if args.workers is not None and args.scheduler is not None:
         raise UsageError("--workers sizes the local cluster: with --scheduler the cluster's "
@@ -51,6 +55,15 @@ def _robustness(args: argparse.Namespace) -> int:
     print(f"sil study robustness: {where} ({run.flown} flown now, {run.errors} errors, "
           f"{run.crashes} with a crash); sil study report {args.out} shows them",
           file=sys.stderr)
+    errors = [row for row in read_rows(Path(args.out))
+              if row["stop_reason"].startswith("error:")]
+    if errors:  # rows stored by this run or an earlier one: the table is not all results
+        first = errors[0]
+        print(f"sil study robustness: error: {len(errors)} of {run.stored} rows are flights "
+              f"that raised, not results (first: sample {first['sample']} "
+              f"{first['controller']}, {first['stop_reason'][len('error: '):][:120]})",
+              file=sys.stderr)
+        return EXIT_ERROR_ROWS
     return 0
 
 

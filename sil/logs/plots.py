@@ -28,7 +28,8 @@ from sil.logs.metrics import FORMATION_BAND_M, settled_error
 __all__ = [
     "COMPARISON_FIGURES", "ERROR_LOG_FLOOR_M", "ERROR_SPAN_FLOOR_M", "FLIGHT_FIGURES",
     "FORMATION_SNAPSHOTS", "formation_error_figure", "neighbour_pairs", "pair_errors",
-    "plot_comparison", "plot_flight", "plot_poles", "trajectories_figure",
+    "plot_comparison", "plot_flight", "plot_poles", "save_figure", "series_colour",
+    "trajectories_figure",
 ]
 
 
@@ -127,8 +128,21 @@ _AXES = ("x", "y", "z")
 _MAX_PAIRS = 12
 
 
-def _save(fig: Any, path: Path) -> Path:
-    """Lay ``fig`` out, write it to ``path`` (:func:`_write_figure`) and close it."""
+def save_figure(fig: Any, path: Path) -> Path:
+    """Lay ``fig`` out, write it to ``path`` and close it (even when writing fails).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : Path
+        Its suffix names the format (``.png``, ``.svg``, ``.pdf``); a symbolic link or
+        anything but a regular file there is refused, never written through.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     try:
         fig.tight_layout()
         _write_figure(fig, path, 110)
@@ -137,7 +151,9 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
-def _colour(i: int) -> Any:
+def series_colour(i: int) -> Any:
+    """The colour of the ``i``-th series (a UAV, a pair, a controller): matplotlib's
+    ``tab10``, cycled."""
     return plt.get_cmap("tab10")(i % 10)
 
 
@@ -150,8 +166,8 @@ def _tracked_per_axis(
     fig, axes = plt.subplots(len(ylabels), 1, figsize=(10, 9), sharex=True)
     for a, ax in enumerate(axes):
         for i in range(n):
-            ax.plot(t, actual[:, i, a], color=_colour(i), lw=1.2, label=f"UAV {i + 1}")
-            ax.plot(t, wanted[:, i, a], color=_colour(i), lw=0.9, ls="--",
+            ax.plot(t, actual[:, i, a], color=series_colour(i), lw=1.2, label=f"UAV {i + 1}")
+            ax.plot(t, wanted[:, i, a], color=series_colour(i), lw=0.9, ls="--",
                     label=f"UAV {i + 1} {wanted_name}")
         ax.set_ylabel(ylabels[a])
         ax.grid(True, alpha=0.3)
@@ -249,7 +265,7 @@ def _mark_settled(axes: Any, flight: Any) -> str:
 
 def _pair_style(k: int) -> dict[str, Any]:
     """Colour and line style of the ``k``-th pair: distinct for up to 20 pairs."""
-    return {"color": _colour(k), "ls": _LINESTYLES[k % len(_LINESTYLES)]}
+    return {"color": series_colour(k), "ls": _LINESTYLES[k % len(_LINESTYLES)]}
 
 
 def _worst_pairs(magnitude: np.ndarray) -> list[int]:
@@ -370,7 +386,7 @@ def _draw_formation(ax: Any, positions: np.ndarray, pairs: list[tuple[int, int]]
     ax.plot(edges[:, 0], edges[:, 1], edges[:, 2], color=shade, lw=1.4,
             label=f"formation at t = {time_s:.4g} s")
     ax.scatter(positions[:, 0], positions[:, 1], positions[:, 2], s=22, depthshade=False,
-               c=[_colour(i) for i in range(len(positions))], edgecolors=[shade])
+               c=[series_colour(i) for i in range(len(positions))], edgecolors=[shade])
     centre = positions.mean(axis=0)
     ax.text(centre[0], centre[1], positions[:, 2].max() + lift_m, f"t = {time_s:.4g} s",
             color=shade, fontsize=8, ha="center", va="bottom",
@@ -421,9 +437,9 @@ def trajectories_figure(flight: Any, title: str) -> Any:
     n = flight.n_uavs
     for i in range(n):
         p, r = flight.states[:, i, :3], flight.references[:, i]
-        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=_colour(i), lw=2.4, alpha=0.75,
+        ax.plot(p[:, 0], p[:, 1], p[:, 2], color=series_colour(i), lw=2.4, alpha=0.75,
                 label=f"UAV {i + 1}")
-        ax.plot(r[:, 0], r[:, 1], r[:, 2], color=_darker(_colour(i)), lw=1, ls="--",
+        ax.plot(r[:, 0], r[:, 1], r[:, 2], color=_darker(series_colour(i)), lw=1, ls="--",
                 label=f"UAV {i + 1} reference")
     z_span = _equal_aspect_3d(ax, np.concatenate([flight.states[:, :, :3].reshape(-1, 3),
                                                   flight.references.reshape(-1, 3)]))
@@ -466,15 +482,15 @@ def plot_flight(summary: Any, out_dir: Path) -> list[Path]:
     n = flight.n_uavs
     written = []
 
-    written.append(_save(trajectories_figure(flight, title), out_dir / FLIGHT_FIGURES[0]))
+    written.append(save_figure(trajectories_figure(flight, title), out_dir / FLIGHT_FIGURES[0]))
 
-    written.append(_save(_tracked_per_axis(
+    written.append(save_figure(_tracked_per_axis(
         t, flight.states[:, :, :3], flight.references, ("x [m]", "y [m]", "z [m]"), "reference",
         f"Position tracking per axis\n{title}"), out_dir / FLIGHT_FIGURES[1]))
 
-    written.append(_save(formation_error_figure(flight, title), out_dir / FLIGHT_FIGURES[2]))
+    written.append(save_figure(formation_error_figure(flight, title), out_dir / FLIGHT_FIGURES[2]))
 
-    written.append(_save(_tracked_per_axis(
+    written.append(save_figure(_tracked_per_axis(
         t, flight.states[:, :, 6:9], flight.targets[:, :, :3],
         ("roll phi [rad]", "pitch theta [rad]", "yaw psi [rad]"), "command",
         f"Rotational subsystem: angles and their commands\n{title}"), out_dir / FLIGHT_FIGURES[3]))
@@ -487,14 +503,15 @@ def plot_flight(summary: Any, out_dir: Path) -> list[Path]:
     fig, axes = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
     for a, ax in enumerate(axes):
         for i in range(n):
-            ax.plot(t, flight.peak_inputs[:, i, a], color=_colour(i), lw=1.0, label=f"UAV {i + 1}")
+            ax.plot(t, flight.peak_inputs[:, i, a], color=series_colour(i), lw=1.0,
+                    label=f"UAV {i + 1}")
         ax.axhline(bounds[a], color="k", ls="--", lw=1, label="bound")
         ax.set_ylabel(labels[a])
         ax.grid(True, alpha=0.3)
     axes[0].set_title(f"Inputs (peak over each TS period) against their bounds\n{title}")
     axes[0].legend(fontsize=7, ncol=min(n + 1, 6))
     axes[-1].set_xlabel("time [s]")
-    written.append(_save(fig, out_dir / FLIGHT_FIGURES[4]))
+    written.append(save_figure(fig, out_dir / FLIGHT_FIGURES[4]))
 
     fig, (ax_t, ax_h) = plt.subplots(1, 2, figsize=(12, 4.5),
                                      gridspec_kw={"width_ratios": [2, 1]})
@@ -503,13 +520,14 @@ def plot_flight(summary: Any, out_dir: Path) -> list[Path]:
     for i, (ticks, us, qp) in enumerate(zip(summary.solve_ticks, summary.solve_times_us,
                                             qp_times, strict=True)):
         if len(us):
-            ax_t.plot(ticks * period, us, color=_colour(i), lw=0.6, label=f"UAV {i + 1} tick")
-            ax_h.hist(us, bins=50, histtype="step", color=_colour(i), label=f"UAV {i + 1} tick")
+            ax_t.plot(ticks * period, us, color=series_colour(i), lw=0.6, label=f"UAV {i + 1} tick")
+            ax_h.hist(us, bins=50, histtype="step", color=series_colour(i),
+                      label=f"UAV {i + 1} tick")
         solved = qp > 0.0 if len(qp) == len(ticks) else np.zeros(len(ticks), dtype=bool)
         if solved.any():
-            ax_t.plot(ticks[solved] * period, qp[solved], ".", color=_colour(i), ms=2,
+            ax_t.plot(ticks[solved] * period, qp[solved], ".", color=series_colour(i), ms=2,
                       label=f"UAV {i + 1} QP solve")
-            ax_h.hist(qp[solved], bins=50, histtype="step", ls=":", color=_colour(i),
+            ax_h.hist(qp[solved], bins=50, histtype="step", ls=":", color=series_colour(i),
                       label=f"UAV {i + 1} QP")
     ax_t.set_xlabel("time [s]")
     ax_t.set_ylabel("wall time [us]")
@@ -522,9 +540,9 @@ def plot_flight(summary: Any, out_dir: Path) -> list[Path]:
     ax_h.set_title("distribution (dotted: QP)")
     ax_h.set_yscale("log")
     fig.suptitle(title, fontsize=9)
-    written.append(_save(fig, out_dir / FLIGHT_FIGURES[5]))
+    written.append(save_figure(fig, out_dir / FLIGHT_FIGURES[5]))
 
-    written.append(_save(_state_bounds(flight, title), out_dir / FLIGHT_FIGURES[6]))
+    written.append(save_figure(_state_bounds(flight, title), out_dir / FLIGHT_FIGURES[6]))
     return written
 
 
@@ -540,11 +558,11 @@ def _state_bounds(flight: Any, title: str) -> Any:
                  else np.abs(flight.states[:, i, 3:6]).max(axis=1))
         rate = (peaks[:, i, 3:5].max(axis=1) if peaks is not None
                 else np.abs(flight.states[:, i, 9:11]).max(axis=1))
-        axes[0].plot(t, speed, color=_colour(i), lw=1.0, label=f"UAV {i + 1}")
-        axes[1].plot(t, rate, color=_colour(i), lw=1.0, label=f"UAV {i + 1}")
+        axes[0].plot(t, speed, color=series_colour(i), lw=1.0, label=f"UAV {i + 1}")
+        axes[1].plot(t, rate, color=series_colour(i), lw=1.0, label=f"UAV {i + 1}")
         softened = np.array([bool(row[i].softened) for row in flight.diagnostics], dtype=bool)
         if softened.any():
-            axes[0].plot(t[softened], speed[softened], "x", color=_colour(i), ms=3,
+            axes[0].plot(t[softened], speed[softened], "x", color=series_colour(i), ms=3,
                          label=f"UAV {i + 1} softened tick")
     axes[0].axhline(lim.velocity_max_m_s, color="k", ls="--", lw=1, label="bound")
     axes[1].axhline(lim.roll_pitch_rate_max_rad_s, color="k", ls="--", lw=1, label="bound")
@@ -569,7 +587,7 @@ def _overlay(summaries: list[tuple[str, Any]], series: Any, ylabel: str, title: 
     """One panel: ``series(flight)`` of every run against time, dotted lines at ``marks``."""
     fig, ax = plt.subplots(figsize=(10, 4.5))
     for k, (label, summary) in enumerate(summaries):
-        ax.plot(summary.flight.time_s, series(summary.flight), color=_colour(k), lw=1.2,
+        ax.plot(summary.flight.time_s, series(summary.flight), color=series_colour(k), lw=1.2,
                 label=label)
     for mark in marks:
         ax.axvline(mark, color="grey", ls=":", lw=1)
@@ -578,7 +596,7 @@ def _overlay(summaries: list[tuple[str, Any]], series: Any, ylabel: str, title: 
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def comparison_title(summaries: list[tuple[str, Any]]) -> str:
@@ -620,12 +638,12 @@ def plot_comparison(summaries: list[tuple[str, Any]], out_dir: Path) -> list[Pat
         ax.plot(ref.time_s, ref.references[:, 0, a], color="k", ls="--", lw=1,
                 label="UAV 1 reference")
         for k, (label, s) in enumerate(summaries):
-            ax.plot(s.flight.time_s, s.flight.states[:, 0, a], color=_colour(k), lw=1.2,
+            ax.plot(s.flight.time_s, s.flight.states[:, 0, a], color=series_colour(k), lw=1.2,
                     label=label)
         ax.set_ylabel(f"UAV 1 {_AXES[a]} [m]")
         ax.grid(True, alpha=0.3)
     axes[0].set_title(f"UAV 1 position per axis\n{runs}")
     axes[0].legend(fontsize=8)
     axes[-1].set_xlabel("time [s]")
-    written.append(_save(fig, out_dir / COMPARISON_FIGURES[2]))
+    written.append(save_figure(fig, out_dir / COMPARISON_FIGURES[2]))
     return written

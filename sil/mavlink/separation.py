@@ -2,12 +2,9 @@
 
 Two distances, from the vehicle (the scenario's plant, :func:`separation_distances`):
 
-- the **collision distance**: two vehicles touch when their centres are closer than twice the
-  vehicle's radius, its arm plus a rotor.  The rotor is the largest one the arm carries (a
-  quadrotor's neighbouring hubs are ``arm √2`` apart, so a rotor radius of ``arm / √2`` makes
-  their discs touch): for the scenario's 0.23 m arm, a 0.163 m rotor (a 12.8-inch propeller;
-  ArduPilot SITL's default quad has 0.35 m discs, 0.175 m), a radius of 0.393 m and a collision
-  distance of 0.785 m;
+- the **collision distance** (:func:`sil.simulation.envelope.collision_distance_m`): two
+  vehicles touch when their centres are closer than twice the vehicle's radius, its arm plus a
+  rotor: 0.785 m for the scenario's 0.23 m arm;
 - the **warning distance**, a pilot's keep-out: the collision distance plus each vehicle's
   position-hold error (:data:`HOLD_ERROR_M`, ArduCopter's on GPS), at least :data:`KEEP_OUT_M`
   (2 m): 0.785 + 2 × 0.5 = 1.79 m for this vehicle, so 2 m.
@@ -19,7 +16,6 @@ farther than the distance plus :data:`HYSTERESIS_M`), and each pair's minimum.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -27,6 +23,7 @@ import numpy as np
 
 from controller.params import QuadrotorParams
 from sil.experiment.scenario import Scenario
+from sil.simulation.envelope import collision_distance_m, vehicle_radius_m
 
 __all__ = ["HOLD_ERROR_M", "HYSTERESIS_M", "KEEP_OUT_M", "SeparationDistances",
            "SeparationMonitor", "separation_distances", "vehicle_radius_m"]
@@ -39,12 +36,6 @@ HOLD_ERROR_M = 0.5
 HYSTERESIS_M = 0.5
 
 WARNING, FAILURE = "separation_warning", "separation_failure"
-
-
-def vehicle_radius_m(plant: QuadrotorParams) -> float:
-    """The radius of a quadrotor with ``plant``'s arm: the arm plus the largest rotor it
-    carries (``arm / √2``, neighbouring discs touching) [m]."""
-    return plant.arm_length_m * (1.0 + 1.0 / math.sqrt(2.0))
 
 
 @dataclass(frozen=True)
@@ -65,7 +56,7 @@ class SeparationDistances:
 
 def separation_distances(plant: QuadrotorParams) -> SeparationDistances:
     """The warning and collision distances of vehicles like ``plant``."""
-    collision = 2.0 * vehicle_radius_m(plant)
+    collision = collision_distance_m(plant)
     return SeparationDistances(max(KEEP_OUT_M, collision + 2.0 * HOLD_ERROR_M), collision)
 
 

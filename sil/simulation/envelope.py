@@ -1,5 +1,12 @@
 """The envelope in which the plant model is trusted: a vehicle outside it has crashed (the world
-takes it out of the flight, :class:`sil.simulation.world_core.WorldCore`)."""
+takes it out of the flight, :class:`sil.simulation.world_core.WorldCore`); and the size of a
+vehicle, below which two of them touch (:func:`collision_distance_m`).
+
+Two vehicles touch when their centres are closer than twice the vehicle's radius, its arm plus
+a rotor.  The rotor is the largest one the arm carries (a quadrotor's neighbouring hubs are
+``arm √2`` apart, so a rotor radius of ``arm / √2`` makes their discs touch): for the scenario's
+0.23 m arm, a 0.163 m rotor (a 12.8-inch propeller; ArduPilot SITL's default quad has 0.35 m
+discs, 0.175 m), a radius of 0.393 m and a collision distance of 0.785 m."""
 
 from __future__ import annotations
 
@@ -7,6 +14,7 @@ import math
 
 import numpy as np
 
+from controller.params import QuadrotorParams
 from interfaces.types import ANGLES, POSITION
 from sil.experiment.scenario import Scenario, ScenarioError
 
@@ -15,8 +23,10 @@ __all__ = [
     "TILT_ENVELOPE_RAD",
     "TRACKING_ENVELOPE_M",
     "check_start",
+    "collision_distance_m",
     "fleet_out_of_bounds",
     "state_out_of_bounds",
+    "vehicle_radius_m",
 ]
 
 #: Tilt beyond which a run is stopped: the model's Euler angles are singular at pi/2.
@@ -24,6 +34,18 @@ TILT_ENVELOPE_RAD = 0.5 * math.pi * 0.98
 POSITION_ENVELOPE_M = 1000.0
 #: Distance from its reference at which a vehicle is considered to have diverged.
 TRACKING_ENVELOPE_M = 50.0
+
+
+def vehicle_radius_m(plant: QuadrotorParams) -> float:
+    """The radius of a quadrotor with ``plant``'s arm: the arm plus the largest rotor it
+    carries (``arm / √2``, neighbouring discs touching) [m]."""
+    return plant.arm_length_m * (1.0 + 1.0 / math.sqrt(2.0))
+
+
+def collision_distance_m(plant: QuadrotorParams) -> float:
+    """Two vehicles like ``plant`` touch below this distance of their centres [m]: twice
+    :func:`vehicle_radius_m`."""
+    return 2.0 * vehicle_radius_m(plant)
 
 
 def state_out_of_bounds(state: np.ndarray, reference_m: np.ndarray | None = None) -> str:

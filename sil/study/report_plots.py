@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from sil.logs.plots import _colour, _save
+from sil.logs.plots import save_figure, series_colour
 
 __all__ = ["LOG_SPAN", "STUDY_FIGURES", "plot_study"]
 
@@ -60,7 +60,7 @@ def _ecdf(rows: Sequence[Mapping[str, Any]], controllers: list[str], title: str,
             if finite.size:
                 fraction = np.arange(1, finite.size + 1) / finite.size
                 ax.step(np.r_[finite[0], finite], np.r_[0.0, fraction], where="post",
-                        color=_colour(k), lw=1.4, label=legend)
+                        color=series_colour(k), lw=1.4, label=legend)
         _scale(ax, values, "x")
         ax.set_xlabel(label)
         ax.set_ylabel("fraction of flights <= x")
@@ -69,7 +69,7 @@ def _ecdf(rows: Sequence[Mapping[str, Any]], controllers: list[str], title: str,
         ax.legend(fontsize=8, loc="lower right")
         ax.set_title(f"ECDF of the {label.split(' [')[0]}")
     fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _box(rows: Sequence[Mapping[str, Any]], controllers: list[str], title: str,
@@ -84,14 +84,14 @@ def _box(rows: Sequence[Mapping[str, Any]], controllers: list[str], title: str,
         parts = ax.boxplot(shown, tick_labels=[c.upper() for c in controllers],
                            patch_artist=True, widths=0.5, medianprops={"color": "k"})
         for k, box in enumerate(parts["boxes"]):
-            box.set_facecolor(_colour(k))
+            box.set_facecolor(series_colour(k))
             box.set_alpha(0.5)
         _scale(ax, values, "y")
         ax.set_ylabel(label)
         ax.grid(True, axis="y", alpha=0.3)
         ax.set_title(f"{label.split(' [')[0]}: quartiles, whiskers 1.5 IQR")
     fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def plot_study(rows: Sequence[Mapping[str, Any]], controllers: list[str], out_dir: Path,

@@ -29,8 +29,8 @@ Definition
 - **Separation**: ``min_separation_m``, the smallest distance between the centres of two
   vehicles both flying, over every tick (NaN with one vehicle).
 - **Success**: completed, no vehicle crashed, ``min_separation_m >= collision distance`` (two
-  vehicle radii, :func:`collision_distance_m`; not judged with one vehicle) and
-  ``max_formation_m <= FORMATION_BOUND_M`` (not judged when the flight ends before the
+  vehicle radii, :func:`sil.simulation.envelope.collision_distance_m`; not judged with one
+  vehicle) and ``max_formation_m <= FORMATION_BOUND_M`` (not judged when the flight ends before the
   transient).
 
 A crash is a result (a row).  An exception inside the flight (a bug, or a draw the flight
@@ -50,9 +50,10 @@ from typing import Any
 
 import numpy as np
 
+from sil.simulation.envelope import collision_distance_m
 from sil.study.robustness_spec import StudyError, StudySpec, load_study
 
-__all__ = ["COLUMNS", "FORMATION_BOUND_M", "TRANSIENT_S", "collision_distance_m", "columns",
+__all__ = ["COLUMNS", "FORMATION_BOUND_M", "TRANSIENT_S", "columns",
            "error_row", "flight_metrics", "fly_sample", "refly"]
 
 #: The formation's transient [s]: Case 2's vehicles start 0.1 m off their places, and each
@@ -86,13 +87,6 @@ def columns(study: StudySpec) -> dict[str, type]:
     out.update({v.column: int if v.integer else float for v in study.vary})
     out.update({k: t for k, t in COLUMNS.items() if k not in _FIRST})
     return out
-
-
-def collision_distance_m(arm_length_m: float) -> float:
-    """Two vehicles touch below this distance of their centres [m]: twice a vehicle's radius,
-    its arm plus the largest rotor it carries (``arm / sqrt(2)``), as
-    :mod:`sil.mavlink.separation` defines it (0.785 m for the scenario's 0.23 m arm)."""
-    return 2.0 * (arm_length_m + arm_length_m / math.sqrt(2.0))
 
 
 def _head(study: StudySpec, sample: int, controller: str) -> dict[str, Any]:
@@ -193,7 +187,7 @@ def flight_metrics(result: Any) -> dict[str, Any]:
     crashed = len(result.crashed)
     success = (result.completed and crashed == 0
                and (math.isnan(separation)
-                    or separation >= collision_distance_m(result.scenario.plant.arm_length_m))
+                    or separation >= collision_distance_m(result.scenario.plant))
                and (math.isnan(max_formation) or max_formation <= FORMATION_BOUND_M))
     return {
         "completed": bool(result.completed), "crashed": crashed,

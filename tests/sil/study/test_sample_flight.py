@@ -10,14 +10,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from controller.params import QuadrotorParams
 from controller.tunings import get_tuning
 from sil.experiment.scenario_files import load_case
 from sil.simulation.closed_loop import fly_in_process
+from sil.simulation.envelope import collision_distance_m
 from sil.study.robustness_spec import StudyError, save_study, study_from_options
 from sil.study.sample_flight import (
     FORMATION_BOUND_M,
     TRANSIENT_S,
-    collision_distance_m,
     columns,
     flight_metrics,
     fly_sample,
@@ -59,7 +60,7 @@ def test_a_row_holds_the_draw_and_the_metrics_by_their_definitions() -> None:
     assert row["speed_time_above_s"] == result.bound_excess[..., 0].sum(axis=0).max()
     assert row["softened_ticks"] == result.softened_ticks().sum()
     assert row["success"] == (row["completed"] and row["crashed"] == 0
-                              and row["min_separation_m"] >= collision_distance_m(0.23)
+                              and row["min_separation_m"] >= collision_distance_m(QuadrotorParams())
                               and row["max_formation_m"] <= FORMATION_BOUND_M)
 
 

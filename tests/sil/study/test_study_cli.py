@@ -72,3 +72,38 @@ def test_a_bad_vary_is_one_line_on_stderr_and_status_2() -> None:
     assert done.stderr.strip().splitlines() == [
         "sil study: error: --vary 'link.delay_ticks=0:2.5': LOW and HIGH must be whole "
         "numbers"]
+
+
+def _stored_study(directory: Path, error_at: tuple[int, str] | None) -> None:
+    """BASE's study with every row stored: real flights, one of them an ``error:`` row."""
+    from sil.study.sample_flight import error_row, fly_sample
+    from sil.study.store import StudyStore
+
+    study = study_from_options("2", ("impc", "rmpc"), 4, 1, 1, 1.0, "default", {}, [])
+    store = StudyStore.open(directory, study, "csv")
+    try:
+        for sample in range(study.samples):
+            for controller in study.controllers:
+                row = (error_row(study, sample, controller, RuntimeError("no FMU on host b"))
+                       if (sample, controller) == error_at
+                       else fly_sample(study, sample, controller))
+                store.add(row, 0.1, "pid 1", 100.0)
+        store.end_batch()
+    finally:
+        store.close()
+
+
+@pytest.mark.parametrize("error_at", [(2, "rmpc"), None])
+def test_a_table_with_an_error_row_exits_1_naming_it(tmp_path: Path,
+                                                     error_at: tuple[int, str] | None) -> None:
+    _stored_study(tmp_path / "study", error_at)
+    done = subprocess.run([sys.executable, "-m", "sil.cli", *BASE, "--out",
+                           str(tmp_path / "study")], capture_output=True, text=True, timeout=120)
+    last = done.stderr.strip().splitlines()[-1]
+    if error_at is None:
+        assert done.returncode == 0, done.stderr
+        assert "8/8 rows" in last and "0 errors" in last
+    else:
+        assert done.returncode == 1, done.stderr
+        assert last == ("sil study robustness: error: 1 of 8 rows are flights that raised, not "
+                        "results (first: sample 2 rmpc, RuntimeError: no FMU on host b)")
