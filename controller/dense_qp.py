@@ -1,4 +1,5 @@
-"""The dense active-set QP solver and the native MPC tick (``controller/_dense_qp.c``).
+"""The dense active-set QP solver and the native MPC tick (``controller/dense_qp_core.c``,
+wrapped for Python by ``_dense_qp.c``).
 
 ``min 1/2 z' H z + q' z  s.t.  Gamma z <= theta`` is solved exactly by the dual active-set method
 of Goldfarb and Idnani (the method of quadprog): no tolerance to tune, a handful of iterations for
@@ -22,13 +23,14 @@ __all__ = [
     "MAX_ROWS",
     "MAX_VARIABLES",
     "ActiveSetSolver",
+    "KernelConstants",
     "MpcKernel",
     "SoftPart",
     "fits",
     "record_width",
 ]
 
-#: Size limits of the native solver (``MAX_VARS`` and ``MAX_ROWS`` in ``_dense_qp.c``); a soft
+#: Size limits of the native solver (``MAX_VARS`` and ``MAX_ROWS`` in ``dense_qp_core.h``); a soft
 #: problem counts its slacks among the variables and the rows.
 MAX_VARIABLES, MAX_ROWS = 16, 1024
 
@@ -44,7 +46,7 @@ def fits(n_variables: int, n_rows: int, n_slacks: int = 0) -> bool:
 
 
 def record_width(n_variables: int, n_slacks: int) -> int:
-    """Length of a native tick's output record (``write_tick`` in ``_dense_qp.c``)."""
+    """Length of a native tick's output record (``write_tick`` in ``dense_qp_core.c``)."""
     return 2 * n_variables + 2 * n_slacks + 5
 
 
@@ -65,29 +67,46 @@ class SoftPart:
     zeta: np.ndarray
 
 
-def _problem(
-    H: np.ndarray,
-    Gamma: np.ndarray,
-    fused: np.ndarray,
-    theta0: np.ndarray,
-    n_aug: int,
-    feasibility_tol: float,
-    soft: SoftPart | None = None,
-) -> object:
-    n = H.shape[0]
-    rows = Gamma.shape[0]
-    n_e = fused.shape[1] if fused.size else 0
-    c = np.ascontiguousarray
-    if soft is None:
-        n_s, rho, zeta, H_w, J0_w, Gamma_w = 0, np.zeros(0), np.zeros(0), *(np.zeros(0),) * 3
-    else:
-        n_s, rho, zeta = soft.rho.size, c(soft.rho, dtype=float), c(soft.zeta, dtype=float)
-        H_w, J0_w = c(soft.H, dtype=float), _j0(soft.H)
-        Gamma_w = c(soft.Gamma, dtype=float).reshape(soft.Gamma.shape[0], n + n_s)
+@dataclass(frozen=True)
+class KernelConstants:
+    """Every constant of an :class:`MpcKernel` (its parameters), for code generation."""
+
+    H: np.ndarray
+    Gamma: np.ndarray
+    fused: np.ndarray
+    theta0: np.ndarray
+    n_aug: int
+    feasibility_tol: float
+    soft: SoftPart | None
+
+    def problem_arrays(self) -> dict[str, np.ndarray]:
+        """The arrays of the C ``problem_t`` (``dense_qp_core.h``), as ``make_problem`` gets
+        them: ``H, J0, Gamma, fused, theta0`` and, with a soft part, ``H_w, J0_w, Gamma_w,
+        rho, zeta`` (every one float64, C order)."""
+        c = np.ascontiguousarray
+        n, rows = self.H.shape[0], self.Gamma.shape[0]
+        out = {"H": c(self.H, dtype=float), "J0": _j0(self.H),
+               "Gamma": c(self.Gamma, dtype=float).reshape(rows, n),
+               "fused": c(self.fused, dtype=float), "theta0": c(self.theta0, dtype=float)}
+        if self.soft is not None:
+            n_w = n + self.soft.rho.size
+            out.update(H_w=c(self.soft.H, dtype=float), J0_w=_j0(self.soft.H),
+                       Gamma_w=c(self.soft.Gamma, dtype=float).reshape(-1, n_w),
+                       rho=c(self.soft.rho, dtype=float), zeta=c(self.soft.zeta, dtype=float))
+        return out
+
+
+def _problem(constants: KernelConstants) -> object:
+    """The native problem of ``constants`` (``make_problem`` in ``_dense_qp.c``)."""
+    a = constants.problem_arrays()
+    n, rows = a["H"].shape[0], a["Gamma"].shape[0]
+    n_e = a["fused"].shape[1] if a["fused"].size else 0
+    none = np.zeros(0)
+    n_s = 0 if constants.soft is None else a["rho"].size
     return _dense_qp.make_problem(
-        n, rows, n_e, n_aug, float(feasibility_tol), c(H, dtype=float), _j0(H),
-        c(Gamma, dtype=float).reshape(rows, n), c(fused, dtype=float), c(theta0, dtype=float),
-        n_s, rho, zeta, H_w, J0_w, Gamma_w,
+        n, rows, n_e, constants.n_aug, float(constants.feasibility_tol), a["H"], a["J0"],
+        a["Gamma"], a["fused"], a["theta0"], n_s, a.get("rho", none), a.get("zeta", none),
+        a.get("H_w", none), a.get("J0_w", none), a.get("Gamma_w", none),
     )
 
 
@@ -124,7 +143,9 @@ class MpcKernel:
         self.n = H.shape[0]
         self.n_s = 0 if soft is None else soft.rho.size
         self.n_e = fused.shape[1]
-        self._problem = _problem(H, Gamma, fused, theta0, n_aug, feasibility_tol, soft)
+        #: What the tick is made of (:mod:`controller.c_export` writes it as C).
+        self.constants = KernelConstants(H, Gamma, fused, theta0, n_aug, feasibility_tol, soft)
+        self._problem = _problem(self.constants)
         self.width = record_width(self.n, self.n_s)
         self._out1 = np.empty((1, self.width))
         self._outs: dict[int, np.ndarray] = {}
@@ -165,7 +186,8 @@ class ActiveSetSolver:
 
     def __init__(self, H: np.ndarray, Gamma: np.ndarray) -> None:
         self._n, self._m = H.shape[0], Gamma.shape[0]
-        self._problem = _problem(H, Gamma, np.zeros((0, 0)), np.zeros(self._m), 0, 0.0)
+        self._problem = _problem(KernelConstants(H, Gamma, np.zeros((0, 0)), np.zeros(self._m),
+                                                 0, 0.0, None))
         self._out = np.empty(record_width(self._n, 0))
 
     def solve(self, q: np.ndarray, theta: np.ndarray) -> QpResult:
