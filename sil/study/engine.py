@@ -51,6 +51,18 @@ __all__ = ["ALLOWED_FAILURES", "MAX_SUBMISSIONS", "StudyRun", "fly_task", "run_s
 #: many of its workers died under it (Dask's default is 3; a study on a machine whose workers
 #: are killed now and then, by the out-of-memory killer or a user, should outlive more).
 ALLOWED_FAILURES = 10
+#: The local cluster's Dask configuration (its workers get it from their nanny):
+#: ``allowed-failures`` as :data:`ALLOWED_FAILURES`, and the workers' statistical profiler off.
+#: That profiler samples the flying thread every 10 ms and keeps a call tree per second for an
+#: hour (``profile.cycle`` x 3600 in ``Worker.profile_history``); a flight's many distinct
+#: stacks made a worker grow 5 MiB per 100 three-second flights and 14 MiB per 100 study
+#: flights, and the sampling took CPU from the flight.  A remote cluster's workers are
+#: started with ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False`` for the same
+#: (``docs/robustness.md``).
+LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
+    "distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
+    "distributed.worker.profile.enabled": False,
+}
 #: The most times the client submits a task whose workers kept dying (``KilledWorker``).
 MAX_SUBMISSIONS = 3
 #: Seconds to wait for a remote scheduler to answer.
@@ -144,7 +156,7 @@ def _start_client(scheduler: str | None, workers: int | None) -> tuple[Any, Any]
     main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
     try:
-        with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+        with dask.config.set(LOCAL_CLUSTER_CONFIG):
             cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1,
                                    threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=logging.ERROR)

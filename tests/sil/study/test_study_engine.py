@@ -27,6 +27,8 @@ STUDY = ["--case", "2", "--controllers", "impc,rmpc", "--samples", "6", "--seed"
          "--noise", "position_std_m=0.01", "--wind", "altitude_m=2", "--link-delay", "1",
          "--vary", "wind.w20_m_s=0:3", "--vary", "link.loss_probability=0:0.3"]
 FLIGHTS = 12
+#: How docs/robustness.md starts a remote worker: Dask's statistical profiler off.
+PROFILER_OFF = {"DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"}
 
 
 def _free_port() -> int:
@@ -42,11 +44,13 @@ class Started:
         self.directory = directory
         self.processes: list[subprocess.Popen[bytes]] = []
 
-    def start(self, name: str, command: list[str]) -> subprocess.Popen[bytes]:
+    def start(self, name: str, command: list[str],
+              env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
         out = (self.directory / f"{name}.out").open("wb")
         err = (self.directory / f"{name}.err").open("wb")
         process = subprocess.Popen(command, stdout=out, stderr=err, cwd=self.directory,
-                                   start_new_session=True)
+                                   start_new_session=True,
+                                   env=None if env is None else {**os.environ, **env})
         out.close()
         err.close()
         self.processes.append(process)
@@ -82,7 +86,7 @@ class Cluster:
     def add_worker(self) -> subprocess.Popen[bytes]:
         worker = self.started.start(f"worker{len(self.workers)}", [
             str(DASK), "worker", self.address, "--nworkers", "1", "--nthreads", "1",
-            "--no-dashboard", "--name", f"w{len(self.workers)}"])
+            "--no-dashboard", "--name", f"w{len(self.workers)}"], PROFILER_OFF)
         self.workers.append(worker)
         return worker
 
@@ -217,3 +221,24 @@ def test_a_study_stopped_and_killed_resumes_to_the_same_table_no_flight_twice(
     assert same_table(out, tables["one"])
     flights = [(f["sample"], f["controller"]) for f in read_flights(out)]
     assert len(flights) == FLIGHTS and len(set(flights)) == FLIGHTS  # none flown twice
+
+
+def test_no_worker_runs_the_statistical_profiler(cluster: Cluster) -> None:
+    """It kept a call tree of every stack it sampled: a worker grew 14 MiB per 100 flights."""
+    from distributed import Client
+
+    def _profiling(dask_worker: object) -> tuple[bool, bool]:  # nested: pickled by value
+        import dask
+
+        return (bool(dask.config.get("distributed.worker.profile.enabled")),
+                "profile" in dask_worker.periodic_callbacks)  # type: ignore[attr-defined]
+
+    from sil.study.engine import _close, _start_client
+
+    client, local = _start_client(None, 1)
+    try:
+        assert list(client.run(_profiling).values()) == [(False, False)]
+    finally:
+        _close(client, local)
+    with Client(cluster.address, timeout=60) as remote:
+        assert list(remote.run(_profiling).values()) == [(False, False)] * 2
