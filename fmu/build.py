@@ -1,13 +1,17 @@
-"""Build the Quadrotor FMI 2.0 Co-Simulation FMU from its C sources.
+"""Build the Quadrotor Co-Simulation FMU, FMI 2.0 or FMI 3.0, from its C sources.
 
-The FMU is compiled directly with the machine's C compiler (``$CC`` or ``cc``), zipped
-together with its sources and cached under a directory keyed by a hash of the sources,
-so that it is built only once per source revision.
+One model (``model.c``) and one version-neutral instance (``instance.c``) under two API layers,
+``fmi2Functions.c`` and ``fmi3Functions.c``, as modelica/Reference-FMUs builds each model for
+both versions. The FMU is compiled directly with the machine's C compiler (``$CC`` or ``cc``),
+zipped together with its sources and cached under a directory keyed by a hash of the sources
+of its version, so that each version is built only once per source revision.
 
-The ModelVariables of ``modelDescription.xml`` are the one table of the FMU's variables: the
-C header ``variables.h`` that ``fmi2Functions.c`` includes (GUID, value references, names,
-start values) is generated from it at build time (:func:`variables_header`) and shipped with
-the other sources.
+The ModelVariables of the FMI 2.0 ``modelDescription.xml`` are the one table of the FMU's
+variables: the C header ``variables.h`` that ``instance.c`` includes (GUID, value references,
+names, start values) is generated from it at build time (:func:`variables_header`) and shipped
+with the other sources, and so is the FMI 3.0 build's description
+(:func:`fmu.fmi3_description.fmi3_model_description`) and each build's
+``buildDescription.xml`` (:func:`build_description`).
 """
 
 from __future__ import annotations
@@ -26,11 +30,17 @@ from typing import Any
 
 import fmpy
 
+from fmu.fmi3_description import TIME_NAME, fmi3_model_description
+
 __all__ = [
+    "FMI_VERSIONS",
     "MODEL_IDENTIFIER",
     "VARIABLES_HEADER",
     "FmuBuildError",
+    "binary_path",
+    "build_description",
     "build_fmu",
+    "c_sources",
     "cache_root",
     "cached_fmu_path",
     "ensure_fmu",
@@ -42,14 +52,21 @@ __all__ = [
 
 MODEL_IDENTIFIER = "Quadrotor"
 
-#: C translation units of the FMU (compiled in this order).
-C_SOURCES: tuple[str, ...] = ("model.c", "fmi2Functions.c")
+#: The FMI versions the FMU is built for (2: FMI 2.0, 3: FMI 3.0 Co-Simulation).
+FMI_VERSIONS: tuple[int, ...] = (2, 3)
+#: C translation units both versions share: the model, and the instance knowing no FMI.
+SHARED_SOURCES: tuple[str, ...] = ("model.c", "instance.c")
+#: Each version's API layer over the instance.
+API_SOURCES: dict[int, str] = {2: "fmi2Functions.c", 3: "fmi3Functions.c"}
 #: Project headers shipped with the sources.
-C_HEADERS: tuple[str, ...] = ("model.h",)
+C_HEADERS: tuple[str, ...] = ("model.h", "instance.h")
 #: The header generated from modelDescription.xml (shipped with the sources, never checked in).
 VARIABLES_HEADER = "variables.h"
-#: FMI 2.0 standard headers, taken from FMPy's ``c-code`` directory.
-FMI_HEADERS: tuple[str, ...] = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+#: Each version's standard headers, taken from FMPy's ``c-code`` directory.
+FMI_HEADERS: dict[int, tuple[str, ...]] = {
+    2: ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"),
+    3: ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h"),
+}
 #: Compiler flags; part of the source hash so that a change triggers a rebuild.
 CFLAGS: tuple[str, ...] = (
     "-std=c99",
@@ -92,7 +109,7 @@ def fmu_sources_dir() -> Path:
 
 
 def fmi_headers_dir() -> Path:
-    """Return the directory with the FMI 2.0 standard headers shipped by FMPy.
+    """Return the directory with the FMI 2.0 and 3.0 standard headers shipped by FMPy.
 
     Returns
     -------
@@ -102,38 +119,122 @@ def fmi_headers_dir() -> Path:
     return Path(fmpy.__file__).resolve().parent / "c-code"
 
 
-def _input_files() -> list[tuple[str, Path]]:
+def _check_version(fmi_version: int) -> None:
+    if fmi_version not in FMI_VERSIONS:
+        raise FmuBuildError(f"FMI version {fmi_version!r} is not built: choose one of "
+                            f"{', '.join(map(str, FMI_VERSIONS))}")
+
+
+def c_sources(fmi_version: int = 2) -> tuple[str, ...]:
+    """The C translation units of one version's build, in the order they are compiled.
+
+    Parameters
+    ----------
+    fmi_version
+        2 (FMI 2.0) or 3 (FMI 3.0).
+
+    Returns
+    -------
+    tuple of str
+        The shared sources, then the version's API layer.
+    """
+    _check_version(fmi_version)
+    return (*SHARED_SOURCES, API_SOURCES[fmi_version])
+
+
+def binary_path(fmi_version: int = 2) -> str:
+    """Where the compiled library lies in the archive (FMI 3.0 names platforms by tuple).
+
+    Parameters
+    ----------
+    fmi_version
+        2 (``binaries/linux64/...``) or 3 (``binaries/x86_64-linux/...``).
+
+    Returns
+    -------
+    str
+        The archive-relative path of ``Quadrotor.so`` (or ``.dylib``, ``.dll``).
+    """
+    _check_version(fmi_version)
+    platform = fmpy.platform if fmi_version == 2 else fmpy.platform_tuple
+    return f"binaries/{platform}/{MODEL_IDENTIFIER}{fmpy.sharedLibraryExtension}"
+
+
+def build_description(fmi_version: int = 2) -> str:
+    """The ``sources/buildDescription.xml`` of one version's build (its source files).
+
+    Parameters
+    ----------
+    fmi_version
+        2 or 3.
+
+    Returns
+    -------
+    str
+        The build description (FMI 3.0 format, which FMI 2.0.4 source FMUs use too).
+    """
+    files = "".join(f'      <SourceFile name="{name}"/>\n' for name in c_sources(fmi_version))
+    return (
+        '<?xml version="1.0" encoding="UTF-8"?>\n'
+        '<fmiBuildDescription fmiVersion="3.0">\n'
+        f"  <!-- The FMI {fmi_version}.0 build of the {MODEL_IDENTIFIER} source-code FMU "
+        "(generated by fmu/build.py). -->\n"
+        f'  <BuildConfiguration modelIdentifier="{MODEL_IDENTIFIER}">\n'
+        '    <SourceFileSet language="C99">\n'
+        f"{files}"
+        "    </SourceFileSet>\n"
+        '    <Library name="m"/>\n'
+        "  </BuildConfiguration>\n"
+        "</fmiBuildDescription>\n"
+    )
+
+
+def _input_files(fmi_version: int) -> list[tuple[str, Path]]:
     """(archive-relative name, path) of every file of the checkout that goes into the build."""
     src = fmu_sources_dir()
     hdr = fmi_headers_dir()
-    files = [(_MODEL_DESCRIPTION, src / _MODEL_DESCRIPTION)]
-    files += [(f"sources/{name}", src / name) for name in (*C_SOURCES, *C_HEADERS)]
-    files.append((f"sources/{_BUILD_DESCRIPTION}", src / _BUILD_DESCRIPTION))
-    files += [(f"sources/{name}", hdr / name) for name in FMI_HEADERS]
+    files = [(f"sources/{name}", src / name) for name in (*c_sources(fmi_version), *C_HEADERS)]
+    files += [(f"sources/{name}", hdr / name) for name in FMI_HEADERS[fmi_version]]
     return files
 
 
-def _staged_files() -> list[tuple[str, bytes]]:
-    """(archive-relative name, contents) of every file of the build, the generated header too."""
-    files = []
-    for name, path in _input_files():
+def _model_description(fmi_version: int) -> bytes:
+    """The build's modelDescription.xml: the FMI 2.0 table, or the FMI 3.0 one written from it."""
+    path = fmu_sources_dir() / _MODEL_DESCRIPTION
+    try:
+        fmi2 = path.read_bytes()
+    except OSError as exc:
+        raise FmuBuildError(f"FMU source file missing: {path}") from exc
+    if fmi_version == 2:
+        return fmi2
+    try:
+        return fmi3_model_description(fmi2).encode()
+    except ValueError as exc:
+        raise FmuBuildError(f"{path} cannot be written as FMI 3.0: {exc}") from exc
+
+
+def _staged_files(fmi_version: int) -> list[tuple[str, bytes]]:
+    """(archive-relative name, contents) of every file of the build, the generated ones too."""
+    files = [(_MODEL_DESCRIPTION, _model_description(fmi_version))]
+    for name, path in _input_files(fmi_version):
         try:
             files.append((name, path.read_bytes()))
         except OSError as exc:
             raise FmuBuildError(f"FMU source file missing: {path}") from exc
     header = variables_header(fmu_sources_dir() / _MODEL_DESCRIPTION)
     files.append((f"sources/{VARIABLES_HEADER}", header.encode()))
+    files.append((f"sources/{_BUILD_DESCRIPTION}", build_description(fmi_version).encode()))
     return files
 
 
 def _table_problems(variables: list[Any]) -> list[str]:
-    """What makes the ModelVariables unfit for fmi2Functions.c's flat array of doubles."""
+    """What makes the ModelVariables unfit for instance.c's flat array of doubles."""
     problems = []
     order = list(_FIRST_OF)
     rank = -1
     names: dict[str, str] = {}
     for index, v in enumerate(variables):
-        if v.type != "Real":
+        if v.type not in ("Real", "Float64"):
             problems.append(f"{v.name} is of type {v.type} (only Real variables are served)")
         if v.valueReference != index:
             problems.append(f"{v.name} has value reference {v.valueReference}, expected "
@@ -157,37 +258,51 @@ def _table_problems(variables: list[Any]) -> list[str]:
     return problems
 
 
+def _time_problems(md: Any, variables: list[Any]) -> list[str]:
+    """An FMI 3.0 description has one independent variable, time, after the table's last."""
+    independent = [v for v in md.modelVariables if v.causality == "independent"]
+    if md.fmiVersion == "2.0":
+        return [f"{v.name} is independent (FMI 2.0: time is no variable)" for v in independent]
+    if [(v.name, v.valueReference) for v in independent] != [(TIME_NAME, len(variables))]:
+        return [f"the independent variables are {[(v.name, v.valueReference) for v in independent]}"
+                f", expected [({TIME_NAME!r}, {len(variables)})] (FMI 3.0: time after the table)"]
+    return []
+
+
 def variables_header(description: Path) -> str:
     """Generate the C header ``variables.h`` from the ModelVariables of a modelDescription.xml.
 
     The table's value references index one flat array of doubles per instance: they must be
     0, 1, 2, ... in the order written, the outputs first (the model's states), then the inputs,
     then the parameters, every variable a Real, the inputs and parameters with a finite start.
+    An FMI 3.0 description (the generated one) gives the same header: its Float64 variables are
+    the table, and its independent variable ``time`` has the value reference ``VR_TIME``.
 
     Parameters
     ----------
     description
-        The ``modelDescription.xml``.
+        The ``modelDescription.xml`` (FMI 2.0, the table; or FMI 3.0), or an FMU holding one.
 
     Returns
     -------
     str
         The header: ``QR_GUID``; ``VR_<NAME>`` for each variable; ``VR_STATE0``, ``VR_INPUT0``
-        and ``VR_PARAM0``, the first output, input and parameter; ``NVR``, their number; and
-        ``kNames`` and ``kStart``, each variable's name and start value (0 where it has none).
+        and ``VR_PARAM0``, the first output, input and parameter; ``NVR``, their number;
+        ``VR_TIME`` (= ``NVR``), time in the FMI 3.0 description; and ``kNames`` and
+        ``kStart``, each variable's name and start value (0 where it has none).
 
     Raises
     ------
     FmuBuildError
-        If the description cannot be read, or its table is not one ``fmi2Functions.c`` can
-        serve (every problem named).
+        If the description cannot be read, or its table is not one ``instance.c`` can serve
+        (every problem named).
     """
     try:
         md = fmpy.read_model_description(str(description), validate=False)
     except Exception as exc:  # FMPy raises what its XML parser raises
         raise FmuBuildError(f"Cannot read {description}: {exc}") from exc
-    variables = list(md.modelVariables)
-    problems = _table_problems(variables)
+    variables = [v for v in md.modelVariables if v.causality != "independent"]
+    problems = _time_problems(md, variables) + _table_problems(variables)
     if not _GUID.fullmatch(md.guid or ""):
         problems.append(f"the guid {md.guid!r} is not of the form {{hex digits and dashes}}")
     if problems:
@@ -215,6 +330,7 @@ def variables_header(description: Path) -> str:
         *(f"#define {macro} {first[causality]}u /* the first {causality} */"
           for causality, macro in _FIRST_OF.items()),
         f"#define NVR {len(variables)}u /* the number of variables */",
+        "#define VR_TIME NVR /* time, the independent variable of the FMI 3.0 description */",
         "",
         "static const char *const kNames[NVR] = {",
         *(f'    "{v.name}",' for v in variables),
@@ -233,8 +349,14 @@ def variables_header(description: Path) -> str:
     return "\n".join(lines)
 
 
-def source_hash() -> str:
-    """Hash the FMU sources (names and contents, the generated header too) and the flags.
+def source_hash(fmi_version: int = 2) -> str:
+    """Hash one version's FMU sources (names and contents, the generated files too) and flags.
+
+    Parameters
+    ----------
+    fmi_version
+        2 or 3: the two builds hash different files (and their version), so they are cached
+        apart.
 
     Returns
     -------
@@ -246,8 +368,8 @@ def source_hash() -> str:
     FmuBuildError
         If a source file is missing, or the table of variables cannot be served.
     """
-    digest = hashlib.sha256()
-    for name, data in sorted(_staged_files()):
+    digest = hashlib.sha256(f"fmi{fmi_version}\0".encode())
+    for name, data in sorted(_staged_files(fmi_version)):
         digest.update(name.encode())
         digest.update(b"\0")
         digest.update(len(data).to_bytes(8, "little"))
@@ -292,8 +414,8 @@ def _find_compiler() -> list[str]:
     )
 
 
-def _compile(stage: Path, library: Path) -> None:
-    """Compile the staged ``sources/`` directory into ``library``."""
+def _compile(stage: Path, library: Path, sources: tuple[str, ...]) -> None:
+    """Compile the staged ``sources/`` directory's ``sources`` into ``library``."""
     compiler = _find_compiler()
     sources_dir = stage / "sources"
     cmd = [
@@ -302,7 +424,7 @@ def _compile(stage: Path, library: Path) -> None:
         f"-I{sources_dir}",
         "-o",
         str(library),
-        *(str(sources_dir / name) for name in C_SOURCES),
+        *(str(sources_dir / name) for name in sources),
         *LIBS,
     ]
     try:
@@ -327,19 +449,32 @@ def _write_zip(stage: Path, target: Path) -> None:
             zf.writestr(info, path.read_bytes())
 
 
-def cached_fmu_path(cache_dir: Path | None = None) -> Path:
-    """Where the FMU of the current sources is (or will be) cached: ``<cache>/fmu/<hash>/``."""
-    return cache_root(cache_dir) / "fmu" / source_hash() / _FMU_NAME
+def cached_fmu_path(cache_dir: Path | None = None, fmi_version: int = 2) -> Path:
+    """Where the FMU of the current sources is (or will be) cached: ``<cache>/fmu/<hash>/``.
+
+    Parameters
+    ----------
+    cache_dir
+        Cache root (see :func:`cache_root`).
+    fmi_version
+        2 or 3 (each version's build has its own hash, so its own directory).
+
+    Returns
+    -------
+    Path
+        ``<cache>/fmu/<source_hash(fmi_version)>/Quadrotor.fmu``.
+    """
+    return cache_root(cache_dir) / "fmu" / source_hash(fmi_version) / _FMU_NAME
 
 
-def build_fmu(force: bool = False, cache_dir: Path | None = None) -> Path:
-    """Build the Quadrotor FMU (or return the cached one).
+def build_fmu(force: bool = False, cache_dir: Path | None = None, fmi_version: int = 2) -> Path:
+    """Build the Quadrotor FMU of one FMI version (or return the cached one).
 
     The FMU is a source-code FMU that also carries the compiled binary for the current
     platform: ``modelDescription.xml``, ``sources/`` (C files, headers, the generated
-    ``variables.h`` and ``buildDescription.xml``) and ``binaries/<platform>/Quadrotor.<ext>``.
-    It is built in a temporary directory and moved into place atomically, so that
-    concurrent processes never observe a partially written FMU.
+    ``variables.h`` and ``buildDescription.xml``) and the library under ``binaries/``
+    (:func:`binary_path`). It is built in a temporary directory and moved into place
+    atomically, so that concurrent processes never observe a partially written FMU.
 
     Parameters
     ----------
@@ -347,6 +482,8 @@ def build_fmu(force: bool = False, cache_dir: Path | None = None) -> Path:
         Rebuild even if a cached FMU for the current sources exists.
     cache_dir
         Cache root; defaults to ``$FORMATION_SIL_CACHE`` or ``~/.cache/formation-sil``.
+    fmi_version
+        2 (FMI 2.0 Co-Simulation, the default) or 3 (FMI 3.0 Co-Simulation).
 
     Returns
     -------
@@ -356,10 +493,10 @@ def build_fmu(force: bool = False, cache_dir: Path | None = None) -> Path:
     Raises
     ------
     FmuBuildError
-        If no C compiler is available or compilation fails (the message contains the
-        compiler's stderr).
+        If the version is not 2 or 3, no C compiler is available or compilation fails (the
+        message contains the compiler's stderr).
     """
-    target = cached_fmu_path(cache_dir)
+    target = cached_fmu_path(cache_dir, fmi_version)
     target_dir = target.parent
     if target.is_file() and not force:
         return target
@@ -367,25 +504,30 @@ def build_fmu(force: bool = False, cache_dir: Path | None = None) -> Path:
     target_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix=".build-", dir=target_dir) as tmp:
         stage = Path(tmp) / "fmu"
-        for name, data in _staged_files():
+        for name, data in _staged_files(fmi_version):
             dest = stage / name
             dest.parent.mkdir(parents=True, exist_ok=True)
             dest.write_bytes(data)
-        binary_dir = stage / "binaries" / fmpy.platform
-        binary_dir.mkdir(parents=True)
-        _compile(stage, binary_dir / f"{MODEL_IDENTIFIER}{fmpy.sharedLibraryExtension}")
+        library = stage / binary_path(fmi_version)
+        library.parent.mkdir(parents=True)
+        _compile(stage, library, c_sources(fmi_version))
         partial = Path(tmp) / _FMU_NAME
         _write_zip(stage, partial)
         os.replace(partial, target)  # atomic on the same file system
     return target
 
 
-def ensure_fmu() -> Path:
+def ensure_fmu(fmi_version: int = 2) -> Path:
     """Return the path of the FMU, building it on first use.
+
+    Parameters
+    ----------
+    fmi_version
+        2 (the default) or 3.
 
     Returns
     -------
     Path
-        Path of the cached ``Quadrotor.fmu`` for the current sources.
+        Path of the cached ``Quadrotor.fmu`` of that version for the current sources.
     """
-    return build_fmu()
+    return build_fmu(fmi_version=fmi_version)

@@ -1,8 +1,10 @@
-"""Thin, low-overhead Python wrapper around the Quadrotor FMU (FMI 2.0 Co-Simulation).
+"""Thin, low-overhead Python wrapper around the Quadrotor FMU (FMI 2.0 or 3.0 Co-Simulation).
 
-The per-tick path (``InputPort.set``, ``QuadrotorPlant.step``,
-``QuadrotorPlant.read_outputs``) calls the FMU's ctypes functions directly with
-preallocated buffers: one ``fmi2SetReal``, one ``fmi2DoStep`` and one ``fmi2GetReal``.
+The plant opens either build of the FMU (its ``fmiVersion`` says which, :mod:`fmu.fmi_api`)
+with the same Python API. The per-tick path (``InputPort.set``, ``QuadrotorPlant.step``,
+``QuadrotorPlant.read_outputs``) calls the FMU's ctypes functions directly with preallocated
+buffers: one ``fmi2SetReal``, one ``fmi2DoStep`` and one ``fmi2GetReal`` (FMI 3.0:
+``fmi3SetFloat64``, ``fmi3DoStep``, ``fmi3GetFloat64``).
 """
 
 from __future__ import annotations
@@ -22,18 +24,10 @@ from typing import Self
 
 import fmpy
 import numpy as np
-from fmpy.fmi2 import (
-    FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-    fmi2LastSuccessfulTime,
-    fmi2StepFinishedTYPE,
-)
 from fmpy.model_description import ModelDescription
 
 from fmu.build import ensure_fmu
+from fmu.fmi_api import FMI_APIS, FmiApi
 
 __all__ = [
     "INPUT_NAMES",
@@ -87,7 +81,7 @@ PARAMETER_NAMES: tuple[str, ...] = (
 )
 
 _STATUS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL", "PENDING")
-_FMI2_WARNING = 1
+_WARNING = 1
 _LOG_LINES = 32
 
 
@@ -147,6 +141,9 @@ def _unpack(fmu_path: Path, unzip_dir: Path | None) -> _Unpacked:
         md = fmpy.read_model_description(str(directory), validate=False)
     except (OSError, zipfile.BadZipFile, ValueError) as exc:
         raise PlantError(f"Cannot unpack FMU {fmu_path}: {exc}") from exc
+    if md.fmiVersion not in FMI_APIS:
+        raise PlantError(f"FMU {fmu_path} is FMI {md.fmiVersion}: only FMI "
+                         f"{' and '.join(FMI_APIS)} are opened")
     if md.coSimulation is None:
         raise PlantError(f"FMU {fmu_path} does not support Co-Simulation")
     refs = {v.name: v.valueReference for v in md.modelVariables}
@@ -162,18 +159,13 @@ def _vr_array(refs: Sequence[int]) -> ctypes.Array[ctypes.c_uint]:
     return (ctypes.c_uint * len(refs))(*refs)
 
 
-# Allocation callbacks: direct pointers to libc calloc/free (no Python trampoline).
-_CALLOC = ctypes.cast(fmpy.calloc, fmi2CallbackAllocateMemoryTYPE)
-_FREE = ctypes.cast(fmpy.free, fmi2CallbackFreeMemoryTYPE)
-
-
 # --------------------------------------------------------------------------------------
 # Input port
 # --------------------------------------------------------------------------------------
 
 
 class InputPort:
-    """A fixed set of FMU inputs written with a single ``fmi2SetReal`` call.
+    """A fixed set of FMU inputs written with a single ``fmi2SetReal`` (``fmi3SetFloat64``).
 
     Created by :meth:`QuadrotorPlant.bind_inputs`; value references are resolved once.
     """
@@ -209,8 +201,8 @@ class InputPort:
             raise PlantError(f"plant '{self._plant.name}' is closed")
         self._view[:] = values
         status = self._set_real(comp, self._vrs, self._n, self._buffer)
-        if status > _FMI2_WARNING:
-            raise self._plant._error("fmi2SetReal", status)
+        if status > _WARNING:
+            raise self._plant._error(self._plant._api.names.set, status)
 
 
 # --------------------------------------------------------------------------------------
@@ -219,12 +211,13 @@ class InputPort:
 
 
 class QuadrotorPlant:
-    """One instance of the Quadrotor FMU.
+    """One instance of the Quadrotor FMU, FMI 2.0 or FMI 3.0.
 
     Parameters
     ----------
     fmu_path
-        Path of the ``.fmu``; None builds (or reuses) it via :func:`fmu.build.ensure_fmu`.
+        Path of the ``.fmu`` (either version: its ``fmiVersion`` says which); None builds (or
+        reuses) the FMI 2.0 one via :func:`fmu.build.ensure_fmu`.
     name
         FMU instance name (appears in log messages).
     parameters
@@ -254,7 +247,7 @@ class QuadrotorPlant:
     ) -> None:
         self.name = name
         self._comp: int | None = None
-        self._slave: FMU2Slave | None = None
+        self._slave: object | None = None
         self._log: deque[str] = deque(maxlen=_LOG_LINES)
         self._time = float(start_time)
 
@@ -267,48 +260,32 @@ class QuadrotorPlant:
         if unknown:
             raise PlantError(f"unknown parameter(s) {unknown}; valid: {list(PARAMETER_NAMES)}")
 
-        self._callbacks = self._make_callbacks()
         try:
-            slave = FMU2Slave(
-                guid=md.guid,
-                modelIdentifier=md.coSimulation.modelIdentifier,
-                unzipDirectory=str(unpacked.directory),
-                instanceName=name,
-            )
+            api = FMI_APIS[md.fmiVersion](md, unpacked.directory, name, self._record)
         except Exception as exc:  # fmpy raises plain Exception for load failures
             raise PlantError(f"cannot load the FMU binary: {exc}") from exc
-        self._slave = slave
-        fn = slave._functions
-        self._set_real = fn["fmi2SetReal"]
-        self._get_real = fn["fmi2GetReal"]
-        self._do_step = fn["fmi2DoStep"]
+        self._api: FmiApi = api
+        self._slave = slave = api.slave
+        self._set_real = api.set_real
+        self._get_real = api.get_real
+        self._do_step = api.do_step
+        fn, names = api.functions, api.names
 
-        comp = fn["fmi2Instantiate"](
-            name.encode(),
-            1,  # fmi2CoSimulation
-            md.guid.encode(),
-            (unpacked.directory / "resources").as_uri().encode(),
-            ctypes.byref(self._callbacks),
-            0,
-            0,
-        )
+        comp = api.instantiate(name, md.guid, unpacked.directory)
         if not comp:
             self._release_library()
-            raise self._error("fmi2Instantiate", None)
+            raise self._error(names.instantiate, None)
         slave.component = comp
         self._comp = comp
 
         try:
-            self._check(
-                "fmi2SetupExperiment", fn["fmi2SetupExperiment"](comp, 0, 0.0, self._time, 0, 0.0)
-            )
-            self._check("fmi2EnterInitializationMode", fn["fmi2EnterInitializationMode"](comp))
+            api.enter_initialization(comp, self._time, self._check)
             if params:
-                names = list(params)
-                values = (ctypes.c_double * len(names))(*(float(params[n]) for n in names))
-                vrs = _vr_array([self._refs[n] for n in names])
-                self._check("fmi2SetReal", self._set_real(comp, vrs, len(names), values))
-            self._check("fmi2ExitInitializationMode", fn["fmi2ExitInitializationMode"](comp))
+                keys = list(params)
+                values = (ctypes.c_double * len(keys))(*(float(params[n]) for n in keys))
+                vrs = _vr_array([self._refs[n] for n in keys])
+                self._check(names.set, self._set_real(comp, vrs, len(keys), values))
+            self._check(names.exit_initialization, fn[names.exit_initialization](comp))
         except BaseException:
             self._free()
             raise
@@ -319,27 +296,11 @@ class QuadrotorPlant:
 
     # ---------------------------------------------------------------- internals
 
-    def _make_callbacks(self) -> fmi2CallbackFunctions:
-        log = self._log
-
-        def logger(
-            _env: object,
-            instance: bytes | None,
-            status: int,
-            category: bytes | None,
-            message: bytes | None,
-        ) -> None:
-            label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
-            text = (message or b"").decode("utf-8", "replace")
-            log.append(f"[{label}] {text}")
-
-        callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-        callbacks.allocateMemory = _CALLOC
-        callbacks.freeMemory = _FREE
-        callbacks.stepFinished = fmi2StepFinishedTYPE()
-        callbacks.componentEnvironment = None
-        return callbacks
+    def _record(self, status: int, message: bytes | None) -> None:
+        """Keep one FMU log message (the FMU's logger callback)."""
+        label = _STATUS[status] if 0 <= status < len(_STATUS) else str(status)
+        text = (message or b"").decode("utf-8", "replace")
+        self._log.append(f"[{label}] {text}")
 
     def _error(self, function: str, status: int | None) -> PlantError:
         label = (
@@ -353,18 +314,18 @@ class QuadrotorPlant:
         return PlantError(f"{function} failed for instance '{self.name}'{label}:{detail}")
 
     def _check(self, function: str, status: int) -> None:
-        if status > _FMI2_WARNING:
+        if status > _WARNING:
             raise self._error(function, status)
 
     def _release_library(self) -> None:
         slave, self._slave = self._slave, None
         if slave is not None:
-            slave.freeLibrary()
+            self._api.free_library()
 
     def _free(self) -> None:
         comp, self._comp = self._comp, None
         if comp is not None and self._slave is not None:
-            self._slave._functions["fmi2FreeInstance"](comp)
+            self._api.functions[self._api.names.free_instance](comp)
         self._release_library()
 
     def _require_open(self) -> int:
@@ -374,6 +335,11 @@ class QuadrotorPlant:
         return comp
 
     # ---------------------------------------------------------------- public API
+
+    @property
+    def fmi_version(self) -> int:
+        """The FMI version of the FMU this plant runs (2 or 3)."""
+        return self._api.fmi_version
 
     @property
     def time(self) -> float:
@@ -414,7 +380,7 @@ class QuadrotorPlant:
         Returns
         -------
         InputPort
-            Port whose ``set(values)`` does one ``fmi2SetReal``.
+            Port whose ``set(values)`` does one ``fmi2SetReal`` (``fmi3SetFloat64``).
 
         Raises
         ------
@@ -447,12 +413,13 @@ class QuadrotorPlant:
         if comp is None:
             raise PlantError(f"plant '{self.name}' is closed")
         status = self._do_step(comp, self._time, dt, 1)
-        if status > _FMI2_WARNING:
-            raise self._error("fmi2DoStep", status)
+        if status > _WARNING:
+            raise self._error(self._api.names.do_step, status)
         self._time += dt
 
     def read_outputs(self, out: np.ndarray | None = None) -> np.ndarray:
-        """Read the 12 outputs (``OUTPUT_NAMES`` order) with one ``fmi2GetReal``.
+        """Read the 12 outputs (``OUTPUT_NAMES`` order) with one ``fmi2GetReal`` (FMI 3.0: one
+        ``fmi3GetFloat64``).
 
         Parameters
         ----------
@@ -468,8 +435,8 @@ class QuadrotorPlant:
         if comp is None:
             raise PlantError(f"plant '{self.name}' is closed")
         status = self._get_real(comp, self._out_vrs, 12, self._out_buffer)
-        if status > _FMI2_WARNING:
-            raise self._error("fmi2GetReal", status)
+        if status > _WARNING:
+            raise self._error(self._api.names.get, status)
         if out is None:
             return self._out_view.copy()
         out[:] = self._out_view
@@ -491,7 +458,7 @@ class QuadrotorPlant:
         comp = self._require_open()
         vrs = _vr_array([self.value_reference(n) for n in names])
         values = (ctypes.c_double * len(vrs))()
-        self._check("fmi2GetReal", self._get_real(comp, vrs, len(vrs), values))
+        self._check(self._api.names.get, self._get_real(comp, vrs, len(vrs), values))
         return np.array(values[:], dtype=np.float64)
 
     def snapshot(self) -> bytes:
@@ -503,22 +470,20 @@ class QuadrotorPlant:
             Opaque blob for :meth:`restore` (same FMU binary only).
         """
         comp = self._require_open()
-        fn = self._slave._functions  # type: ignore[union-attr]
+        fn, names = self._api.functions, self._api.names
         state = ctypes.c_void_p()
-        self._check("fmi2GetFMUstate", fn["fmi2GetFMUstate"](comp, ctypes.byref(state)))
+        self._check(names.get_state, fn[names.get_state](comp, ctypes.byref(state)))
         try:
             size = ctypes.c_size_t()
             self._check(
-                "fmi2SerializedFMUstateSize",
-                fn["fmi2SerializedFMUstateSize"](comp, state, ctypes.byref(size)),
+                names.serialized_size,
+                fn[names.serialized_size](comp, state, ctypes.byref(size)),
             )
-            buffer = ctypes.create_string_buffer(size.value)
-            self._check(
-                "fmi2SerializeFMUstate", fn["fmi2SerializeFMUstate"](comp, state, buffer, size)
-            )
-            return buffer.raw
+            buffer = (self._api.byte_type * size.value)()
+            self._check(names.serialize, fn[names.serialize](comp, state, buffer, size))
+            return bytes(buffer)
         finally:
-            fn["fmi2FreeFMUstate"](comp, ctypes.byref(state))
+            fn[names.free_state](comp, ctypes.byref(state))
 
     def restore(self, blob: bytes) -> None:
         """Restore a state produced by :meth:`snapshot` (of this or another instance).
@@ -534,23 +499,19 @@ class QuadrotorPlant:
             If the blob is not a valid state of this FMU.
         """
         comp = self._require_open()
-        fn = self._slave._functions  # type: ignore[union-attr]
-        buffer = ctypes.create_string_buffer(bytes(blob), len(blob))
+        fn, names = self._api.functions, self._api.names
+        blob = bytes(blob)
+        buffer = (self._api.byte_type * len(blob)).from_buffer_copy(blob)
         state = ctypes.c_void_p()
         self._check(
-            "fmi2DeSerializeFMUstate",
-            fn["fmi2DeSerializeFMUstate"](comp, buffer, len(blob), ctypes.byref(state)),
+            names.deserialize,
+            fn[names.deserialize](comp, buffer, len(blob), ctypes.byref(state)),
         )
         try:
-            self._check("fmi2SetFMUstate", fn["fmi2SetFMUstate"](comp, state))
+            self._check(names.set_state, fn[names.set_state](comp, state))
         finally:
-            fn["fmi2FreeFMUstate"](comp, ctypes.byref(state))
-        t = ctypes.c_double()
-        self._check(
-            "fmi2GetRealStatus",
-            fn["fmi2GetRealStatus"](comp, fmi2LastSuccessfulTime, ctypes.byref(t)),
-        )
-        self._time = t.value
+            fn[names.free_state](comp, ctypes.byref(state))
+        self._time = self._api.time(comp, self._check)
 
     def close(self) -> None:
         """Terminate and free the FMU instance (idempotent)."""
@@ -558,7 +519,7 @@ class QuadrotorPlant:
         if comp is None:
             return
         if self._slave is not None:
-            self._slave._functions["fmi2Terminate"](comp)
+            self._api.functions[self._api.names.terminate](comp)
         self._free()
 
     @property
@@ -598,7 +559,8 @@ def open_fleet(
     n
         Number of instances (named ``uav1`` ... ``uavN``).
     fmu_path
-        FMU path; None builds/reuses it via :func:`fmu.build.ensure_fmu`.
+        FMU path (FMI 2.0 or 3.0); None builds/reuses the FMI 2.0 one via
+        :func:`fmu.build.ensure_fmu`.
     parameters
         Either one mapping applied to all instances, or a sequence of ``n`` mappings.
 

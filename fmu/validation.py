@@ -1,4 +1,4 @@
-"""Validation of the built Quadrotor FMU."""
+"""Validation of the built Quadrotor FMU, FMI 2.0 or FMI 3.0."""
 
 from __future__ import annotations
 
@@ -10,7 +10,13 @@ import fmpy
 from fmpy.model_description import read_build_description
 from fmpy.validation import validate_fmu as fmpy_validate_fmu
 
-from fmu.build import MODEL_IDENTIFIER, VARIABLES_HEADER, FmuBuildError, variables_header
+from fmu.build import (
+    MODEL_IDENTIFIER,
+    VARIABLES_HEADER,
+    FmuBuildError,
+    binary_path,
+    variables_header,
+)
 from fmu.plant import INPUT_NAMES, OUTPUT_NAMES, PARAMETER_NAMES
 
 __all__ = ["validate_fmu"]
@@ -22,18 +28,27 @@ _EXPECTED_CAUSALITY = (
 )
 _CAPABILITIES = (
     "canHandleVariableCommunicationStepSize",
-    "canGetAndSetFMUstate",
+    "canGetAndSetFMUstate",  # FMPy's name of FMI 3.0's canGetAndSetFMUState too
     "canSerializeFMUstate",
 )
+#: The fmiVersion of each build, and its version number.
+_VERSIONS = {"2.0": 2, "3.0": 3}
 
 
-def _check_archive(path: Path) -> list[str]:
+def _fmi_version(path: Path) -> int | None:
+    """2 or 3 from the FMU's modelDescription.xml; None if it is neither (or unreadable)."""
+    try:
+        return _VERSIONS.get(fmpy.read_model_description(str(path), validate=False).fmiVersion)
+    except Exception:  # FMPy raises what its XML parser raises; reported by its validation
+        return None
+
+
+def _check_archive(path: Path, fmi_version: int) -> list[str]:
     problems: list[str] = []
-    binary = f"binaries/{fmpy.platform}/{MODEL_IDENTIFIER}{fmpy.sharedLibraryExtension}"
     with zipfile.ZipFile(path) as zf:
         names = set(zf.namelist())
-    for required in ("modelDescription.xml", binary, "sources/buildDescription.xml",
-                     f"sources/{VARIABLES_HEADER}"):
+    for required in ("modelDescription.xml", binary_path(fmi_version),
+                     "sources/buildDescription.xml", f"sources/{VARIABLES_HEADER}"):
         if required not in names:
             problems.append(f"{required} is missing from the FMU archive")
     return problems
@@ -42,8 +57,6 @@ def _check_archive(path: Path) -> list[str]:
 def _check_description(path: Path) -> list[str]:
     problems: list[str] = []
     md = fmpy.read_model_description(str(path), validate=False)
-    if md.fmiVersion != "2.0":
-        problems.append(f"fmiVersion is {md.fmiVersion!r}, expected '2.0'")
     cs = md.coSimulation
     if cs is None:
         return [*problems, "the FMU does not support Co-Simulation"]
@@ -58,10 +71,10 @@ def _check_description(path: Path) -> list[str]:
         f for bc in md.buildConfigurations for fs in bc.sourceFileSets for f in fs.sourceFiles
     ]
     if not sources:
-        problems.append("modelDescription.xml lists no source files")
+        problems.append("the FMU lists no source files")
     for source in sources:
         if f"sources/{source}" not in names:
-            problems.append(f"source file {source} listed in modelDescription.xml is missing")
+            problems.append(f"source file {source} listed by the FMU is missing")
     problems += _check_variables_header(path)
     variables = {v.name: v for v in md.modelVariables}
     for name, causality in _EXPECTED_CAUSALITY:
@@ -114,13 +127,14 @@ def _check_simulation(path: Path) -> list[str]:
 
 
 def validate_fmu(path: Path | str, simulate: bool = True) -> list[str]:
-    """Validate the Quadrotor FMU.
+    """Validate the Quadrotor FMU, FMI 2.0 or FMI 3.0 (its ``fmiVersion`` says which).
 
     Runs FMPy's validation (schema, variable names, ModelStructure, units, start values),
     checks the archive layout, capabilities, variable names and causalities, that the shipped
-    ``sources/variables.h`` is the one its ``modelDescription.xml`` generates, the
-    ``buildDescription.xml``, and (optionally) that the binary loads and a 1 s free fall
-    simulated with :func:`fmpy.simulate_fmu` matches ``-g t**2 / 2``.
+    ``sources/variables.h`` is the one its ``modelDescription.xml`` generates (for FMI 3.0:
+    that the generated description holds the same table), the ``buildDescription.xml``, and
+    (optionally) that the binary loads and a 1 s free fall simulated with
+    :func:`fmpy.simulate_fmu` matches ``-g t**2 / 2``.
 
     Parameters
     ----------
@@ -145,7 +159,10 @@ def validate_fmu(path: Path | str, simulate: bool = True) -> list[str]:
     if bad is not None:
         return [f"corrupt entry in FMU archive: {bad}"]
     problems = list(fmpy_validate_fmu(str(path)))
-    problems += _check_archive(path)
+    fmi_version = _fmi_version(path)
+    if fmi_version is None:
+        return [*problems, "not an FMI 2.0 or 3.0 FMU (fmiVersion)"]
+    problems += _check_archive(path, fmi_version)
     if problems:
         return problems
     problems += _check_description(path)

@@ -33,7 +33,7 @@ README = ROOT / "README.md"
 #: The pages whose blocks run, README first; docs/remote-controllers.md is not one of them (its
 #: blocks name other machines: ``HOST``, ``R``; tests/sil/processes/test_remote.py runs them).
 PAGES = [README] + [ROOT / "docs" / f"{name}.md" for name in (
-    "running", "logs", "mavlink", "security", "scenarios", "foxglove", "library")]
+    "running", "logs", "mavlink", "security", "scenarios", "foxglove", "library", "fmi")]
 SHORT_S = "2"
 _BLOCK = re.compile(
     r"(<!-- readme-test: skip[^>]*-->\s*\n)?[ \t]*```(sh|python)\n(.*?)```", re.S)

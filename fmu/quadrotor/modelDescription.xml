@@ -23,6 +23,7 @@
     providesDirectionalDerivative="false">
     <SourceFiles>
       <File name="model.c"/>
+      <File name="instance.c"/>
       <File name="fmi2Functions.c"/>
     </SourceFiles>
   </CoSimulation>

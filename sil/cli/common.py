@@ -155,12 +155,17 @@ def working(command: str, text: str) -> Iterator[None]:
         yield
 
 
-def ensure_plant(command: str) -> Path:
-    """The plant FMU, built first (and said so) when this is its first use."""
+def ensure_plant(command: str, fmi_version: int = 2) -> Path:
+    """The plant FMU of ``fmi_version`` (2 or 3), built first (and said so) when this is its
+    first use."""
     from fmu.build import cache_root, cached_fmu_path, ensure_fmu
 
-    if cached_fmu_path().is_file():
-        return ensure_fmu()
+    if cached_fmu_path(fmi_version=fmi_version).is_file():
+        return ensure_fmu(fmi_version=fmi_version)
+    name = "plant FMU" if fmi_version == 2 else "FMI 3.0 plant FMU"
+    with working(command, f"building the {name} (first use; cached under {cache_root()}, "
+                          "FORMATION_SIL_CACHE moves it)"):
+        return ensure_fmu(fmi_version=fmi_version)
     with working(command, f"building the plant FMU (first use; cached under {cache_root()}, "
                           "FORMATION_SIL_CACHE moves it)"):
         return ensure_fmu()

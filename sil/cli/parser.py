@@ -77,12 +77,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     build.add_argument("--force", action="store_true",
                        help="rebuild even if a build of these sources is cached")
+    build.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                       help="the FMI version to build: 2 (FMI 2.0) or 3 (FMI 3.0), "
+                            "Co-Simulation both (default: %(default)s)")
     validate = fmu_sub.add_parser(
-        "validate", help="validate an FMU with FMPy (non-zero on problems)"
+        "validate", help="validate an FMU, FMI 2.0 or 3.0, with FMPy (non-zero on problems)"
     )
-    validate.add_argument("path", nargs="?", type=Path, help="FMU file (default: the built one)")
     info = fmu_sub.add_parser("info", help="list the FMU's variables, units and defaults")
-    info.add_argument("path", nargs="?", type=Path, help="FMU file (default: the built one)")
+    for command in (validate, info):
+        command.add_argument("path", nargs="?", type=Path,
+                             help="FMU file, either version (default: the built one)")
+        command.add_argument("--fmi", type=int, choices=(2, 3), default=None,
+                             help="without PATH: the built FMU of this FMI version (default: 2)")
 
     analyze = sub.add_parser(
         "analyze", help="Table 1 and Figure 10: condition numbers and closed-loop poles"

@@ -21,10 +21,14 @@ def cmd_fmu(args: argparse.Namespace) -> int:
     from fmu.build import build_fmu
 
     if args.fmu_command == "build":
-        path = build_fmu(force=args.force)
+        path = build_fmu(force=args.force, fmi_version=args.fmi)
         print(path)
         return 0
-    path = args.path if args.path is not None else ensure_plant(f"sil fmu {args.fmu_command}")
+    if args.path is not None and args.fmi is not None:
+        raise UsageError("give PATH or --fmi, not both (--fmi picks the built FMU; a PATH's own "
+                         "fmiVersion says which it is)")
+    path = args.path if args.path is not None else ensure_plant(f"sil fmu {args.fmu_command}",
+                                                                args.fmi or 2)
     if not Path(path).is_file():
         raise UsageError(f"no such FMU file: {path}")
     _check_is_fmu(Path(path))
