@@ -43,11 +43,13 @@ __all__ = [
     "c_sources",
     "cache_root",
     "cached_fmu_path",
+    "compile_library",
     "ensure_fmu",
     "fmi_headers_dir",
     "fmu_sources_dir",
     "source_hash",
     "variables_header",
+    "write_fmu_archive",
 ]
 
 MODEL_IDENTIFIER = "Quadrotor"
@@ -142,22 +144,24 @@ def c_sources(fmi_version: int = 2) -> tuple[str, ...]:
     return (*SHARED_SOURCES, API_SOURCES[fmi_version])
 
 
-def binary_path(fmi_version: int = 2) -> str:
+def binary_path(fmi_version: int = 2, model_identifier: str = MODEL_IDENTIFIER) -> str:
     """Where the compiled library lies in the archive (FMI 3.0 names platforms by tuple).
 
     Parameters
     ----------
     fmi_version
         2 (``binaries/linux64/...``) or 3 (``binaries/x86_64-linux/...``).
+    model_identifier
+        The FMU's model identifier (the plant's by default).
 
     Returns
     -------
     str
-        The archive-relative path of ``Quadrotor.so`` (or ``.dylib``, ``.dll``).
+        The archive-relative path of ``<model_identifier>.so`` (or ``.dylib``, ``.dll``).
     """
     _check_version(fmi_version)
     platform = fmpy.platform if fmi_version == 2 else fmpy.platform_tuple
-    return f"binaries/{platform}/{MODEL_IDENTIFIER}{fmpy.sharedLibraryExtension}"
+    return f"binaries/{platform}/{model_identifier}{fmpy.sharedLibraryExtension}"
 
 
 def build_description(fmi_version: int = 2) -> str:
@@ -414,18 +418,37 @@ def _find_compiler() -> list[str]:
     )
 
 
-def _compile(stage: Path, library: Path, sources: tuple[str, ...]) -> None:
-    """Compile the staged ``sources/`` directory's ``sources`` into ``library``."""
+def compile_library(sources_dir: Path, library: Path, sources: tuple[str, ...],
+                    cflags: tuple[str, ...] | None = None,
+                    libs: tuple[str, ...] | None = None) -> None:
+    """Compile C translation units into a shared library with the machine's compiler.
+
+    Parameters
+    ----------
+    sources_dir
+        The directory holding the sources and their headers (it is the include path).
+    library
+        The shared library to write.
+    sources
+        The translation units (names in ``sources_dir``), in the order they are compiled.
+    cflags, libs
+        The compiler flags (they must make a shared library) and the libraries to link
+        (default: the plant's :data:`CFLAGS` and :data:`LIBS`).
+
+    Raises
+    ------
+    FmuBuildError
+        No C compiler, or the compile failed (the message carries the compiler's stderr).
+    """
     compiler = _find_compiler()
-    sources_dir = stage / "sources"
     cmd = [
         *compiler,
-        *CFLAGS,
+        *(CFLAGS if cflags is None else cflags),
         f"-I{sources_dir}",
         "-o",
         str(library),
         *(str(sources_dir / name) for name in sources),
-        *LIBS,
+        *(LIBS if libs is None else libs),
     ]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
@@ -438,8 +461,22 @@ def _compile(stage: Path, library: Path, sources: tuple[str, ...]) -> None:
         )
 
 
-def _write_zip(stage: Path, target: Path) -> None:
-    """Zip every file below ``stage`` into ``target`` with reproducible metadata."""
+def _compile(stage: Path, library: Path, sources: tuple[str, ...]) -> None:
+    """Compile the staged ``sources/`` directory's ``sources`` into ``library``."""
+    compile_library(stage / "sources", library, sources)
+
+
+def write_fmu_archive(stage: Path, target: Path) -> None:
+    """Zip every file below ``stage`` into ``target`` with reproducible metadata.
+
+    Parameters
+    ----------
+    stage
+        The FMU's files as they lie in the archive (``modelDescription.xml``, ``binaries/``,
+        ``sources/``).
+    target
+        The ``.fmu`` to write (the archive depends on the files' names and contents only).
+    """
     files = sorted(p for p in stage.rglob("*") if p.is_file())
     with zipfile.ZipFile(target, "w", compression=zipfile.ZIP_DEFLATED) as zf:
         for path in files:
@@ -512,7 +549,7 @@ def build_fmu(force: bool = False, cache_dir: Path | None = None, fmi_version: i
         library.parent.mkdir(parents=True)
         _compile(stage, library, c_sources(fmi_version))
         partial = Path(tmp) / _FMU_NAME
-        _write_zip(stage, partial)
+        write_fmu_archive(stage, partial)
         os.replace(partial, target)  # atomic on the same file system
     return target
 

@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 from typing import NoReturn
 
+from controller.registry import CONTROLLER_KINDS
 from sil.cli.common import (
     EXIT_USAGE,
     bounded,
@@ -70,7 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    fmu = sub.add_parser("fmu", help="build, validate and describe the plant FMU")
+    fmu = sub.add_parser("fmu", help="build, validate and describe the plant FMU; export a "
+                                       "UAV's controller as an FMU")
     fmu_sub = fmu.add_subparsers(dest="fmu_command", required=True, parser_class=_Parser)
     build = fmu_sub.add_parser(
         "build", help="compile the FMU (cached by source hash); prints its path last"
@@ -81,7 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="the FMI version to build: 2 (FMI 2.0) or 3 (FMI 3.0), "
                             "Co-Simulation both (default: %(default)s)")
     validate = fmu_sub.add_parser(
-        "validate", help="validate an FMU, FMI 2.0 or 3.0, with FMPy (non-zero on problems)"
+        "validate", help="validate an FMU, FMI 2.0 or 3.0, with FMPy (non-zero on problems; "
+                         "the plant's own checks too)"
     )
     info = fmu_sub.add_parser("info", help="list the FMU's variables, units and defaults")
     for command in (validate, info):
@@ -89,6 +92,27 @@ def build_parser() -> argparse.ArgumentParser:
                              help="FMU file, either version (default: the built one)")
         command.add_argument("--fmi", type=int, choices=(2, 3), default=None,
                              help="without PATH: the built FMU of this FMI version (default: 2)")
+    export = fmu_sub.add_parser(
+        "export-controller",
+        help="write one UAV's formation controller (TS with eq. 8, and RS) as a co-simulation "
+             "FMU, its constants computed here and generated as C",
+    )
+    export.add_argument("--case", default="2", choices=available_cases(),
+                        help="the scenario whose controller it is (default: %(default)s)")
+    export.add_argument("--uav", type=positive_int, default=1, metavar="I",
+                        help="the UAV, 1-based, within the formation (default: %(default)s)")
+    export.add_argument("--controller", choices=CONTROLLER_KINDS, default="impc",
+                        help="the formation controller: impc or rmpc (smc is not an MPC and "
+                             "does not export; default: %(default)s)")
+    export.add_argument("--tuning", choices=("default", "paper"), default="default",
+                        help="controller tuning (default: %(default)s)")
+    export.add_argument("--uavs", type=uav_count, default=None, metavar="N",
+                        help="formation size, 1..255 (default: as many as the scenario lists "
+                             "start points)")
+    export.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                        help="FMI 2.0 or 3.0 Co-Simulation (default: %(default)s)")
+    export.add_argument("--out", type=Path, required=True, metavar="PATH",
+                        help="the .fmu file to write (required)")
 
     analyze = sub.add_parser(
         "analyze", help="Table 1 and Figure 10: condition numbers and closed-loop poles"

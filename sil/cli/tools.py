@@ -24,6 +24,8 @@ def cmd_fmu(args: argparse.Namespace) -> int:
         path = build_fmu(force=args.force, fmi_version=args.fmi)
         print(path)
         return 0
+    if args.fmu_command == "export-controller":
+        return _export_controller(args)
     if args.path is not None and args.fmi is not None:
         raise UsageError("give PATH or --fmi, not both (--fmi picks the built FMU; a PATH's own "
                          "fmiVersion says which it is)")
@@ -33,9 +35,7 @@ def cmd_fmu(args: argparse.Namespace) -> int:
         raise UsageError(f"no such FMU file: {path}")
     _check_is_fmu(Path(path))
     if args.fmu_command == "validate":
-        from fmu.validation import validate_fmu
-
-        problems = validate_fmu(path)
+        problems = _validate(Path(path))
         for problem in problems:
             print(problem)
         print(f"{path}: {'valid' if not problems else f'{len(problems)} problem(s)'}")
@@ -52,6 +52,44 @@ def cmd_fmu(args: argparse.Namespace) -> int:
         table.add_row(*(str(row.get(c, "") if row.get(c) is not None else "") for c in (
             "name", "causality", "variability", "unit", "start", "description")))
     Console().print(table)
+    return 0
+
+
+def _validate(path: Path) -> list[str]:
+    """FMPy's validation; for the plant, ours too (a controller FMU is no plant)."""
+    from fmpy import read_model_description
+    from fmpy.validation import validate_fmu as fmpy_validate
+
+    from fmu.build import MODEL_IDENTIFIER
+    from fmu.validation import validate_fmu
+
+    md = read_model_description(str(path), validate=False)
+    if md.coSimulation is not None and md.coSimulation.modelIdentifier == MODEL_IDENTIFIER:
+        return validate_fmu(path)
+    return list(fmpy_validate(str(path)))
+
+
+def _export_controller(args: argparse.Namespace) -> int:
+    """``sil fmu export-controller``: the FMU of one UAV's controller; prints its path."""
+    from fmu.build import FmuBuildError
+    from sil.simulation.controller_export import export_controller
+
+    if args.out.suffix != ".fmu":
+        raise UsageError(f"--out {args.out}: an FMU file ends in .fmu")
+    if args.out.is_dir():
+        raise UsageError(f"--out {args.out} is a directory")
+    if not args.out.parent.is_dir():
+        raise UsageError(f"--out {args.out}: no such directory {args.out.parent}")
+    try:
+        path = export_controller(args.case, args.uav, args.controller, args.tuning, args.out,
+                                 args.uavs, args.fmi)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from exc
+    except OSError as exc:
+        raise UsageError(f"--out {args.out}: {exc.strerror or exc}") from exc
+    except FmuBuildError as exc:
+        raise UsageError(str(exc).splitlines()[0]) from exc
+    print(path)
     return 0
 
 
