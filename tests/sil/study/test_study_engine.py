@@ -240,5 +240,6 @@ def test_no_worker_runs_the_statistical_profiler(cluster: Cluster) -> None:
         assert list(client.run(_profiling).values()) == [(False, False)]
     finally:
         _close(client, local)
-    with Client(cluster.address, timeout=60) as remote:
-        assert list(remote.run(_profiling).values()) == [(False, False)] * 2
+    with Client(cluster.address, timeout=60) as remote:  # the workers an earlier test left
+        remote_workers = list(remote.run(_profiling).values())
+    assert remote_workers and all(w == (False, False) for w in remote_workers), remote_workers
