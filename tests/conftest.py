@@ -14,6 +14,11 @@ from pathlib import Path
 
 import pytest
 
+# First, before any test module loads NumPy: the suite computes with the floating-point kernels
+# every ``sil`` command pins (interfaces/numerics.py), so that what a test flies in its own
+# process and what a command it starts flies are the same bits on any x86-64 machine.
+import interfaces  # noqa: F401
+
 ROOT = Path(__file__).resolve().parents[1]
 #: Made by installing or by the tools that run the suite, not by a test.
 _BUILD_OUTPUTS = (".venv/", "formation_sil.egg-info/", ".pytest_cache/", ".ruff_cache/",
@@ -95,6 +100,7 @@ MARKED: dict[str, tuple[str, ...]] = {
     "tests/sil/cli/test_bad_input_properties.py": ("slow",),
     "tests/sil/cli/test_run_end.py": ("processes", "slow"),
     "tests/controller/test_reproduction_figures.py": ("slow",),  # the page's every command
+    "tests/sil/simulation/test_formation_system.py": ("processes", "slow"),  # libcosim, logs
     "tests/test_readme.py": ("processes", "slow"),
     "tests/test_benchmarks.py": ("processes", "slow"),
 }

@@ -114,6 +114,57 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--out", type=Path, required=True, metavar="PATH",
                         help="the .fmu file to write (required)")
 
+    system = fmu_sub.add_parser(
+        "export-system",
+        help="write a case's formation as an SSP system: N plant FMUs, N controller FMUs and "
+             "the scenario's FMU, wired by the formation graph (FMI 2.0: what libcosim runs)",
+    )
+    system.add_argument("--case", default="2", choices=available_cases(),
+                        help="the scenario (default: %(default)s)")
+    system.add_argument("--uavs", type=uav_count, default=None, metavar="N",
+                        help="formation size, 1..255 (default: as many as the scenario lists "
+                             "start points)")
+    system.add_argument("--controller", choices=CONTROLLER_KINDS, default="impc",
+                        help="impc or rmpc (default: %(default)s)")
+    system.add_argument("--tuning", choices=("default", "paper"), default="default",
+                        help="controller tuning (default: %(default)s)")
+    system.add_argument("--duration", type=float, default=None, metavar="S",
+                        help="the system's stop time, at most the scenario's (default: the "
+                             "scenario's)")
+    system.add_argument("--substeps", type=positive_int, default=10, metavar="K",
+                        help="the system's communication step is T_R / K, 1..1000: a Jacobi "
+                             "master such as libcosim feeds each command one step late, and a "
+                             "finer step makes that delay smaller (default: %(default)s)")
+    system.add_argument("--out", type=Path, required=True, metavar="PATH",
+                        help="the .ssp file to write (required)")
+    run_system = fmu_sub.add_parser(
+        "run-system",
+        help="fly an SSP system of export-system with our master (FMPy) and log it to MCAP "
+             "like a run; prints its summary",
+    )
+    run_system.add_argument("system", type=Path, metavar="SYSTEM.ssp",
+                            help="the archive of sil fmu export-system")
+    run_system.add_argument("--log", type=Path, required=True, metavar="OUT.mcap",
+                            help="the flight log to write (required)")
+    run_system.add_argument("--order", choices=("gauss-seidel", "jacobi"),
+                            default="gauss-seidel",
+                            help="gauss-seidel: the controllers, then the plants, on the "
+                                 "values of the step (the library's loop); jacobi: every FMU "
+                                 "on the values at the step's start, as libcosim (default: "
+                                 "%(default)s)")
+    run_system.add_argument("--engine", choices=("fmpy", "libcosim"), default="fmpy",
+                            help="fmpy: our master over FMPy; libcosim: OSP libcosim loads and "
+                                 "runs the archive (Jacobi only) (default: %(default)s)")
+    run_system.add_argument("--substeps", type=positive_int, default=None, metavar="K",
+                            help="step by T_R / K, 1..1000 (default: the archive's step; "
+                                 "gauss-seidel flies the same bits at any K)")
+    run_system.add_argument("--duration", type=float, default=None, metavar="S",
+                            help="fly the first S seconds (default: to the archive's stop "
+                                 "time)")
+    run_system.add_argument("--force", action="store_true", help="overwrite an existing log")
+    run_system.add_argument("--json", action="store_true",
+                            help="print the summary as one JSON object")
+
     analyze = sub.add_parser(
         "analyze", help="Table 1 and Figure 10: condition numbers and closed-loop poles"
     )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import zipfile
 from pathlib import Path
@@ -12,7 +13,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from sil.cli.common import UsageError, ensure_plant, working
+from sil.cli.common import UsageError, check_log_path, ensure_plant, working
 
 __all__ = ["cmd_analyze", "cmd_bench", "cmd_fmu", "cmd_tuning_map", "print_analysis"]
 
@@ -26,6 +27,10 @@ def cmd_fmu(args: argparse.Namespace) -> int:
         return 0
     if args.fmu_command == "export-controller":
         return _export_controller(args)
+    if args.fmu_command == "export-system":
+        return _export_system(args)
+    if args.fmu_command == "run-system":
+        return _run_system(args)
     if args.path is not None and args.fmi is not None:
         raise UsageError("give PATH or --fmi, not both (--fmi picks the built FMU; a PATH's own "
                          "fmiVersion says which it is)")
@@ -69,28 +74,78 @@ def _validate(path: Path) -> list[str]:
     return list(fmpy_validate(str(path)))
 
 
+def _check_out(out: Path, suffix: str, what: str) -> None:
+    if out.suffix != suffix:
+        raise UsageError(f"--out {out}: {what} ends in {suffix}")
+    if out.is_dir():
+        raise UsageError(f"--out {out} is a directory")
+    if not out.parent.is_dir():
+        raise UsageError(f"--out {out}: no such directory {out.parent}")
+
+
 def _export_controller(args: argparse.Namespace) -> int:
     """``sil fmu export-controller``: the FMU of one UAV's controller; prints its path."""
-    from fmu.build import FmuBuildError
     from sil.simulation.controller_export import export_controller
 
-    if args.out.suffix != ".fmu":
-        raise UsageError(f"--out {args.out}: an FMU file ends in .fmu")
-    if args.out.is_dir():
-        raise UsageError(f"--out {args.out} is a directory")
-    if not args.out.parent.is_dir():
-        raise UsageError(f"--out {args.out}: no such directory {args.out.parent}")
+    _check_out(args.out, ".fmu", "an FMU file")
+    return _exported(args.out, lambda: export_controller(
+        args.case, args.uav, args.controller, args.tuning, args.out, args.uavs, args.fmi))
+
+
+def _export_system(args: argparse.Namespace) -> int:
+    """``sil fmu export-system``: the formation's SSP archive; prints its path."""
+    from sil.simulation.system_export import export_system
+
+    _check_out(args.out, ".ssp", "an SSP archive")
+    return _exported(args.out, lambda: export_system(
+        args.case, args.uavs, args.controller, args.tuning, args.out, args.duration,
+        args.substeps))
+
+
+def _exported(out: Path, export: Any) -> int:
+    """Run ``export()``; print the path it wrote.  Bad options are usage errors (2), a C
+    compiler that fails is an error of this machine (1), each in one line."""
+    from fmu.build import FmuBuildError
+
     try:
-        path = export_controller(args.case, args.uav, args.controller, args.tuning, args.out,
-                                 args.uavs, args.fmi)
+        path = export()
     except ValueError as exc:
         raise UsageError(str(exc)) from exc
     except OSError as exc:
-        raise UsageError(f"--out {args.out}: {exc.strerror or exc}") from exc
+        raise UsageError(f"--out {out}: {exc.strerror or exc}") from exc
     except FmuBuildError as exc:
-        raise UsageError(str(exc).splitlines()[0]) from exc
+        print(f"sil fmu: error: {str(exc).splitlines()[0]}", file=sys.stderr)
+        return 1
     print(path)
     return 0
+
+
+def _run_system(args: argparse.Namespace) -> int:
+    """``sil fmu run-system``: fly the archive with our master, log it, print its summary."""
+    from fmu.ssp import SspError
+    from fmu.ssp_master import SystemRunError
+    from sil.logs.metadata import run_metadata
+    from sil.processes.system_log import log_system_run
+
+    if not args.system.is_file():
+        raise UsageError(f"no such SSP archive: {args.system}")
+    if args.substeps is not None and args.substeps > 1000:
+        raise UsageError(f"--substeps {args.substeps}: choose 1..1000")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError(f"--duration {args.duration:g}: a flight lasts more than 0 s")
+    if args.engine == "libcosim" and args.order != "jacobi":
+        raise UsageError("--engine libcosim: libcosim's fixed-step algorithm is Jacobi "
+                         "(give --order jacobi)")
+    check_log_path(args.log, args.force)
+    metadata = run_metadata(["sil", *sys.argv[1:]])
+    try:
+        return log_system_run(args.system, args.log, args.order, args.substeps, args.engine,
+                              args.duration, metadata, args.json)
+    except (ValueError, SspError) as exc:
+        raise UsageError(str(exc)) from exc
+    except SystemRunError as exc:
+        print(f"sil fmu run-system: error: {exc}", file=sys.stderr)
+        return 1
 
 
 def _check_is_fmu(path: Path) -> None:

@@ -105,14 +105,16 @@ class LogSummary:
 
     def uav_metrics(self) -> list[dict[str, Any]]:
         """Per UAV: the ``sil run`` summary, the wall time of the controller's tick (mean, p99)
-        and of its QP solves (mean and p99 over the ticks that solved one)."""
+        and of its QP solves (mean and p99 over the ticks that solved one; ``qp_ticks`` None
+        and the times NaN when the log has no timing of that UAV)."""
         rows = flight_metrics(self.flight)
         qp_times = self.qp_times_us or [np.array([])] * len(rows)
         for row, times, qp in zip(rows, self.solve_times_us, qp_times, strict=True):
             row["mean_solve_us"] = float(np.mean(times)) if len(times) else math.nan
             row["p99_solve_us"] = float(np.percentile(times, 99)) if len(times) else math.nan
             solved = qp[qp > 0.0]
-            row["qp_ticks"] = int(solved.size)
+            # none timed (a log without timing channel, e.g. FMUs'): unknown, not 0
+            row["qp_ticks"] = int(solved.size) if len(times) else None
             row["mean_qp_us"] = float(np.mean(solved)) if solved.size else math.nan
             row["p99_qp_us"] = float(np.percentile(solved, 99)) if solved.size else math.nan
         return rows

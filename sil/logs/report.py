@@ -517,15 +517,21 @@ def print_info(summary: Any, info: dict[str, Any], console: Console | None = Non
         _print_uncontrolled(console, summary, info)
         return
     groups = summary_groups(summary.flight.scenario.limits, bound_samples(summary.flight))
-    groups.append(("wall time of the controller", [
-        Column("tick mean\nus", lambda r: format_number(r["mean_solve_us"], ".0f")),
-        Column("tick p99\nus", lambda r: format_number(r["p99_solve_us"], ".0f")),
-        Column("ticks with\na QP", lambda r: str(r["qp_ticks"])),
-        Column("QP mean\nus", lambda r: format_number(r["mean_qp_us"], ".0f")),
-        Column("QP p99\nus", lambda r: format_number(r["p99_qp_us"], ".0f")),
-    ]))
+    timed = any(r["qp_ticks"] is not None for r in info["uavs_metrics"])
+    if timed:
+        groups.append(("wall time of the controller", [
+            Column("tick mean\nus", lambda r: format_number(r["mean_solve_us"], ".0f")),
+            Column("tick p99\nus", lambda r: format_number(r["p99_solve_us"], ".0f")),
+            Column("ticks with\na QP",
+                   lambda r: "-" if r["qp_ticks"] is None else str(r["qp_ticks"])),
+            Column("QP mean\nus", lambda r: format_number(r["mean_qp_us"], ".0f")),
+            Column("QP p99\nus", lambda r: format_number(r["p99_qp_us"], ".0f")),
+        ]))
     console.print("[bold]metrics per UAV[/]")
     print_uav_tables(console, info["uavs_metrics"], groups)
+    if not timed:
+        console.print("wall time of the controller: not in this log (its controllers did not "
+                      "time themselves)")
     console.print(SOFTENED_NOTE)
     print_loss_notes(console, summary.flight)
     print_formation_note(console, summary.flight.scenario)

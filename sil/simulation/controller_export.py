@@ -72,7 +72,7 @@ def controller_fmu_of(case: str, uav: int, controller: str, tuning: str,
         description=(f"UAV {uav} of {n}: the {controller.upper()} formation controller "
                      f"(TS with eq. 8 consensus, and RS) of case {case}, tuning {tuning}; "
                      f"formation-sil; constants computed with math kernels {math_profile()}"),
-        core=core_sources(), cflags=CFLAGS,
+        core=core_sources(), cflags=CFLAGS, soft_states=tuple(law.mpc.soft_state_names),
     )
 
 

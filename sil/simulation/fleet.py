@@ -13,15 +13,16 @@ from controller.registry import ControllerKind, controller_named
 from controller.tunings import Tuning
 from fmu.plant import PlantError, QuadrotorPlant
 from interfaces.types import AttitudeTarget
-from sil.experiment.scenario import Scenario
+from sil.experiment.scenario import Scenario, ScenarioLimits
 from sil.experiment.uncertainty.wind_force import wind_acceleration
 from sil.simulation.ground import FLOWN_HEIGHT_M, Ground, Touchdown
 from sil.simulation.loads import ExternalLoads
 
-__all__ = ["CONTROL_INPUTS", "DISTURBANCE_INPUTS", "Fleet"]
+__all__ = ["BOUNDED_STATES", "CONTROL_INPUTS", "DISTURBANCE_INPUTS", "Fleet", "measure_bounds",
+           "state_bounds"]
 
 #: The states whose bounds a flight's summary checks: vx, vy, vz, phi_dot, theta_dot.
-_BOUNDED_STATES = np.array([3, 4, 5, 9, 10])
+BOUNDED_STATES = np.array([3, 4, 5, 9, 10])
 #: Where each bound's components start among them: the speed (vx, vy, vz), the roll/pitch rate.
 _BOUND_GROUPS = np.array([0, 3])
 CONTROL_INPUTS = ("thrust", "torque_roll", "torque_pitch", "torque_yaw")
@@ -99,13 +100,10 @@ class Fleet:
         #: bound [s], the integral of its excess [m], the same for the roll/pitch rate bound
         #: [s, rad] (per vehicle, the :data:`FlightResult.bound_excess` of the period).
         self.bound_excess = np.zeros((n, 4))
-        limits = scenario.limits
-        self._bounds = np.array([limits.velocity_max_m_s, limits.roll_pitch_rate_max_rad_s])
-        #: Each bounded state's bound (its group's).
-        self._state_bounds = np.repeat(self._bounds, np.diff([*_BOUND_GROUPS,
-                                                             len(_BOUNDED_STATES)]))
+        #: The speed and rate bounds, and each bounded state's bound (its group's).
+        self._bounds, self._state_bounds = state_bounds(scenario.limits)
         #: The period's samples of ``|vx|..|theta_dot|``, one per attitude-loop step.
-        self._samples = np.zeros((tuning.attitude_steps_per_tick, n, len(_BOUNDED_STATES)))
+        self._samples = np.zeros((tuning.attitude_steps_per_tick, n, len(BOUNDED_STATES)))
         #: The period's inputs, one row per attitude-loop step (their peaks: :meth:`fly`).
         self._period_inputs = np.zeros((tuning.attitude_steps_per_tick, n, 4))
 
@@ -227,20 +225,49 @@ class Fleet:
                     continue
                 plant.read_outputs(states[i])
             self._period_inputs[j] = self._inputs
-            self.states.take(_BOUNDED_STATES, axis=1, out=self._samples[j])
+            self.states.take(BOUNDED_STATES, axis=1, out=self._samples[j])
         np.abs(self._samples, out=self._samples)
         self._measure_bounds(dt)
         self.wind_m_s /= steps
         return np.abs(self._period_inputs, out=self._period_inputs).max(axis=0)
 
     def _measure_bounds(self, dt: float) -> None:
-        """The period's :attr:`state_peaks` and :attr:`bound_excess` from its samples (each
-        counted with its worst component against its bound)."""
-        self._samples.max(axis=0, out=self.state_peaks)
-        self.bound_excess[:] = 0.0
-        if (self.state_peaks <= self._state_bounds).all():
-            return  # no sample above a bound: the usual period, and the cheap one
-        excess = np.maximum.reduceat(self._samples, _BOUND_GROUPS, axis=2) - self._bounds
-        np.maximum(excess, 0.0, out=excess)
-        self.bound_excess[:, 0::2] = (excess > 0.0).sum(axis=0) * dt
-        self.bound_excess[:, 1::2] = excess.sum(axis=0) * dt
+        """The period's :attr:`state_peaks` and :attr:`bound_excess` from its samples."""
+        measure_bounds(self._samples, self._bounds, self._state_bounds, dt, self.state_peaks,
+                       self.bound_excess)
+
+
+def state_bounds(limits: ScenarioLimits) -> tuple[np.ndarray, np.ndarray]:
+    """The speed and roll/pitch-rate bounds of ``limits`` (a scenario's), and each of the
+    :data:`BOUNDED_STATES`' bound (its group's)."""
+    bounds = np.array([limits.velocity_max_m_s, limits.roll_pitch_rate_max_rad_s])
+    return bounds, np.repeat(bounds, np.diff([*_BOUND_GROUPS, len(BOUNDED_STATES)]))
+
+
+def measure_bounds(samples: np.ndarray, bounds: np.ndarray, per_state: np.ndarray, dt: float,
+                   peaks: np.ndarray, excess_out: np.ndarray) -> None:
+    """A TS period's state peaks and bound excess, from its attitude-loop samples.
+
+    Parameters
+    ----------
+    samples : ndarray of shape (steps, n, 5)
+        ``|vx|, |vy|, |vz|, |phi_dot|, |theta_dot|`` after each attitude-loop step.
+    bounds, per_state : ndarray
+        :func:`state_bounds`.
+    dt : float
+        ``T_R`` [s].
+    peaks : ndarray of shape (n, 5)
+        Receives the peak of each sample column.
+    excess_out : ndarray of shape (n, 4)
+        Receives, each sample counted with its worst component against its bound: the time
+        above the speed bound [s] (samples above times ``dt``), the integral of its excess
+        [m], the same for the roll/pitch rate bound [s, rad].
+    """
+    samples.max(axis=0, out=peaks)
+    excess_out[:] = 0.0
+    if (peaks <= per_state).all():
+        return  # no sample above a bound: the usual period, and the cheap one
+    excess = np.maximum.reduceat(samples, _BOUND_GROUPS, axis=2) - bounds
+    np.maximum(excess, 0.0, out=excess)
+    excess_out[:, 0::2] = (excess > 0.0).sum(axis=0) * dt
+    excess_out[:, 1::2] = excess.sum(axis=0) * dt

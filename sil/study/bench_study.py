@@ -42,19 +42,23 @@ UNCERTAINTY: dict[str, Any] = {
 }
 
 
-def bench_study(samples: int, duration_s: float | None) -> Any:
-    """The benchmark's study: Case 2, 3 UAVs, IMPC, :data:`UNCERTAINTY`, seed 1."""
+def bench_study(samples: int, duration_s: float | None,
+                uncertainty: dict[str, Any] | None = None) -> Any:
+    """The benchmark's study: Case 2, 3 UAVs, IMPC, seed 1, ``uncertainty`` (default:
+    :data:`UNCERTAINTY`; ``{}``: none)."""
     from sil.study.robustness_spec import study_from_options
 
     return study_from_options("2", ("impc",), samples, 1, 3, duration_s, "default",
-                              UNCERTAINTY, [])
+                              UNCERTAINTY if uncertainty is None else uncertainty, [])
 
 
-def one_flight(duration_s: float | None) -> dict[str, float]:
-    """Sample 1 of the study flown in this process (after sample 0, to warm up)."""
+def one_flight(duration_s: float | None,
+               uncertainty: dict[str, Any] | None = None) -> dict[str, float]:
+    """Sample 1 of the study (of ``uncertainty``, :func:`bench_study`) flown in this process
+    (after sample 0, to warm up)."""
     from sil.study.sample_flight import fly_sample
 
-    study = bench_study(2, duration_s)
+    study = bench_study(2, duration_s, uncertainty)
     fly_sample(study, 0, "impc")
     started = time.perf_counter()
     row = fly_sample(study, 1, "impc")
@@ -100,6 +104,7 @@ def run(samples: int = 200, duration_s: float | None = None,
 
     ensure_fmu()
     flight = one_flight(duration_s)
+    calm = one_flight(duration_s, {})
     one = engine_run(samples, duration_s, 1)
     two = engine_run(scaling_samples or max(4, samples // 5), duration_s, 2)
     scaling = two["rate"] / one["rate"]
@@ -115,8 +120,8 @@ def run(samples: int = 200, duration_s: float | None = None,
         f"worker memory flat: slope <= {TARGET_RSS_SLOPE_MIB_PER_100:g} MiB per 100 flights":
             slope <= TARGET_RSS_SLOPE_MIB_PER_100,
     }
-    return {"flight": flight, "one": one, "two": two, "scaling": scaling, "overhead": overhead,
-            "rss": rss, "slope": slope, "checks": checks}
+    return {"flight": flight, "calm": calm, "one": one, "two": two, "scaling": scaling,
+            "overhead": overhead, "rss": rss, "slope": slope, "checks": checks}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -145,6 +150,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"  {ok[names[0]]} one flight, one process, metrics only: {flight['wall_s']:.3f} s "
           f"wall, {flight['realtime_factor']:.1f}x real time (target >= "
           f"{TARGET_REALTIME_FACTOR:g}x)")
+    calm = figures["calm"]
+    print(f"       the same flight without uncertainty: {calm['wall_s']:.3f} s wall, "
+          f"{calm['realtime_factor']:.1f}x real time (for scale: no target)")
     print(f"  {ok[names[1]]} throughput: 1 worker {one['rate']:.2f} flights/s "
           f"({one['flights']} flights), 2 workers {two['rate']:.2f} flights/s "
           f"({two['flights']} flights): {figures['scaling']:.2f}x (target >= "

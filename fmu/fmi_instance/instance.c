@@ -1,6 +1,6 @@
 /*
- * The formation-controller FMU's instance (instance.h): variables, state machine, the step of
- * the decided schedule (docs/fmi.md, "The controller FMU") and the FMU state.
+ * The shared FMU instance (instance.h): variables, state machine, the fixed communication step
+ * of the model (model_hooks.h), the FMU state and the log messages.
  */
 #include "instance.h"
 
@@ -10,8 +10,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "c_controller_core.h"
-#include "controller_variables.h"
+#include "model_hooks.h"
 
 #define CI_LOG_EVENTS "logEvents"
 #define CI_LOG_WARNING "logStatusWarning"
@@ -20,6 +19,8 @@
 /* The relative tolerance of a step size against T_R and of a communication point against the
  * FMU's time. */
 #define REL_TOL 1e-9
+/* The most communication steps a period T_R may be divided into. */
+#define CI_MAX_SUBSTEPS 1000
 #define SNAPSHOT_MAGIC 0x43544631u /* "CTF1" */
 
 typedef enum {
@@ -37,8 +38,9 @@ typedef struct {
     int reserved;
     double start_time;
     long long steps; /* communication steps done */
+    long long substeps; /* communication steps per period T_R, fixed by the first (0: none yet) */
     double v[CI_NVR];
-    ctl_t ctl;       /* ctl.config points at this library's constants: restored as it was */
+    CiModelState model; /* its pointers into this library's constants: relinked on a restore */
 } Snapshot;
 
 struct CiInstance {
@@ -63,14 +65,7 @@ static void vlog(const CiHost *host, CiStatus status, const char *category, cons
     host->emit(host, status, category, message);
 }
 
-#if defined(__GNUC__)
-#define CI_PRINTF(a, b) __attribute__((format(printf, a, b)))
-#else
-#define CI_PRINTF(a, b)
-#endif
-
-static void say(const CiHost *host, CiStatus status, const char *fmt, ...) CI_PRINTF(3, 4);
-static void say(const CiHost *host, CiStatus status, const char *fmt, ...) {
+void ci_say(const CiHost *host, CiStatus status, const char *fmt, ...) {
     va_list args;
     const char *category = status == CI_OK        ? CI_LOG_EVENTS
                            : status == CI_WARNING ? CI_LOG_WARNING
@@ -80,23 +75,11 @@ static void say(const CiHost *host, CiStatus status, const char *fmt, ...) {
     va_end(args);
 }
 
-#define ERR(c, ...) (say(&(c)->host, CI_ERROR, __VA_ARGS__), CI_ERROR)
+#define ERR(c, ...) (ci_say(&(c)->host, CI_ERROR, __VA_ARGS__), CI_ERROR)
 
 /* ------------------------------------------------------------------------- */
 /* Life cycle                                                                 */
 /* ------------------------------------------------------------------------- */
-
-/* The outputs of a controller that has not ticked: its (hover) target, no torque, u_c 0. */
-static void publish_reset(Snapshot *s) {
-    for (unsigned i = 0; i < 7; ++i) s->v[CI_VR_TARGET0 + i] = s->ctl.target[i];
-    s->v[CI_VR_U0] = s->ctl.target[6];
-    for (unsigned i = 0; i < 3; ++i) {
-        s->v[CI_VR_U0 + 1 + i] = s->ctl.torques[i];
-        s->v[CI_VR_UC0 + i] = 0.0;
-    }
-    s->v[CI_VR_TS_STATUS] = 0.0;
-    s->v[CI_VR_RS_STATUS] = 0.0;
-}
 
 static void start(Snapshot *s) {
     memset(s, 0, sizeof(*s));
@@ -104,25 +87,20 @@ static void start(Snapshot *s) {
     s->size = (unsigned int)sizeof(Snapshot);
     s->mode = MODE_INSTANTIATED;
     memcpy(s->v, kCiStart, sizeof(s->v));
-    ctl_reset(&s->ctl);
-    publish_reset(s);
+    ci_model_reset(&s->model, s->v);
 }
 
 CiInstance *ci_instantiate(const CiHost *host, const char *function, const char *token) {
     CiInstance *c;
     if (token == NULL || strcmp(token, CI_GUID) != 0) {
-        say(host, CI_ERROR, "%s: the token %s is not this FMU's %s.", function,
-            token == NULL ? "(none)" : token, CI_GUID);
+        ci_say(host, CI_ERROR, "%s: the token %s is not this FMU's %s.", function,
+               token == NULL ? "(none)" : token, CI_GUID);
         return NULL;
     }
-    if (ctl_neighbour_count != CI_N_NEIGHBOURS) {
-        say(host, CI_ERROR, "%s: the controller has %d neighbours, its variables %d.", function,
-            ctl_neighbour_count, CI_N_NEIGHBOURS);
-        return NULL;
-    }
+    if (ci_model_check(host, function) != CI_OK) return NULL;
     c = (CiInstance *)calloc(1, sizeof(CiInstance));
     if (c == NULL) {
-        say(host, CI_ERROR, "%s: out of memory.", function);
+        ci_say(host, CI_ERROR, "%s: out of memory.", function);
         return NULL;
     }
     c->host = *host;
@@ -171,7 +149,8 @@ CiStatus ci_terminate(CiInstance *c, const char *function) {
 void ci_reset(CiInstance *c) { start(&c->s); }
 
 double ci_time(const CiInstance *c) {
-    return c->s.start_time + (double)c->s.steps * ctl_rs_period_s;
+    const long long k = c->s.substeps > 0 ? c->s.substeps : 1;
+    return c->s.start_time + (double)c->s.steps * (ci_model_period() / (double)k);
 }
 
 /* ------------------------------------------------------------------------- */
@@ -204,7 +183,7 @@ CiStatus ci_set(CiInstance *c, const char *function, CiKind kind, const unsigned
     if (nvr > 0 && (vr == NULL || value == NULL)) return ERR(c, "%s: NULL array.", function);
     for (size_t i = 0; i < nvr; ++i) {
         if (check_vr(c, function, kind, vr[i]) != CI_OK) return CI_ERROR;
-        if (vr[i] >= CI_VR_TARGET0)
+        if (kCiOutput[vr[i]])
             return ERR(c, "%s: %s is an output, not settable.", function, kCiNames[vr[i]]);
     }
     for (size_t i = 0; i < nvr; ++i) c->s.v[vr[i]] = value[i];
@@ -215,58 +194,38 @@ CiStatus ci_set(CiInstance *c, const char *function, CiKind kind, const unsigned
 /* The step                                                                   */
 /* ------------------------------------------------------------------------- */
 
-/* The TS tick on the inputs: the target, u_c and the TS status; CI_WARNING on a bad input. */
-static CiStatus ts_tick(CiInstance *c, double t) {
-    Snapshot *s = &c->s;
-    double target[CTL_TARGET_SIZE], diagnostics[CTL_TS_DIAGNOSTICS_HEAD + CTL_MAX_SLACKS];
-    int present[CTL_MAX_NEIGHBOURS] = {0};
-    const int k = CI_N_NEIGHBOURS;
-    int status;
-    for (int j = 0; j < k; ++j) present[j] = s->v[CI_VR_PRESENT0 + (unsigned)j] != 0.0;
-    status = ctl_ts_tick(&s->ctl, &s->v[CI_VR_STATE0], &s->v[CI_VR_REFERENCE0],
-                         &s->v[CI_VR_NEIGHBOUR0], present, target, diagnostics);
-    s->v[CI_VR_TS_STATUS] = (double)status;
-    if (status == CTL_BAD_INPUT) {
-        say(&c->host, CI_WARNING,
-            "TS tick at t = %.6f s: an input is not finite (the own state, a present "
-            "neighbour's position or velocity, or the reference): the last target is held.", t);
-        return CI_WARNING;
-    }
-    for (unsigned i = 0; i < 7; ++i) s->v[CI_VR_TARGET0 + i] = target[i];
-    for (unsigned i = 0; i < 3; ++i) s->v[CI_VR_UC0 + i] = diagnostics[CTL_DIAG_CONSENSUS + i];
-    return CI_OK;
-}
-
-/* The RS step on the own state and the latest target: U1..U4 and the RS status. */
-static CiStatus rs_step(CiInstance *c, double t) {
-    Snapshot *s = &c->s;
-    double torques[3];
-    const int status = ctl_rs_step(&s->ctl, &s->v[CI_VR_STATE0], s->ctl.target, torques);
-    s->v[CI_VR_RS_STATUS] = (double)status;
-    s->v[CI_VR_U0] = s->ctl.target[6];
-    if (status == CTL_BAD_INPUT) {
-        say(&c->host, CI_WARNING,
-            "RS step at t = %.6f s: the own state is not finite: the last torques are held.", t);
-        return CI_WARNING;
-    }
-    for (unsigned i = 0; i < 3; ++i) s->v[CI_VR_U0 + 1 + i] = torques[i];
-    return CI_OK;
+/* The communication steps per period that a step of h makes: k with h = T_R / k
+ * (1..CI_MAX_SUBSTEPS), or 0 when h is none of them. */
+static long long substeps_of(double h, double period) {
+    const double ratio = period / h;
+    long long k;
+    if (!(ratio >= 0.5 && ratio < (double)CI_MAX_SUBSTEPS + 0.5)) return 0;
+    k = (long long)floor(ratio + 0.5);
+    return fabs(h * (double)k - period) <= REL_TOL * period ? k : 0;
 }
 
 CiStatus ci_do_step(CiInstance *c, const char *function, double t, double h) {
-    const double now = ci_time(c);
-    CiStatus status = CI_OK;
+    const double now = ci_time(c), period = ci_model_period();
+    long long k = c->s.substeps;
+    CiStatus status;
     if (in_mode(c, function, MODE_STEP_COMPLETE, "after initialization") != CI_OK)
         return CI_ERROR;
-    if (!(fabs(h - ctl_rs_period_s) <= REL_TOL * ctl_rs_period_s))
-        return ERR(c, "%s: a communication step of %.17g s; this controller steps at its "
-                   "attitude-loop period T_R = %.17g s only.", function, h, ctl_rs_period_s);
-    if (!(fabs(t - now) <= REL_TOL * ctl_rs_period_s * (1.0 + (double)c->s.steps)))
+    if (k == 0 && (k = substeps_of(h, period)) == 0)
+        return ERR(c, "%s: a communication step of %.17g s; this FMU steps at its period "
+                   "T_R = %.17g s or a whole fraction of it (T_R / k, k = 1..%d) only.",
+                   function, h, period, CI_MAX_SUBSTEPS);
+    if (!(fabs(h - period / (double)k) <= REL_TOL * period))
+        return ERR(c, "%s: a communication step of %.17g s; this FMU was stepped at T_R / %lld "
+                   "= %.17g s, the one step size it takes.", function, h, k, period / (double)k);
+    if (!(fabs(t - now) <= REL_TOL * period * (1.0 + (double)c->s.steps)))
         return ERR(c, "%s: the communication point %.17g s is not the FMU's time %.17g s.",
                    function, t, now);
-    if (c->s.steps % CI_STEPS_PER_TICK == 0) status = ts_tick(c, t);
-    if (rs_step(c, t) != CI_OK) status = CI_WARNING;
-    c->s.steps += 1;
+    status = ci_model_step(&c->s.model, c->s.v, c->s.steps / k, (int)(c->s.steps % k), (int)k,
+                           t, &c->host, function);
+    if (status == CI_OK || status == CI_WARNING) {
+        c->s.steps += 1;
+        c->s.substeps = k;
+    }
     return status;
 }
 
@@ -279,11 +238,11 @@ static int snapshot_is_valid(const Snapshot *s) {
            s->mode >= MODE_INSTANTIATED && s->mode <= MODE_TERMINATED;
 }
 
-/* `from` into c, keeping the pointer to this library's constants. */
+/* `from` into c, keeping the model's pointers into this library's constants. */
 static void restore(CiInstance *c, const Snapshot *from) {
-    const ctl_config_t *config = c->s.ctl.config;
+    const CiModelState live = c->s.model;
     c->s = *from;
-    c->s.ctl.config = config;
+    ci_model_relink(&c->s.model, &live);
 }
 
 CiStatus ci_get_state(CiInstance *c, const char *function, void **state) {
@@ -333,7 +292,7 @@ CiStatus ci_deserialize(CiInstance *c, const char *function, const void *buffer,
         return ERR(c, "%s: %zu bytes are not a state of this FMU.", function, size);
     memcpy(&copy, buffer, sizeof(Snapshot));
     if (!snapshot_is_valid(&copy)) return ERR(c, "%s: not a state of this FMU.", function);
-    copy.ctl.config = c->s.ctl.config;
+    ci_model_relink(&copy.model, &c->s.model);
     if (*state == NULL) *state = malloc(sizeof(Snapshot));
     if (*state == NULL) return ERR(c, "%s: out of memory.", function);
     memcpy(*state, &copy, sizeof(Snapshot));

@@ -1,6 +1,7 @@
 /*
- * FMI 2.0 Co-Simulation layer of the formation-controller FMU: the fmi2 functions over the
- * version-free instance (instance.c).  fmi3Functions.c is the FMI 3.0 layer over the same one.
+ * FMI 2.0 Co-Simulation layer of the FMUs on the shared instance (the formation controller,
+ * the scenario): the fmi2 functions over the version-free instance (instance.c).
+ * fmi3Functions.c is the FMI 3.0 layer over the same one.
  */
 #include <string.h>
 

@@ -1,6 +1,7 @@
 /*
- * FMI 3.0 Co-Simulation layer of the formation-controller FMU: the fmi3 functions over the
- * version-free instance (instance.c).  fmi2Functions.c is the FMI 2.0 layer over the same one.
+ * FMI 3.0 Co-Simulation layer of the FMUs on the shared instance (the formation controller,
+ * the scenario): the fmi3 functions over the version-free instance (instance.c).
+ * fmi2Functions.c is the FMI 2.0 layer over the same one.
  */
 #include <string.h>
 
@@ -503,7 +504,8 @@ fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance,
     return not_supported(instance, "fmi3GetOutputDerivatives", "maxOutputDerivativeOrder=0");
 }
 
-/* One communication step of T_R (docs/fmi.md): never an event, an early return or the end. */
+/* One communication step of T_R (docs/fmi.md): never an event or an early return (a step past
+ * the end of a model that has one is refused with an error, not a terminateSimulation). */
 fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint,
                       fmi3Float64 communicationStepSize,
                       fmi3Boolean noSetFMUStatePriorToCurrentPoint,
