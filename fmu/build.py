@@ -2,9 +2,12 @@
 
 One model (``model.c``) and one version-neutral instance (``instance.c``) under two API layers,
 ``fmi2Functions.c`` and ``fmi3Functions.c``, as modelica/Reference-FMUs builds each model for
-both versions. The FMU is compiled directly with the machine's C compiler (``$CC`` or ``cc``),
-zipped together with its sources and cached under a directory keyed by a hash of the sources
-of its version, so that each version is built only once per source revision.
+both versions; what the layers share with those of the FMUs on the shared instance (the state
+machine's modes, the FMI functions none of them provides) is in the headers of
+``fmu/fmi_common`` (:data:`COMMON_HEADERS`), shipped with the other sources. The FMU is
+compiled directly with the machine's C compiler (``$CC`` or ``cc``), zipped together with its
+sources and cached under a directory keyed by a hash of the sources of its version, so that
+each version is built only once per source revision.
 
 The ModelVariables of the FMI 2.0 ``modelDescription.xml`` are the one table of the FMU's
 variables: the C header ``variables.h`` that ``instance.c`` includes (GUID, value references,
@@ -33,6 +36,7 @@ import fmpy
 from fmu.fmi3_description import TIME_NAME, fmi3_model_description
 
 __all__ = [
+    "COMMON_HEADERS",
     "FMI_VERSIONS",
     "MODEL_IDENTIFIER",
     "VARIABLES_HEADER",
@@ -45,6 +49,7 @@ __all__ = [
     "cached_fmu_path",
     "compile_library",
     "ensure_fmu",
+    "fmi_common_dir",
     "fmi_headers_dir",
     "fmu_sources_dir",
     "source_hash",
@@ -62,6 +67,13 @@ SHARED_SOURCES: tuple[str, ...] = ("model.c", "instance.c")
 API_SOURCES: dict[int, str] = {2: "fmi2Functions.c", 3: "fmi3Functions.c"}
 #: Project headers shipped with the sources.
 C_HEADERS: tuple[str, ...] = ("model.h", "instance.h")
+#: Each version's headers of ``fmu/fmi_common``, which the plant's layers and instance share
+#: with the FMUs on the shared instance (``fmu/fmi_instance``): the state machine's modes, and
+#: the version's FMI functions that none of them provides.
+COMMON_HEADERS: dict[int, tuple[str, ...]] = {
+    2: ("fmi_modes.h", "fmi2_unsupported.h"),
+    3: ("fmi_modes.h", "fmi3_unsupported.h"),
+}
 #: The header generated from modelDescription.xml (shipped with the sources, never checked in).
 VARIABLES_HEADER = "variables.h"
 #: Each version's standard headers, taken from FMPy's ``c-code`` directory.
@@ -108,6 +120,17 @@ def fmu_sources_dir() -> Path:
         The ``fmu/quadrotor`` directory of this package.
     """
     return Path(__file__).resolve().parent / "quadrotor"
+
+
+def fmi_common_dir() -> Path:
+    """Return the directory of the headers the plant shares with the FMUs on the shared instance.
+
+    Returns
+    -------
+    Path
+        The ``fmu/fmi_common`` directory of this package (:data:`COMMON_HEADERS`).
+    """
+    return Path(__file__).resolve().parent / "fmi_common"
 
 
 def fmi_headers_dir() -> Path:
@@ -196,8 +219,10 @@ def build_description(fmi_version: int = 2) -> str:
 def _input_files(fmi_version: int) -> list[tuple[str, Path]]:
     """(archive-relative name, path) of every file of the checkout that goes into the build."""
     src = fmu_sources_dir()
+    common = fmi_common_dir()
     hdr = fmi_headers_dir()
     files = [(f"sources/{name}", src / name) for name in (*c_sources(fmi_version), *C_HEADERS)]
+    files += [(f"sources/{name}", common / name) for name in COMMON_HEADERS[fmi_version]]
     files += [(f"sources/{name}", hdr / name) for name in FMI_HEADERS[fmi_version]]
     return files
 
@@ -508,10 +533,11 @@ def build_fmu(force: bool = False, cache_dir: Path | None = None, fmi_version: i
     """Build the Quadrotor FMU of one FMI version (or return the cached one).
 
     The FMU is a source-code FMU that also carries the compiled binary for the current
-    platform: ``modelDescription.xml``, ``sources/`` (C files, headers, the generated
-    ``variables.h`` and ``buildDescription.xml``) and the library under ``binaries/``
-    (:func:`binary_path`). It is built in a temporary directory and moved into place
-    atomically, so that concurrent processes never observe a partially written FMU.
+    platform: ``modelDescription.xml``, ``sources/`` (C files, headers, those of
+    ``fmu/fmi_common`` too, the generated ``variables.h`` and ``buildDescription.xml``) and
+    the library under ``binaries/`` (:func:`binary_path`). It is built in a temporary
+    directory and moved into place atomically, so that concurrent processes never observe a
+    partially written FMU.
 
     Parameters
     ----------

@@ -26,11 +26,13 @@ from pathlib import Path
 
 from fmu.build import (
     API_SOURCES,
+    COMMON_HEADERS,
     FMI_HEADERS,
     VARIABLES_HEADER,
     FmuBuildError,
     binary_path,
     compile_library,
+    fmi_common_dir,
     fmi_headers_dir,
     write_fmu_archive,
 )
@@ -132,7 +134,7 @@ def instance_sources_dir() -> Path:
 
 def instance_guid(digest: hashlib._Hash) -> str:
     """A GUID of a model's ``digest`` (its generated C, variables, flags) and of the shared
-    instance's files: the same export gives the same GUID.
+    instance's files (``fmu/fmi_common``'s headers too): the same export gives the same GUID.
 
     Parameters
     ----------
@@ -144,9 +146,11 @@ def instance_guid(digest: hashlib._Hash) -> str:
     str
         ``{xxxxxxxx-...}``.
     """
-    own = instance_sources_dir()
+    own, common = instance_sources_dir(), fmi_common_dir()
     for name in (*INSTANCE_FILES, *API_SOURCES.values()):
         digest.update(name.encode() + b"\0" + (own / name).read_bytes())
+    for name in sorted({name for names in COMMON_HEADERS.values() for name in names}):
+        digest.update(name.encode() + b"\0" + (common / name).read_bytes())
     return "{" + str(uuid.UUID(bytes=digest.digest()[:16], version=4)) + "}"
 
 
@@ -332,7 +336,8 @@ def build_instance_fmu(fmu: InstanceFmu, out: Path, fmi_version: int = 2) -> Pat
 
     The archive holds ``modelDescription.xml``, the library under ``binaries/``
     (:func:`fmu.build.binary_path`) and ``sources/`` (``variables.h``, the model's files, the
-    instance, the version's layer, the FMI headers and ``buildDescription.xml``): no Python is
+    instance, the version's layer, its headers of ``fmu/fmi_common``, the FMI headers and
+    ``buildDescription.xml``): no Python is
     needed to import it, or to rebuild it.
 
     Parameters
@@ -361,6 +366,8 @@ def build_instance_fmu(fmu: InstanceFmu, out: Path, fmi_version: int = 2) -> Pat
     own = instance_sources_dir()
     for name in (*INSTANCE_FILES, API_SOURCES[fmi_version]):
         files[f"sources/{name}"] = (own / name).read_bytes()
+    for name in COMMON_HEADERS[fmi_version]:
+        files[f"sources/{name}"] = (fmi_common_dir() / name).read_bytes()
     for name, data in fmu.sources.items():
         files[f"sources/{name}"] = data
     for name in FMI_HEADERS[fmi_version]:

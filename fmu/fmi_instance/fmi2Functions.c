@@ -1,11 +1,14 @@
 /*
  * FMI 2.0 Co-Simulation layer of the FMUs on the shared instance (the formation controller,
  * the scenario): the fmi2 functions over the version-free instance (instance.c).
- * fmi3Functions.c is the FMI 3.0 layer over the same one.
+ * fmi3Functions.c is the FMI 3.0 layer over the same one.  The functions these FMUs do not
+ * provide are the ones fmi2_unsupported.h writes for both FMI 2.0 layers (this one and the
+ * plant's, fmu/quadrotor), over this layer's hooks below.
  */
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "fmi2_unsupported.h"
 #include "instance.h"
 
 #define INSTANCE(c) ((CiInstance *)(c))
@@ -14,6 +17,16 @@
         if ((c) == NULL) return fmi2Error; \
     } while (0)
 #define MAX_VALUES 1024 /* Integer values converted per call */
+
+static fmi2Status not_supported(fmi2Component c, const char *function, const char *why) {
+    return (fmi2Status)ci_not_supported(INSTANCE(c), function, why);
+}
+
+static fmi2Status no_variables(fmi2Component c, const char *function, size_t nvr) {
+    return (fmi2Status)ci_no_variables(INSTANCE(c), function, nvr);
+}
+
+static fmi2Real last_successful_time(fmi2Component c) { return ci_time(INSTANCE(c)); }
 
 static void emit(const CiHost *host, CiStatus status, const char *category,
                  const char *message) {
@@ -128,20 +141,6 @@ fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t
     return (fmi2Status)ci_set(INSTANCE(c), "fmi2SetInteger", CI_INTEGER, vr, nvr, v);
 }
 
-#define NO_VARIABLES(function, type, constness)                                     \
-    fmi2Status function(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, \
-                        constness type value[]) {                                   \
-        (void)vr;                                                                   \
-        (void)value;                                                                \
-        return (fmi2Status)ci_no_variables(INSTANCE(c), #function, nvr);            \
-    }
-#define CI_MUTABLE
-
-NO_VARIABLES(fmi2GetBoolean, fmi2Boolean, CI_MUTABLE)
-NO_VARIABLES(fmi2GetString, fmi2String, CI_MUTABLE)
-NO_VARIABLES(fmi2SetBoolean, fmi2Boolean, const)
-NO_VARIABLES(fmi2SetString, fmi2String, const)
-
 /* ------------------------------------------------------------------------- */
 /* FMU state                                                                  */
 /* ------------------------------------------------------------------------- */
@@ -183,92 +182,9 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
                                       size, FMUstate);
 }
 
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
-                                        size_t nUnknown, const fmi2ValueReference vKnown_ref[],
-                                        size_t nKnown, const fmi2Real dvKnown[],
-                                        fmi2Real dvUnknown[]) {
-    (void)vUnknown_ref;
-    (void)nUnknown;
-    (void)vKnown_ref;
-    (void)nKnown;
-    (void)dvKnown;
-    (void)dvUnknown;
-    return (fmi2Status)ci_not_supported(INSTANCE(c), "fmi2GetDirectionalDerivative",
-                                        "providesDirectionalDerivative=false");
-}
-
-/* ------------------------------------------------------------------------- */
-/* Model Exchange (not supported)                                             */
-/* ------------------------------------------------------------------------- */
-
-#define ME_ONLY "Co-Simulation only FMU"
-
-fmi2Status fmi2EnterEventMode(fmi2Component c) {
-    return (fmi2Status)ci_not_supported(INSTANCE(c), "fmi2EnterEventMode", ME_ONLY);
-}
-
-fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *fmi2eventInfo) {
-    (void)fmi2eventInfo;
-    return (fmi2Status)ci_not_supported(INSTANCE(c), "fmi2NewDiscreteStates", ME_ONLY);
-}
-
-fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
-    return (fmi2Status)ci_not_supported(INSTANCE(c), "fmi2EnterContinuousTimeMode", ME_ONLY);
-}
-
-fmi2Status fmi2CompletedIntegratorStep(fmi2Component c,
-                                       fmi2Boolean noSetFMUStatePriorToCurrentPoint,
-                                       fmi2Boolean *enterEventMode,
-                                       fmi2Boolean *terminateSimulation) {
-    (void)noSetFMUStatePriorToCurrentPoint;
-    (void)enterEventMode;
-    (void)terminateSimulation;
-    return (fmi2Status)ci_not_supported(INSTANCE(c), "fmi2CompletedIntegratorStep", ME_ONLY);
-}
-
-fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
-    (void)time;
-    return (fmi2Status)ci_not_supported(INSTANCE(c), "fmi2SetTime", ME_ONLY);
-}
-
-#define ME_ARRAY(function, constness)                                              \
-    fmi2Status function(fmi2Component c, constness fmi2Real x[], size_t nx) {      \
-        (void)x;                                                                   \
-        (void)nx;                                                                  \
-        return (fmi2Status)ci_not_supported(INSTANCE(c), #function, ME_ONLY);      \
-    }
-
-ME_ARRAY(fmi2SetContinuousStates, const)
-ME_ARRAY(fmi2GetDerivatives, CI_MUTABLE)
-ME_ARRAY(fmi2GetEventIndicators, CI_MUTABLE)
-ME_ARRAY(fmi2GetContinuousStates, CI_MUTABLE)
-ME_ARRAY(fmi2GetNominalsOfContinuousStates, CI_MUTABLE)
-
 /* ------------------------------------------------------------------------- */
 /* Co-Simulation                                                              */
 /* ------------------------------------------------------------------------- */
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                       size_t nvr, const fmi2Integer order[],
-                                       const fmi2Real value[]) {
-    (void)vr;
-    (void)order;
-    (void)value;
-    if (c != NULL && nvr == 0) return fmi2OK;
-    return (fmi2Status)ci_not_supported(INSTANCE(c), "fmi2SetRealInputDerivatives",
-                                        "canInterpolateInputs=false");
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                        size_t nvr, const fmi2Integer order[],
-                                        fmi2Real value[]) {
-    (void)vr;
-    (void)order;
-    (void)value;
-    if (c != NULL && nvr == 0) return fmi2OK;
-    return (fmi2Status)ci_not_supported(INSTANCE(c), "fmi2GetRealOutputDerivatives",
-                                        "maxOutputDerivativeOrder=0");
-}
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize,
@@ -277,39 +193,4 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     CHECK(c);
     return (fmi2Status)ci_do_step(INSTANCE(c), "fmi2DoStep", currentCommunicationPoint,
                                   communicationStepSize);
-}
-
-fmi2Status fmi2CancelStep(fmi2Component c) {
-    return (fmi2Status)ci_not_supported(INSTANCE(c), "fmi2CancelStep",
-                                        "fmi2DoStep never returns fmi2Pending");
-}
-
-#define NO_STATUS(function, type)                                               \
-    fmi2Status function(fmi2Component c, const fmi2StatusKind s, type *value) { \
-        CHECK(c);                                                               \
-        (void)s;                                                                \
-        (void)value;                                                            \
-        return fmi2Discard;                                                     \
-    }
-
-NO_STATUS(fmi2GetStatus, fmi2Status)
-NO_STATUS(fmi2GetIntegerStatus, fmi2Integer)
-NO_STATUS(fmi2GetStringStatus, fmi2String)
-
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    CHECK(c);
-    if (s == fmi2LastSuccessfulTime && value != NULL) {
-        *value = ci_time(INSTANCE(c));
-        return fmi2OK;
-    }
-    return fmi2Discard;
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    CHECK(c);
-    if (s == fmi2Terminated && value != NULL) {
-        *value = fmi2False;
-        return fmi2OK;
-    }
-    return fmi2Discard;
 }

@@ -1,11 +1,14 @@
 /*
  * FMI 3.0 Co-Simulation layer of the FMUs on the shared instance (the formation controller,
  * the scenario): the fmi3 functions over the version-free instance (instance.c).
- * fmi2Functions.c is the FMI 2.0 layer over the same one.
+ * fmi2Functions.c is the FMI 2.0 layer over the same one.  The functions these FMUs do not
+ * provide are the ones fmi3_unsupported.h writes for both FMI 3.0 layers (this one and the
+ * plant's, fmu/quadrotor), over this layer's hooks below.
  */
 #include <string.h>
 
 #include "fmi3Functions.h"
+#include "fmi3_unsupported.h"
 #include "instance.h"
 
 #define INSTANCE(c) ((CiInstance *)(c))
@@ -14,13 +17,14 @@
         if ((c) == NULL) return fmi3Error; \
     } while (0)
 
-#define CS_ONLY "Co-Simulation only FMU"
-#define NO_EVENT_MODE "hasEventMode=false"
-#define NO_CLOCKS "this FMU has no clocks"
 #define MAX_VALUES 1024 /* Int32 values converted per call */
 
 static fmi3Status not_supported(fmi3Instance c, const char *function, const char *why) {
     return (fmi3Status)ci_not_supported(INSTANCE(c), function, why);
+}
+
+static fmi3Status no_variables(fmi3Instance c, const char *function, size_t nValueReferences) {
+    return (fmi3Status)ci_no_variables(INSTANCE(c), function, nValueReferences);
 }
 
 static void emit(const CiHost *host, CiStatus status, const char *category,
@@ -79,7 +83,8 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName,
     return ci_instantiate(&host, "fmi3InstantiateCoSimulation", instantiationToken);
 }
 
-/* The interfaces this FMU does not implement: said to the logger, and no instance. */
+/* The interfaces this FMU does not implement (fmi3_unsupported.h): said to the logger, and no
+ * instance. */
 static fmi3Instance refuse_interface(fmi3String instanceName, fmi3Boolean loggingOn,
                                      fmi3InstanceEnvironment instanceEnvironment,
                                      fmi3LogMessageCallback logMessage, const char *function) {
@@ -88,38 +93,6 @@ static fmi3Instance refuse_interface(fmi3String instanceName, fmi3Boolean loggin
     if (host.emit != NULL)
         emit(&host, CI_ERROR, "logStatusError", "this FMU supports Co-Simulation only.");
     return NULL;
-}
-
-fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName,
-                                          fmi3String instantiationToken,
-                                          fmi3String resourcePath, fmi3Boolean visible,
-                                          fmi3Boolean loggingOn,
-                                          fmi3InstanceEnvironment instanceEnvironment,
-                                          fmi3LogMessageCallback logMessage) {
-    (void)instantiationToken;
-    (void)resourcePath;
-    (void)visible;
-    return refuse_interface(instanceName, loggingOn, instanceEnvironment, logMessage,
-                            "fmi3InstantiateModelExchange");
-}
-
-fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName,
-                                               fmi3String instantiationToken,
-                                               fmi3String resourcePath, fmi3Boolean visible,
-                                               fmi3Boolean loggingOn,
-                                               fmi3InstanceEnvironment instanceEnvironment,
-                                               fmi3LogMessageCallback logMessage,
-                                               fmi3ClockUpdateCallback clockUpdate,
-                                               fmi3LockPreemptionCallback lockPreemption,
-                                               fmi3UnlockPreemptionCallback unlockPreemption) {
-    (void)instantiationToken;
-    (void)resourcePath;
-    (void)visible;
-    (void)clockUpdate;
-    (void)lockPreemption;
-    (void)unlockPreemption;
-    return refuse_interface(instanceName, loggingOn, instanceEnvironment, logMessage,
-                            "fmi3InstantiateScheduledExecution");
 }
 
 void fmi3FreeInstance(fmi3Instance instance) { ci_free_instance(INSTANCE(instance)); }
@@ -143,10 +116,6 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     CHECK_INSTANCE(instance);
     return (fmi3Status)ci_exit_initialization(INSTANCE(instance), "fmi3ExitInitializationMode");
-}
-
-fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
-    return not_supported(instance, "fmi3EnterEventMode", NO_EVENT_MODE);
 }
 
 fmi3Status fmi3Terminate(fmi3Instance instance) {
@@ -211,119 +180,6 @@ fmi3Status fmi3SetInt32(fmi3Instance instance, const fmi3ValueReference valueRef
                               nValueReferences, v);
 }
 
-/* The getters and setters of the types this FMU has no variables of. */
-#define NO_VARIABLES(function, type, constness)                                             \
-    fmi3Status function(fmi3Instance instance, const fmi3ValueReference valueReferences[],  \
-                        size_t nValueReferences, constness type values[], size_t nValues) { \
-        (void)valueReferences;                                                              \
-        (void)values;                                                                       \
-        (void)nValues;                                                                      \
-        return (fmi3Status)ci_no_variables(INSTANCE(instance), #function, nValueReferences); \
-    }
-#define CI_MUTABLE
-
-NO_VARIABLES(fmi3GetFloat32, fmi3Float32, CI_MUTABLE)
-NO_VARIABLES(fmi3GetInt8, fmi3Int8, CI_MUTABLE)
-NO_VARIABLES(fmi3GetUInt8, fmi3UInt8, CI_MUTABLE)
-NO_VARIABLES(fmi3GetInt16, fmi3Int16, CI_MUTABLE)
-NO_VARIABLES(fmi3GetUInt16, fmi3UInt16, CI_MUTABLE)
-NO_VARIABLES(fmi3GetUInt32, fmi3UInt32, CI_MUTABLE)
-NO_VARIABLES(fmi3GetInt64, fmi3Int64, CI_MUTABLE)
-NO_VARIABLES(fmi3GetUInt64, fmi3UInt64, CI_MUTABLE)
-NO_VARIABLES(fmi3GetBoolean, fmi3Boolean, CI_MUTABLE)
-NO_VARIABLES(fmi3GetString, fmi3String, CI_MUTABLE)
-NO_VARIABLES(fmi3SetFloat32, fmi3Float32, const)
-NO_VARIABLES(fmi3SetInt8, fmi3Int8, const)
-NO_VARIABLES(fmi3SetUInt8, fmi3UInt8, const)
-NO_VARIABLES(fmi3SetInt16, fmi3Int16, const)
-NO_VARIABLES(fmi3SetUInt16, fmi3UInt16, const)
-NO_VARIABLES(fmi3SetUInt32, fmi3UInt32, const)
-NO_VARIABLES(fmi3SetInt64, fmi3Int64, const)
-NO_VARIABLES(fmi3SetUInt64, fmi3UInt64, const)
-NO_VARIABLES(fmi3SetBoolean, fmi3Boolean, const)
-NO_VARIABLES(fmi3SetString, fmi3String, const)
-
-fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                         size_t nValueReferences, size_t valueSizes[], fmi3Binary values[],
-                         size_t nValues) {
-    (void)valueReferences;
-    (void)valueSizes;
-    (void)values;
-    (void)nValues;
-    return (fmi3Status)ci_no_variables(INSTANCE(instance), "fmi3GetBinary", nValueReferences);
-}
-
-fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[],
-                         size_t nValueReferences, const size_t valueSizes[],
-                         const fmi3Binary values[], size_t nValues) {
-    (void)valueReferences;
-    (void)valueSizes;
-    (void)values;
-    (void)nValues;
-    return (fmi3Status)ci_no_variables(INSTANCE(instance), "fmi3SetBinary", nValueReferences);
-}
-
-/* The clock getter and setter: no clocks. */
-#define NO_CLOCK(function, constness)                                                       \
-    fmi3Status function(fmi3Instance instance, const fmi3ValueReference valueReferences[],  \
-                        size_t nValueReferences, constness fmi3Clock values[]) {            \
-        (void)valueReferences;                                                              \
-        (void)values;                                                                       \
-        return (fmi3Status)ci_no_variables(INSTANCE(instance), #function, nValueReferences); \
-    }
-
-NO_CLOCK(fmi3GetClock, CI_MUTABLE)
-NO_CLOCK(fmi3SetClock, const)
-
-/* ------------------------------------------------------------------------- */
-/* Variable dependencies and partial derivatives (not provided)               */
-/* ------------------------------------------------------------------------- */
-
-fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance,
-                                               fmi3ValueReference valueReference,
-                                               size_t *nDependencies) {
-    (void)valueReference;
-    (void)nDependencies;
-    return not_supported(instance, "fmi3GetNumberOfVariableDependencies",
-                         "providesPerElementDependencies=false");
-}
-
-fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent,
-                                       size_t elementIndicesOfDependent[],
-                                       fmi3ValueReference independents[],
-                                       size_t elementIndicesOfIndependents[],
-                                       fmi3DependencyKind dependencyKinds[],
-                                       size_t nDependencies) {
-    (void)dependent;
-    (void)elementIndicesOfDependent;
-    (void)independents;
-    (void)elementIndicesOfIndependents;
-    (void)dependencyKinds;
-    (void)nDependencies;
-    return not_supported(instance, "fmi3GetVariableDependencies",
-                         "providesPerElementDependencies=false");
-}
-
-/* The directional and the adjoint derivative. */
-#define NO_DERIVATIVE(function, why)                                                        \
-    fmi3Status function(fmi3Instance instance, const fmi3ValueReference unknowns[],         \
-                        size_t nUnknowns, const fmi3ValueReference knowns[], size_t nKnowns, \
-                        const fmi3Float64 seed[], size_t nSeed, fmi3Float64 sensitivity[],  \
-                        size_t nSensitivity) {                                              \
-        (void)unknowns;                                                                     \
-        (void)nUnknowns;                                                                    \
-        (void)knowns;                                                                       \
-        (void)nKnowns;                                                                      \
-        (void)seed;                                                                         \
-        (void)nSeed;                                                                        \
-        (void)sensitivity;                                                                  \
-        (void)nSensitivity;                                                                 \
-        return not_supported(instance, #function, why);                                     \
-    }
-
-NO_DERIVATIVE(fmi3GetDirectionalDerivative, "providesDirectionalDerivatives=false")
-NO_DERIVATIVE(fmi3GetAdjointDerivative, "providesAdjointDerivatives=false")
-
 /* ------------------------------------------------------------------------- */
 /* FMU state                                                                  */
 /* ------------------------------------------------------------------------- */
@@ -367,142 +223,8 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte seriali
 }
 
 /* ------------------------------------------------------------------------- */
-/* Configuration mode, clocks and discrete states (not provided)              */
-/* ------------------------------------------------------------------------- */
-
-/* The functions that take the instance only. */
-#define UNSUPPORTED(function, why) \
-    fmi3Status function(fmi3Instance instance) { return not_supported(instance, #function, why); }
-
-UNSUPPORTED(fmi3EnterConfigurationMode, "this FMU has no structural parameters")
-UNSUPPORTED(fmi3ExitConfigurationMode, "this FMU has no structural parameters")
-UNSUPPORTED(fmi3EvaluateDiscreteStates, NO_EVENT_MODE)
-UNSUPPORTED(fmi3EnterContinuousTimeMode, CS_ONLY)
-UNSUPPORTED(fmi3EnterStepMode, NO_EVENT_MODE)
-
-/* The clock intervals and shifts, in decimal or as fractions. */
-#define NO_CLOCK_DECIMAL(function, constness)                                              \
-    fmi3Status function(fmi3Instance instance, const fmi3ValueReference valueReferences[], \
-                        size_t nValueReferences, constness fmi3Float64 values[]) {         \
-        (void)valueReferences;                                                             \
-        (void)nValueReferences;                                                            \
-        (void)values;                                                                      \
-        return not_supported(instance, #function, NO_CLOCKS);                              \
-    }
-#define NO_CLOCK_FRACTION(function, constness)                                             \
-    fmi3Status function(fmi3Instance instance, const fmi3ValueReference valueReferences[], \
-                        size_t nValueReferences, constness fmi3UInt64 counters[],          \
-                        constness fmi3UInt64 resolutions[]) {                              \
-        (void)valueReferences;                                                             \
-        (void)nValueReferences;                                                            \
-        (void)counters;                                                                    \
-        (void)resolutions;                                                                 \
-        return not_supported(instance, #function, NO_CLOCKS);                              \
-    }
-
-NO_CLOCK_DECIMAL(fmi3GetShiftDecimal, CI_MUTABLE)
-NO_CLOCK_DECIMAL(fmi3SetIntervalDecimal, const)
-NO_CLOCK_DECIMAL(fmi3SetShiftDecimal, const)
-NO_CLOCK_FRACTION(fmi3GetShiftFraction, CI_MUTABLE)
-NO_CLOCK_FRACTION(fmi3SetIntervalFraction, const)
-NO_CLOCK_FRACTION(fmi3SetShiftFraction, const)
-
-fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance,
-                                  const fmi3ValueReference valueReferences[],
-                                  size_t nValueReferences, fmi3Float64 intervals[],
-                                  fmi3IntervalQualifier qualifiers[]) {
-    (void)valueReferences;
-    (void)nValueReferences;
-    (void)intervals;
-    (void)qualifiers;
-    return not_supported(instance, "fmi3GetIntervalDecimal", NO_CLOCKS);
-}
-
-fmi3Status fmi3GetIntervalFraction(fmi3Instance instance,
-                                   const fmi3ValueReference valueReferences[],
-                                   size_t nValueReferences, fmi3UInt64 counters[],
-                                   fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[]) {
-    (void)valueReferences;
-    (void)nValueReferences;
-    (void)counters;
-    (void)resolutions;
-    (void)qualifiers;
-    return not_supported(instance, "fmi3GetIntervalFraction", NO_CLOCKS);
-}
-
-fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate,
-                                    fmi3Boolean *terminateSimulation,
-                                    fmi3Boolean *nominalsOfContinuousStatesChanged,
-                                    fmi3Boolean *valuesOfContinuousStatesChanged,
-                                    fmi3Boolean *nextEventTimeDefined,
-                                    fmi3Float64 *nextEventTime) {
-    (void)discreteStatesNeedUpdate;
-    (void)terminateSimulation;
-    (void)nominalsOfContinuousStatesChanged;
-    (void)valuesOfContinuousStatesChanged;
-    (void)nextEventTimeDefined;
-    (void)nextEventTime;
-    return not_supported(instance, "fmi3UpdateDiscreteStates", NO_EVENT_MODE);
-}
-
-/* ------------------------------------------------------------------------- */
-/* Model Exchange (not supported)                                             */
-/* ------------------------------------------------------------------------- */
-
-fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance,
-                                       fmi3Boolean noSetFMUStatePriorToCurrentPoint,
-                                       fmi3Boolean *enterEventMode,
-                                       fmi3Boolean *terminateSimulation) {
-    (void)noSetFMUStatePriorToCurrentPoint;
-    (void)enterEventMode;
-    (void)terminateSimulation;
-    return not_supported(instance, "fmi3CompletedIntegratorStep", CS_ONLY);
-}
-
-fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) {
-    (void)time;
-    return not_supported(instance, "fmi3SetTime", CS_ONLY);
-}
-
-/* The Model Exchange functions that take an array of Float64. */
-#define ME_ARRAY(function, constness)                                                  \
-    fmi3Status function(fmi3Instance instance, constness fmi3Float64 values[], size_t n) { \
-        (void)values;                                                                  \
-        (void)n;                                                                       \
-        return not_supported(instance, #function, CS_ONLY);                            \
-    }
-
-ME_ARRAY(fmi3SetContinuousStates, const)
-ME_ARRAY(fmi3GetContinuousStateDerivatives, CI_MUTABLE)
-ME_ARRAY(fmi3GetEventIndicators, CI_MUTABLE)
-ME_ARRAY(fmi3GetContinuousStates, CI_MUTABLE)
-ME_ARRAY(fmi3GetNominalsOfContinuousStates, CI_MUTABLE)
-
-/* The Model Exchange counts. */
-#define ME_COUNT(function)                                                \
-    fmi3Status function(fmi3Instance instance, size_t *count) {           \
-        (void)count;                                                      \
-        return not_supported(instance, #function, CS_ONLY);               \
-    }
-
-ME_COUNT(fmi3GetNumberOfEventIndicators)
-ME_COUNT(fmi3GetNumberOfContinuousStates)
-
-/* ------------------------------------------------------------------------- */
 /* Co-Simulation                                                              */
 /* ------------------------------------------------------------------------- */
-
-fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance,
-                                    const fmi3ValueReference valueReferences[],
-                                    size_t nValueReferences, const fmi3Int32 orders[],
-                                    fmi3Float64 values[], size_t nValues) {
-    (void)valueReferences;
-    (void)orders;
-    (void)values;
-    (void)nValues;
-    if (instance != NULL && nValueReferences == 0) return fmi3OK;
-    return not_supported(instance, "fmi3GetOutputDerivatives", "maxOutputDerivativeOrder=0");
-}
 
 /* One communication step of T_R (docs/fmi.md): never an event or an early return (a step past
  * the end of a model that has one is refused with an error, not a terminateSimulation). */
@@ -521,11 +243,4 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
                         communicationStepSize);
     if (lastSuccessfulTime != NULL) *lastSuccessfulTime = ci_time(INSTANCE(instance));
     return (fmi3Status)status;
-}
-
-fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference,
-                                      fmi3Float64 activationTime) {
-    (void)clockReference;
-    (void)activationTime;
-    return not_supported(instance, "fmi3ActivateModelPartition", CS_ONLY);
 }

@@ -10,6 +10,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "fmi_modes.h"
 #include "model_hooks.h"
 
 #define CI_LOG_EVENTS "logEvents"
@@ -22,13 +23,6 @@
 /* The most communication steps a period T_R may be divided into. */
 #define CI_MAX_SUBSTEPS 1000
 #define SNAPSHOT_MAGIC 0x43544631u /* "CTF1" */
-
-typedef enum {
-    MODE_INSTANTIATED = 1,
-    MODE_INITIALIZATION = 2,
-    MODE_STEP_COMPLETE = 3,
-    MODE_TERMINATED = 4
-} Mode;
 
 /* Everything that makes up the FMU state (also its serialized form, after a size check). */
 typedef struct {

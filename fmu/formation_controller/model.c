@@ -58,7 +58,9 @@ static CiStatus ts_tick(ctl_t *ctl, double v[CI_NVR], double t, const CiHost *ho
     for (unsigned i = 0; i < 7; ++i) v[CI_VR_TARGET0 + i] = target[i];
     for (unsigned i = 0; i < 3; ++i) v[CI_VR_UC0 + i] = diagnostics[CTL_DIAG_CONSENSUS + i];
     v[CI_VR_TS_ITERATIONS] = diagnostics[CTL_DIAG_ITERATIONS];
-    v[CI_VR_TS_ACTIVE] = diagnostics[CTL_DIAG_ACTIVE];
+    /* the active rows of the hard QP's optimum, as the library reports them: none when the
+     * tick was softened (the soft QP is another problem) */
+    v[CI_VR_TS_ACTIVE] = status == ST_SOFTENED ? 0.0 : diagnostics[CTL_DIAG_ACTIVE];
     v[CI_VR_TS_COST] = diagnostics[CTL_DIAG_COST];
     for (int i = 0; i < CI_N_TS_SLACKS; ++i)
         v[CI_VR_TS_SLACK0 + (unsigned)i] = diagnostics[CTL_TS_DIAGNOSTICS_HEAD + i];

@@ -1,11 +1,14 @@
 /*
  * FMI 2.0 Co-Simulation layer of the quadrotor plant: the fmi2 functions over the
  * version-neutral instance (instance.c), which runs the model (model.c).  fmi3Functions.c is
- * the FMI 3.0 layer over the same instance.
+ * the FMI 3.0 layer over the same instance.  The functions the plant does not provide are the
+ * ones fmi2_unsupported.h writes for both FMI 2.0 layers (this one and fmu/fmi_instance's), over
+ * this layer's hooks below.
  */
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "fmi2_unsupported.h"
 #include "instance.h"
 
 static void emit(const QrHost *host, QrStatus status, const char *category,
@@ -44,6 +47,12 @@ static const QrApi kApi = {
 static fmi2Status not_supported(fmi2Component c, const char *function, const char *why) {
     return (fmi2Status)qr_not_supported(INSTANCE(c), function, why);
 }
+
+static fmi2Status no_variables(fmi2Component c, const char *function, size_t nvr) {
+    return (fmi2Status)qr_no_variables(INSTANCE(c), function, nvr);
+}
+
+static fmi2Real last_successful_time(fmi2Component c) { return qr_time(INSTANCE(c)); }
 
 /* ------------------------------------------------------------------------- */
 /* Common functions                                                           */
@@ -137,22 +146,9 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     return (fmi2Status)qr_set(INSTANCE(c), vr, nvr, value);
 }
 
-/* The getters and setters of the types this FMU has no variables of. */
-#define NO_VARIABLES(function, type, constness)                                            \
-    fmi2Status function(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,        \
-                        constness type value[]) {                                          \
-        (void)vr;                                                                          \
-        (void)value;                                                                       \
-        return (fmi2Status)qr_no_variables(INSTANCE(c), #function, nvr);                   \
-    }
-#define QR_MUTABLE
-
-NO_VARIABLES(fmi2GetInteger, fmi2Integer, QR_MUTABLE)
-NO_VARIABLES(fmi2GetBoolean, fmi2Boolean, QR_MUTABLE)
-NO_VARIABLES(fmi2GetString, fmi2String, QR_MUTABLE)
-NO_VARIABLES(fmi2SetInteger, fmi2Integer, const)
-NO_VARIABLES(fmi2SetBoolean, fmi2Boolean, const)
-NO_VARIABLES(fmi2SetString, fmi2String, const)
+/* Integer, which the plant has no variables of (fmi2_unsupported.h has the other types). */
+FMI2_NO_VARIABLES(fmi2GetInteger, fmi2Integer, FMI2_MUTABLE)
+FMI2_NO_VARIABLES(fmi2SetInteger, fmi2Integer, const)
 
 /* ------------------------------------------------------------------------- */
 /* FMU state                                                                  */
@@ -191,90 +187,9 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedSta
     return (fmi2Status)qr_deserialize(INSTANCE(c), serializedState, size, FMUstate);
 }
 
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[],
-                                        size_t nUnknown, const fmi2ValueReference vKnown_ref[],
-                                        size_t nKnown, const fmi2Real dvKnown[],
-                                        fmi2Real dvUnknown[]) {
-    (void)vUnknown_ref;
-    (void)nUnknown;
-    (void)vKnown_ref;
-    (void)nKnown;
-    (void)dvKnown;
-    (void)dvUnknown;
-    return not_supported(c, "fmi2GetDirectionalDerivative", "providesDirectionalDerivative=false");
-}
-
-/* ------------------------------------------------------------------------- */
-/* Model Exchange (not supported)                                             */
-/* ------------------------------------------------------------------------- */
-
-#define ME_ONLY "Co-Simulation only FMU"
-
-fmi2Status fmi2EnterEventMode(fmi2Component c) {
-    return not_supported(c, "fmi2EnterEventMode", ME_ONLY);
-}
-
-fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *fmi2eventInfo) {
-    (void)fmi2eventInfo;
-    return not_supported(c, "fmi2NewDiscreteStates", ME_ONLY);
-}
-
-fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
-    return not_supported(c, "fmi2EnterContinuousTimeMode", ME_ONLY);
-}
-
-fmi2Status fmi2CompletedIntegratorStep(fmi2Component c,
-                                       fmi2Boolean noSetFMUStatePriorToCurrentPoint,
-                                       fmi2Boolean *enterEventMode,
-                                       fmi2Boolean *terminateSimulation) {
-    (void)noSetFMUStatePriorToCurrentPoint;
-    (void)enterEventMode;
-    (void)terminateSimulation;
-    return not_supported(c, "fmi2CompletedIntegratorStep", ME_ONLY);
-}
-
-fmi2Status fmi2SetTime(fmi2Component c, fmi2Real time) {
-    (void)time;
-    return not_supported(c, "fmi2SetTime", ME_ONLY);
-}
-
-/* The Model Exchange functions that take an array of reals. */
-#define ME_ARRAY(function, constness)                                   \
-    fmi2Status function(fmi2Component c, constness fmi2Real x[], size_t nx) { \
-        (void)x;                                                        \
-        (void)nx;                                                       \
-        return not_supported(c, #function, ME_ONLY);                    \
-    }
-
-ME_ARRAY(fmi2SetContinuousStates, const)
-ME_ARRAY(fmi2GetDerivatives, QR_MUTABLE)
-ME_ARRAY(fmi2GetEventIndicators, QR_MUTABLE)
-ME_ARRAY(fmi2GetContinuousStates, QR_MUTABLE)
-ME_ARRAY(fmi2GetNominalsOfContinuousStates, QR_MUTABLE)
-
 /* ------------------------------------------------------------------------- */
 /* Co-Simulation                                                              */
 /* ------------------------------------------------------------------------- */
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                       size_t nvr, const fmi2Integer order[],
-                                       const fmi2Real value[]) {
-    (void)vr;
-    (void)order;
-    (void)value;
-    if (c != NULL && nvr == 0) return fmi2OK;
-    return not_supported(c, "fmi2SetRealInputDerivatives", "canInterpolateInputs=false");
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                        size_t nvr, const fmi2Integer order[],
-                                        fmi2Real value[]) {
-    (void)vr;
-    (void)order;
-    (void)value;
-    if (c != NULL && nvr == 0) return fmi2OK;
-    return not_supported(c, "fmi2GetRealOutputDerivatives", "maxOutputDerivativeOrder=0");
-}
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize,
@@ -283,39 +198,4 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     CHECK_INSTANCE(c);
     return (fmi2Status)qr_do_step(INSTANCE(c), currentCommunicationPoint, communicationStepSize,
                                   NULL);
-}
-
-fmi2Status fmi2CancelStep(fmi2Component c) {
-    return not_supported(c, "fmi2CancelStep", "fmi2DoStep never returns fmi2Pending");
-}
-
-/* Only defined after fmi2DoStep returned fmi2Pending (it never does). */
-#define NO_STATUS(function, type)                                               \
-    fmi2Status function(fmi2Component c, const fmi2StatusKind s, type *value) { \
-        CHECK_INSTANCE(c);                                                      \
-        (void)s;                                                                \
-        (void)value;                                                            \
-        return fmi2Discard;                                                     \
-    }
-
-NO_STATUS(fmi2GetStatus, fmi2Status)
-NO_STATUS(fmi2GetIntegerStatus, fmi2Integer)
-NO_STATUS(fmi2GetStringStatus, fmi2String)
-
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    CHECK_INSTANCE(c);
-    if (s == fmi2LastSuccessfulTime && value != NULL) {
-        *value = qr_time(INSTANCE(c));
-        return fmi2OK;
-    }
-    return fmi2Discard;
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    CHECK_INSTANCE(c);
-    if (s == fmi2Terminated && value != NULL) {
-        *value = fmi2False;
-        return fmi2OK;
-    }
-    return fmi2Discard;
 }

@@ -19,6 +19,7 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "fmi_modes.h"
 #include "model.h"
 #include "variables.h"
 
@@ -54,13 +55,6 @@ static const unsigned kInitialPosition[N_INITIAL_POSITION][2] = {
 
 /* Tolerance used when comparing step sizes and communication points. */
 #define REL_TOL 1e-9
-
-typedef enum {
-    MODE_INSTANTIATED = 1,
-    MODE_INITIALIZATION = 2,
-    MODE_STEP_COMPLETE = 3,
-    MODE_TERMINATED = 4
-} Mode;
 
 /* Everything that makes up the FMU state (also the serialized form). */
 typedef struct {

@@ -705,8 +705,8 @@ def print_comparison(rows: list[dict[str, Any]], console: Console | None = None,
     add("softened TS ticks/RS steps *",
         lambda r: f"{r['softened_ticks']}/{r['attitude_softened_steps']}")
     add("failed QPs", lambda r: str(r["qp_failures"]))
-    add("controller tick us mean/p99",
-        lambda r: f"{r['mean_solve_us']:.0f}/{r['p99_solve_us']:.0f}")
+    add("controller tick us mean/p99", lambda r: f"{format_number(r['mean_solve_us'], '.0f')}/"
+        f"{format_number(r['p99_solve_us'], '.0f')}")
     add("QP solve us mean/p99", lambda r: f"{format_number(r['mean_qp_us'], '.0f')}/"
         f"{format_number(r['p99_qp_us'], '.0f')}")
     add("faults", lambda r: str(r["faults"]))

@@ -1,7 +1,8 @@
-"""Fly a formation's SSP system (``sil fmu export-system``) with our master, as a run.
+"""Fly a formation's SSP system (``sil fmu export-system``) and record it as a run.
 
-:func:`fly_system` steps the archive's FMUs with :class:`fmu.ssp_master.SystemMaster`
-(Gauss-Seidel in the element order: the library's loop; or Jacobi: what libcosim does) and
+:func:`fly_system` steps the archive's FMUs with our master, :class:`fmu.ssp_master.
+SystemMaster` (Gauss-Seidel in the element order: the library's loop; or Jacobi), or has OSP
+libcosim run them (:class:`~sil.simulation.system_libcosim.LibcosimMaster`, Jacobi), and
 records what a run records (:class:`~sil.wire.results.FlightResult`), from the FMUs' own
 variables: at each TS tick every plant's state and its reference (the scenario FMU's), the
 controller's attitude target, its QP's status, iterations, active rows, cost and slacks, and
@@ -54,8 +55,9 @@ _TARGET = ("target_roll", "target_pitch", "target_yaw", "target_roll_rate",
            "target_pitch_rate", "target_yaw_rate", "target_thrust")
 _DIAG = ("ts_status", "ts_iterations", "ts_active_constraints", "ts_cost", "u_c_x", "u_c_y",
          "u_c_z")
-_STATUS = {0: "unconstrained", 1: "solved", 2: "softened", 3: "failed: active-set; saturated",
-           -1: "failed: bad input; held"}
+#: The library's words for the statuses (controller/mpc.py, the active-set kernel's).
+_STATUS = {0: "unconstrained", 1: "solved", 2: "softened",
+           3: "failed: primal infeasible; saturated", -1: "failed: bad input; held"}
 
 Sink = Callable[[int, list[Publication]], None]
 #: What steps a system: our master or libcosim.

@@ -106,6 +106,10 @@ class Flight:
     python_inputs: list[np.ndarray] = field(default_factory=list)
     ts_status: list[int] = field(default_factory=list)
     rs_status: list[int] = field(default_factory=list)
+    #: Per TS tick, the FMU's QP report and the Python TS's: (iterations, active rows, cost,
+    #: the slacks of the constrained states in their order).
+    fmu_reports: list[tuple] = field(default_factory=list)
+    python_reports: list[tuple] = field(default_factory=list)
 
 
 def fly_one_uav(controller_fmu: Path, workdir: Path, duration_s: float, fmi_version: int = 2,
@@ -131,6 +135,9 @@ def fly_one_uav(controller_fmu: Path, workdir: Path, duration_s: float, fmi_vers
         target_out = [crefs[n] for n in TARGET]
         u_out = [crefs[n] for n in CONTROL_INPUTS]
         status_out = [crefs["ts_status"], crefs["rs_status"]]
+        soft = companion.law.mpc.soft_state_names  # type: ignore[attr-defined]
+        report_out = [crefs["ts_iterations"], crefs["ts_active_constraints"]]
+        cost_out = [crefs["ts_cost"], *(crefs[f"ts_slack_{s}"] for s in soft)]
         plant_state = [prefs[n] for n in STATE]
         plant_in = [prefs[n] for n in (*CONTROL_INPUTS, *DISTURBANCE_INPUTS)]
         flight = Flight()
@@ -154,8 +161,15 @@ def fly_one_uav(controller_fmu: Path, workdir: Path, duration_s: float, fmi_vers
                 flight.states.append(state)
                 flight.fmu_targets.append(get_real(ctl, target_out))
                 flight.ts_status.append(ts_status)
-                target = companion.tick(k, state, state[None, :3]).target
+                output = companion.tick(k, state, state[None, :3])
+                target = output.target
                 flight.python_targets.append(target_row(target))
+                d = output.diagnostics
+                slack = dict(zip(d.softened, d.slack, strict=True))
+                flight.python_reports.append((d.iterations, d.active_constraints, d.cost,
+                                              *(slack.get(s, 0.0) for s in soft)))
+                flight.fmu_reports.append((*get_int(ctl, report_out),
+                                           *get_real(ctl, cost_out).tolist()))
             assert target is not None
             torques, _ = rs.step(state, target)
             flight.fmu_inputs.append(commands)

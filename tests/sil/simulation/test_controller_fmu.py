@@ -79,7 +79,8 @@ def test_the_description_declares_the_interface(fmus: dict, version: int) -> Non
         assert (flag.causality, flag.type, float(flag.start)) == (
             "input", "Int32" if version == 3 else "Integer", 1.0)
     commands = ("thrust", "torque_roll", "torque_pitch", "torque_yaw")
-    for name in (*TARGET, *commands, "u_c_x", "u_c_y", "u_c_z", "ts_status", "rs_status"):
+    for name in (*TARGET, *commands, "u_c_x", "u_c_y", "u_c_z", "ts_status", "rs_status",
+                 "ts_iterations", "ts_active_constraints", "ts_cost", "ts_slack_vx"):
         assert variables[name].causality == "output" and variables[name].variability == "discrete"
     assert variables["target_thrust"].unit == "N" and variables["target_roll_rate"].unit == "rad/s"
     # U1..U4 carry the plant's input names and units: an importer wires them straight
@@ -115,6 +116,10 @@ def test_one_uav_flies_as_the_python_controller_commands(
           f"difference| {commands:.3g}")
     assert targets <= TOLERANCE and commands <= TOLERANCE
     assert {SOLVED, SOFTENED} <= set(flight.ts_status) and SOLVED in flight.rs_status
+    # the QP report a log keeps of each tick: iterations, active rows, cost, slacks
+    assert flight.fmu_reports == flight.python_reports
+    assert any(report[0] > 0 for report in flight.fmu_reports)
+    assert any(max(report[3:]) > 0.0 for report in flight.fmu_reports)  # a softened tick
     assert BAD_INPUT not in flight.ts_status + flight.rs_status
     # The trajectory: the world flies each target as MAVLink decoded it (float32 fields), the
     # FMU's own in double: measured 3.2e-8 m and 1.5e-7 m/s over the 15 s.
