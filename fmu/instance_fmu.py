@@ -34,6 +34,7 @@ from fmu.build import (
     compile_library,
     fmi_common_dir,
     fmi_headers_dir,
+    source_build_description,
     write_fmu_archive,
 )
 from fmu.fmi3_description import TIME_NAME
@@ -316,19 +317,7 @@ def model_description(fmu: InstanceFmu, fmi_version: int = 2) -> str:
 
 
 def _build_description(fmu: InstanceFmu, fmi_version: int) -> str:
-    files = "".join(f'      <SourceFile name="{name}"/>\n'
-                    for name in compiled_sources(fmu, fmi_version))
-    return (
-        '<?xml version="1.0" encoding="UTF-8"?>\n'
-        '<fmiBuildDescription fmiVersion="3.0">\n'
-        f'  <BuildConfiguration modelIdentifier="{fmu.model_identifier}">\n'
-        '    <SourceFileSet language="C99">\n'
-        f"{files}"
-        "    </SourceFileSet>\n"
-        '    <Library name="m"/>\n'
-        "  </BuildConfiguration>\n"
-        "</fmiBuildDescription>\n"
-    )
+    return source_build_description(fmu.model_identifier, compiled_sources(fmu, fmi_version))
 
 
 def build_instance_fmu(fmu: InstanceFmu, out: Path, fmi_version: int = 2) -> Path:

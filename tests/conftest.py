@@ -101,6 +101,10 @@ MARKED: dict[str, tuple[str, ...]] = {
     "tests/sil/cli/test_run_end.py": ("processes", "slow"),
     "tests/controller/test_reproduction_figures.py": ("slow",),  # the page's every command
     "tests/sil/simulation/test_formation_system.py": ("processes", "slow"),  # libcosim, logs
+    # closed-loop flights and every figure: they keep the quick loop under 3 minutes here
+    "tests/sil/cli/test_scale.py": ("slow",),
+    "tests/controller/test_closed_loop_bounds.py": ("slow",),
+    "tests/sil/logs/test_plots.py": ("slow",),
     "tests/test_readme.py": ("processes", "slow"),
     "tests/test_benchmarks.py": ("processes", "slow"),
 }

@@ -38,10 +38,12 @@ import pickle
 import select
 import signal
 import struct
+from collections.abc import Iterable
 from typing import Any
 
 from sil.logs.recording import RecordingError
 from sil.logs.tick_log import TickOrderedLog
+from sil.wire.topics import Publication
 
 __all__ = ["LogProcess"]
 
@@ -198,6 +200,19 @@ class LogProcess:
         elif self._calls >= 0:
             self._send(tick)
             self._raise_reported(block=False)
+
+    def add_tick(self, tick: int, publications: Iterable[Publication]) -> None:
+        """Every publication of ``tick`` (:meth:`add`), then the ticks before the next one
+        written (:meth:`flush_before`): what a flight's sink does once a tick.
+
+        Raises
+        ------
+        RecordingError, ValueError
+            As :meth:`flush_before`.
+        """
+        for pub in publications:
+            self.add(tick, pub.topic, pub.payload)
+        self.flush_before(tick + 1)
 
     def close(self) -> None:
         """Hand over what is left and wait until the child has ended the file and exited

@@ -115,9 +115,7 @@ def run_inprocess(spec: RunSpec, log_path: Path, metadata: dict[str, Any],
     def sink(tick: int, publications: list) -> None:
         if stop.is_set():
             raise KeyboardInterrupt
-        for pub in publications:
-            log.add(tick, pub.topic, pub.payload)
-        log.flush_before(tick + 1)
+        log.add_tick(tick, publications)
         if gcs is not None:
             gcs.feed((pub.topic, tick, pub.payload) for pub in publications)
 

@@ -69,9 +69,7 @@ def log_system_run(path: Path, log_path: Path, order: str, substeps: int | None,
     def sink(tick: int, publications: list) -> None:
         if stop.is_set():
             raise KeyboardInterrupt
-        for pub in publications:
-            log.add(tick, pub.topic, pub.payload)
-        log.flush_before(tick + 1)
+        log.add_tick(tick, publications)
         flown[0] = tick + 1
 
     interrupted = False

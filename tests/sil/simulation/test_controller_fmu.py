@@ -241,3 +241,13 @@ def test_the_command_exports_with_the_pinned_kernels_and_says_so(tmp_path: Path)
     description = read_model_description(str(out)).description
     assert "UAV 2 of 3" in description
     assert "math kernels pinned: OpenBLAS Nehalem, 1 thread" in description
+
+
+def test_a_compiler_that_fails_is_exit_1_not_a_usage_error(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CC", "false")  # a compiler that fails every compile
+    out = tmp_path / "c.fmu"
+    status, err = _export(capsys, "--out", str(out))
+    assert status == 1 and len(err.strip().splitlines()) == 1, err
+    assert err.startswith("sil fmu: error: ") and not out.exists()

@@ -1,8 +1,9 @@
 """The formation as an SSP system (``sil fmu export-system``, ``sil fmu run-system``): Case 2,
 three UAVs, IMPC, the archive's default step ``T_R / 10``.
 
-- the archive holds 3 plant FMUs, 3 controller FMUs and the scenario FMU, each valid for FMPy,
-  wired as the formation graph says;
+- the archive's description is valid against the SSP 1.0 schema (FMPy's validating reader);
+  it holds 3 plant FMUs, 3 controller FMUs and the scenario FMU, each valid for FMPy, wired as
+  the formation graph says;
 - our Gauss-Seidel master flies the library's in-process run (``fly_in_process``, what ``sil
   run --inprocess`` flies) within :data:`GAUSS_SEIDEL_TOLERANCE_M` over the 60 s (the run's
   attitude target crosses MAVLink as float32, the system's does not), and the same bits at
@@ -27,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from fmpy.ssp.ssd import read_ssd
 from fmpy.validation import validate_fmu
 
 from controller.tunings import get_tuning
@@ -71,6 +73,7 @@ def jacobi(system: Path) -> np.ndarray:
 
 def test_the_archive_holds_the_formation_wired_by_its_graph(system: Path,
                                                              tmp_path: Path) -> None:
+    assert read_ssd(str(system), validate=True).name == "formation_case2_3uavs_impc"  # schema
     ssp = read_ssp(system)
     assert [c.name for c in ssp.components] == [
         "controller_uav1", "controller_uav2", "controller_uav3", "plant_uav1", "plant_uav2",
@@ -106,12 +109,15 @@ def test_gauss_seidel_flies_the_in_process_run(system: Path, reference: np.ndarr
     assert np.array_equal(fine.result.states, flight.result.states[:40])
 
 
-def test_libcosim_runs_the_archive_as_our_jacobi_master(system: Path,
-                                                        jacobi: np.ndarray) -> None:
+def test_libcosim_runs_the_archive_as_our_jacobi_master(system: Path, jacobi: np.ndarray,
+                                                        reference: np.ndarray) -> None:
     theirs = fly_system(system, "jacobi", duration_s=JACOBI_S, engine="libcosim").step_states
     assert theirs.shape == jacobi.shape == (16001, 3, 12)
     assert np.array_equal(theirs[0], jacobi[0])  # the start, before libcosim's first step
     assert np.abs(theirs - jacobi).max() <= LIBCOSIM_TOLERANCE_M
+    ticks = theirs[::50][:-1]  # and libcosim's flight is the run's within a few millimetres
+    gap = np.linalg.norm(ticks[:, :, :3] - reference[:len(ticks), :, :3], axis=2)
+    assert gap.max() <= JACOBI_BOUND_M
 
 
 def test_jacobi_at_a_tenth_of_t_r_flies_within_a_few_millimetres(
