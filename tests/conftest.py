@@ -105,6 +105,8 @@ MARKED: dict[str, tuple[str, ...]] = {
     "tests/sil/cli/test_scale.py": ("slow",),
     "tests/controller/test_closed_loop_bounds.py": ("slow",),
     "tests/sil/logs/test_plots.py": ("slow",),
+    "tests/controller/test_qp.py": ("slow",),  # OSQP against Hildreth along closed loops
+    "tests/controller/test_c_controller.py": ("slow",),  # compiles the generated C per case
     "tests/test_readme.py": ("processes", "slow"),
     "tests/test_benchmarks.py": ("processes", "slow"),
 }

@@ -17,12 +17,17 @@ three UAVs, IMPC, the archive's default step ``T_R / 10``.
   cycle (roll/pitch rates beyond twice their bound), which is why the archive steps at
   ``T_R / 10``;
 - ``sil fmu run-system`` logs the flight as a run: ``sil info`` reads it, with the in-process
-  run's metrics; bad input is one line and exit 2.
+  run's metrics; ``sil replay --verify`` finds the FMUs' commands the library's; Ctrl-C leaves a
+  readable log (exit 130); bad input is one line and exit 2.
 """
 
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
+import time
 import zipfile
 from pathlib import Path
 
@@ -205,3 +210,21 @@ def test_run_system_in_libcosim_logs_what_libcosim_flew(system: Path, tmp_path: 
     status = main(["fmu", "run-system", str(system), "--engine", "libcosim",
                    "--log", str(tmp_path / "gs.mcap")])
     assert status == 2 and "Jacobi" in capsys.readouterr().err
+
+
+def test_ctrl_c_stops_run_system_with_a_readable_log(system: Path, tmp_path: Path) -> None:
+    log = tmp_path / "interrupted.mcap"
+    sil = Path(sys.executable).with_name("sil")
+    flight = subprocess.Popen([str(sil), "fmu", "run-system", str(system), "--log", str(log)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 100_000):
+        time.sleep(0.2)  # until a few ticks are written (the 60 s flight takes about 20 s)
+    flight.send_signal(signal.SIGINT)
+    out, err = flight.communicate(timeout=60)
+    assert flight.returncode == 130, err
+    assert "stopped early" in out
+    info = subprocess.run([str(sil), "info", str(log), "--json"], capture_output=True,
+                          text=True, timeout=60)
+    summary = json.loads(info.stdout)
+    assert info.returncode == 0 and not summary["completed"] and 0 < summary["duration_s"] < 60
